@@ -1,0 +1,169 @@
+"""Build the built-in pythonfmu FMUs from `fmus/`, with units added and a content-hash cache.
+
+An FMU's folder under `fmus/` holds the slave script `<ModelName>.py` (class `<ModelName>`) and
+any stdlib-only helper modules beside it; every `.py` file there is packed as a project file. The
+slave class may carry `UNITS = {variable name: unit}`: pythonfmu 0.7 writes no units, so they are
+added to modelDescription.xml here, with a matching <UnitDefinitions> block.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import fcntl
+import hashlib
+import importlib.util
+import os
+import shutil
+import sys
+import tempfile
+import zipfile
+from collections.abc import Iterator
+from pathlib import Path
+from xml.etree import ElementTree as ET
+
+import pythonfmu
+from pythonfmu.builder import FmuBuilder
+
+from .errors import BadInput
+from .units import UNITS
+
+REPO_ROOT = Path(__file__).resolve().parent.parent
+FMU_SOURCES = REPO_ROOT / "fmus"
+DEFAULT_BUILD_DIR = REPO_ROOT / "build" / "fmus"
+
+#: Built-in FMUs: model name -> source folder under `fmus/`.
+BUILTIN: dict[str, str] = {
+    "PviPlant": "pvi_plant",
+    "TdcController": "tdc_controller",
+}
+
+# Bump when the post-processing below changes, so cached FMUs are rebuilt.
+_BUILD_RECIPE = "3"
+
+
+def build_dir() -> Path:
+    """Where built FMUs are cached: $PVI_COSIM_BUILD_DIR, else `build/fmus` in the repository."""
+    env = os.environ.get("PVI_COSIM_BUILD_DIR")
+    return Path(env) if env else DEFAULT_BUILD_DIR
+
+
+def source_files(name: str) -> list[Path]:
+    """The files packed into built-in FMU `name`, slave script first."""
+    if name not in BUILTIN:
+        raise BadInput(f"unknown built-in FMU {name!r}; built-ins are {', '.join(sorted(BUILTIN))}")
+    folder = FMU_SOURCES / BUILTIN[name]
+    script = folder / f"{name}.py"
+    if not script.is_file():
+        raise BadInput(f"{script}: slave script of built-in FMU {name!r} is missing")
+    helpers = sorted(p for p in folder.glob("*.py") if p != script)
+    return [script, *helpers]
+
+
+def source_hash(name: str) -> str:
+    """Hash of everything that determines the built FMU's content."""
+    digest = hashlib.sha256()
+    digest.update(f"{_BUILD_RECIPE}:{pythonfmu.__version__}:{sys.version_info[:2]}".encode())
+    for path in source_files(name):
+        digest.update(path.name.encode())
+        digest.update(path.read_bytes())
+    return digest.hexdigest()
+
+
+@contextlib.contextmanager
+def _locked(path: Path) -> Iterator[None]:
+    # Parallel test workers and dask workers may build at once: one builds, the others wait.
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "a+") as handle:
+        fcntl.flock(handle, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)
+
+
+def build_fmu(name: str, out_dir: Path | None = None, *, force: bool = False) -> Path:
+    """Build built-in FMU `name` into `out_dir` (default: the cache) unless an up-to-date one is there.
+
+    Returns the path of `<out_dir>/<name>.fmu`.
+    """
+    out_dir = Path(out_dir) if out_dir is not None else build_dir()
+    target = out_dir / f"{name}.fmu"
+    stamp = out_dir / f"{name}.fmu.sha256"
+    wanted = source_hash(name)
+    with _locked(out_dir / ".build.lock"):
+        if not force and target.is_file() and stamp.is_file() and stamp.read_text().strip() == wanted:
+            return target
+        files = source_files(name)
+        with tempfile.TemporaryDirectory(prefix=f"pvi-build-{name}-") as tmp:
+            built = FmuBuilder.build_FMU(
+                files[0],
+                dest=tmp,
+                project_files=files[1:],
+                handleState=True,
+                serializeState=True,
+            )
+            _add_units(Path(built), _declared_units(files[0], name))
+            partial = out_dir / f".{name}.fmu.partial"
+            shutil.copyfile(built, partial)
+            os.replace(partial, target)
+        stamp.write_text(wanted + "\n")
+    return target
+
+
+def build_all(out_dir: Path | None = None, *, force: bool = False) -> dict[str, Path]:
+    """Build every built-in FMU; returns model name -> FMU path."""
+    return {name: build_fmu(name, out_dir, force=force) for name in BUILTIN}
+
+
+def builtin_path(name: str) -> Path:
+    """Path of built-in FMU `name`, building it on first use."""
+    return build_fmu(name)
+
+
+def _declared_units(script: Path, class_name: str) -> dict[str, str]:
+    spec = importlib.util.spec_from_file_location(f"_pvi_build_{class_name}", script)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    sys.path.insert(0, str(script.parent))
+    try:
+        spec.loader.exec_module(module)
+    finally:
+        sys.path.remove(str(script.parent))
+    units = dict(getattr(getattr(module, class_name), "UNITS", {}))
+    unknown = sorted({u for u in units.values() if u not in UNITS})
+    if unknown:
+        raise BadInput(f"{script}: UNITS uses units not in pvi_cosim.units: {', '.join(unknown)}")
+    return units
+
+
+def _add_units(fmu: Path, units: dict[str, str]) -> None:
+    """Rewrite modelDescription.xml inside `fmu` with unit attributes and UnitDefinitions."""
+    with zipfile.ZipFile(fmu) as zin:
+        entries = [(info, zin.read(info.filename)) for info in zin.infolist()]
+    root = ET.fromstring(next(data for info, data in entries if info.filename == "modelDescription.xml"))
+    used: list[str] = []
+    for sv in root.iter("ScalarVariable"):
+        unit = units.get(sv.get("name", ""))
+        real = sv.find("Real")
+        if unit is None or real is None:
+            continue
+        real.set("unit", unit)
+        if unit not in used:
+            used.append(unit)
+    if used:
+        defs = ET.Element("UnitDefinitions")
+        for unit in used:
+            u = ET.SubElement(defs, "Unit", name=unit)
+            base = {k: str(v) for k, v in UNITS[unit].items() if v != 0}
+            ET.SubElement(u, "BaseUnit", base)
+        # The FMI 2.0 schema's sequence puts UnitDefinitions after CoSimulation, before LogCategories.
+        later = ("TypeDefinitions", "LogCategories", "DefaultExperiment", "VendorAnnotations", "ModelVariables")
+        anchor = next(i for i, el in enumerate(root) if el.tag in later)
+        root.insert(anchor, defs)
+    ET.indent(root, space="\t")
+    xml = b'<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="utf-8")
+    partial = fmu.with_suffix(".rewrite")
+    with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as zout:
+        for info, data in entries:
+            zout.writestr(info, xml if info.filename == "modelDescription.xml" else data)
+    os.replace(partial, fmu)

@@ -1,0 +1,37 @@
+"""Errors the CLI turns into one-line messages and documented exit codes."""
+
+from __future__ import annotations
+
+#: Exit codes of the `pvi-cosim` command.
+EXIT_OK = 0
+EXIT_SIMULATION_FAILED = 1
+EXIT_BAD_INPUT = 2
+EXIT_INTERRUPTED = 130
+
+
+class PviCosimError(Exception):
+    """Base of the errors that end a command with a one-line message instead of a traceback."""
+
+    exit_code = EXIT_SIMULATION_FAILED
+
+
+class BadInput(PviCosimError):
+    """The user's input (scenario, FMU path, option) is wrong; exit code 2."""
+
+    exit_code = EXIT_BAD_INPUT
+
+
+class SimulationError(PviCosimError):
+    """An FMU failed or the run could not go on; exit code 1.
+
+    `component` and `time` say where; `log` holds what the FMU logged before the failure.
+    """
+
+    exit_code = EXIT_SIMULATION_FAILED
+
+    def __init__(self, message: str, *, component: str | None = None, time: float | None = None,
+                 log: list[str] | None = None) -> None:
+        super().__init__(message)
+        self.component = component
+        self.time = time
+        self.log = list(log or [])

@@ -1,0 +1,65 @@
+"""SI definitions of the units our FMUs declare, for modelDescription.xml and unit checks.
+
+pythonfmu writes no units, so the build adds them; the master uses the same table to decide
+whether two connected variables' units agree (by their SI base exponents, not by spelling).
+"""
+
+from __future__ import annotations
+
+# Exponents of the FMI 2.0 BaseUnit attributes (kg, m, s, A, K, mol, cd, rad) and a factor.
+_V = {"kg": 1, "m": 2, "s": -3, "A": -1}
+
+UNITS: dict[str, dict[str, float]] = {
+    "1": {},
+    "s": {"s": 1},
+    "Hz": {"s": -1},
+    "1/s": {"s": -1},
+    "1/s2": {"s": -2},
+    "rad/s": {"rad": 1, "s": -1},
+    "m": {"m": 1},
+    "m2": {"m": 2},
+    "m3": {"m": 3},
+    "m/s": {"m": 1, "s": -1},
+    "m/s2": {"m": 1, "s": -2},
+    "m/s3": {"m": 1, "s": -3},
+    "kg": {"kg": 1},
+    "kg/s": {"kg": 1, "s": -1},
+    "N": {"kg": 1, "m": 1, "s": -2},
+    "N/m": {"kg": 1, "s": -2},
+    "N.s/m": {"kg": 1, "s": -1},
+    "Pa": {"kg": 1, "m": -1, "s": -2},
+    "J": {"kg": 1, "m": 2, "s": -2},
+    "K": {"K": 1},
+    "J/(kg.K)": {"m": 2, "s": -2, "K": -1},
+    "V": dict(_V),
+    "kg/(s.V)": {"kg": 0, "m": -2, "s": 2, "A": 1},
+    "V/(m/s2)": {"kg": 1, "m": 1, "s": -1, "A": -1},
+    "V/(m/s3)": {"kg": 1, "m": 1, "s": 0, "A": -1},
+    "V.s": {"kg": 1, "m": 2, "s": -2, "A": -1},
+    "V/s": {"kg": 1, "m": 2, "s": -4, "A": -1},
+    "g": {"m": 1, "s": -2, "factor": 9.80665},
+}
+
+
+def base_signature(unit: str | None) -> tuple[tuple[str, float], ...] | None:
+    """The unit's SI base exponents and factor as a comparable tuple; None for an unknown unit."""
+    if unit is None:
+        return None
+    spec = UNITS.get(unit)
+    if spec is None:
+        return None
+    return tuple(sorted((k, float(v)) for k, v in spec.items() if v != 0 and not (k == "factor" and v == 1)))
+
+
+def compatible(unit_a: str | None, unit_b: str | None) -> bool:
+    """True when two declared units denote the same physical quantity and scale.
+
+    A side without a declared unit is compatible with anything: vendor FMUs often omit units,
+    and refusing them would defeat the point of swapping FMUs.
+    """
+    if not unit_a or not unit_b or unit_a == unit_b:
+        return True
+    sig_a, sig_b = base_signature(unit_a), base_signature(unit_b)
+    if sig_a is None or sig_b is None:
+        return False
+    return sig_a == sig_b
