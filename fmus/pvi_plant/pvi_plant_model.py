@@ -1,0 +1,416 @@
+"""Physics of the one-DOF single-chamber pneumatic vibration isolator (PVI) plant.
+
+Standard library only: this module is packed into the PviPlant FMU and must run in any host's
+Python. The FMU (`PviPlant.py`) wraps `PlantModel`; a plain-Python loop can use it directly:
+
+    model = PlantModel({"x_p0": 1e-4})
+    for k in range(1000):
+        model.step(k * 1e-3, 1e-3, (0.0, 0.0, 0.0, 0.0, 0.0))   # V_valve, x_base, v_base, a_base, F_d
+        model.a_p, model.acc_sensor, ...
+
+Everything is a deviation from static equilibrium, positive upward; gravity is balanced at the
+operating point by the static pressure P0 (and the diaphragm preload). See docs/plant.md.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+from operator import mul
+
+#: Parameter defaults: name -> value. The diaphragm values k_d, c_d are provisional.
+DEFAULTS: dict[str, float | int | bool] = {
+    "m_p": 87.0,
+    "A_p": 2.518e-3,
+    "V_t": 2.978e-4,
+    "P0": 3.51e5,
+    "R_gas": 286.9,
+    "T_gas": 288.1,
+    "n_poly": 1.4,
+    "nonlinear_chamber": False,
+    # Diaphragm (provisional, to be calibrated): stiffness and viscous damping.
+    "k_d": 30000.0,
+    "c_d": 200.0,
+    "hyst_force": 0.0,
+    "hyst_stiffness": 1e5,
+    "valve_tau": 0.005,
+    "valve_K": 1e-4,
+    "valve_limit": 10.0,
+    "sensor_sensitivity": 10.0 / 9.80665,
+    "sensor_noise_rms": 0.0,
+    "noise_seed": 0,
+    "adc_bits": 16,
+    "adc_range": 10.0,
+    "max_substep": 1e-4,
+    "integrator": 0,
+    "x_p0": 0.0,
+}
+
+#: Input order of `PlantModel.step`.
+INPUT_NAMES = ("V_valve", "x_base", "v_base", "a_base", "F_d")
+
+#: Integrator codes of the `integrator` parameter.
+AUTO, RK4, EXACT = 0, 1, 2
+
+_CACHE_LIMIT = 64
+
+
+class PlantError(RuntimeError):
+    """The model cannot continue (non-finite state, collapsed chamber volume)."""
+
+
+def validate(p: dict) -> None:
+    """Raise ValueError with a readable message if parameters `p` are unusable."""
+    problems = []
+    positive = ("m_p", "A_p", "V_t", "P0", "R_gas", "T_gas", "n_poly", "valve_tau", "max_substep")
+    positive += ("adc_range",)
+    nonneg = ("k_d", "c_d", "hyst_force", "hyst_stiffness", "valve_limit", "sensor_noise_rms")
+    for name in positive + nonneg + ("valve_K", "sensor_sensitivity", "x_p0"):
+        value = p[name]
+        if not isinstance(value, (int, float)) or not math.isfinite(value):
+            problems.append(f"{name}={value!r} is not a finite number")
+        elif name in positive and value <= 0:
+            problems.append(f"{name}={value!r} must be > 0")
+        elif name in nonneg and value < 0:
+            problems.append(f"{name}={value!r} must be >= 0")
+    if not 0 <= int(p["adc_bits"]) <= 32:
+        problems.append(f"adc_bits={p['adc_bits']!r} must be in 0..32 (0 = no quantization)")
+    if int(p["integrator"]) not in (AUTO, RK4, EXACT):
+        problems.append(f"integrator={p['integrator']!r} must be 0 (auto), 1 (RK4) or 2 (exact)")
+    elif int(p["integrator"]) == EXACT and (p["nonlinear_chamber"] or p["hyst_force"] != 0):
+        problems.append(
+            "integrator=2 (exact discretization) needs a linear model: "
+            "set nonlinear_chamber=false and hyst_force=0, or use integrator=0 (auto) / 1 (RK4)"
+        )
+    if not problems and p["nonlinear_chamber"] and p["V_t"] + p["A_p"] * p["x_p0"] <= 0:
+        problems.append("x_p0 collapses the chamber volume (V_t + A_p*x_p0 <= 0)")
+    if problems:
+        raise ValueError("invalid PviPlant parameters: " + "; ".join(problems))
+
+
+# --------------------------------------------------------------------------------------------
+# Matrix exponential in pure Python (balancing + scaling and squaring + Taylor series)
+
+
+def _matmul(a: list[list[float]], b: list[list[float]]) -> list[list[float]]:
+    bt = list(zip(*b, strict=True))
+    return [[sum(map(mul, row, col)) for col in bt] for row in a]
+
+
+def expm(a: list[list[float]]) -> list[list[float]]:
+    """exp(a) of a small square matrix (list of rows).
+
+    The matrix is first balanced by a diagonal similarity with powers of two (Parlett-Reinsch),
+    because the plant's entries span ~15 decades; then exp(B) = (exp(B/2^s))^(2^s) with a Taylor
+    series for ||B/2^s||_1 <= 1/2 (truncation < 1e-20).
+    """
+    n = len(a)
+    b = [list(map(float, row)) for row in a]
+    d = [1.0] * n
+    for _sweep in range(100):
+        done = True
+        for i in range(n):
+            c = sum(abs(b[j][i]) for j in range(n) if j != i)
+            r = sum(abs(b[i][j]) for j in range(n) if j != i)
+            if c == 0.0 or r == 0.0:
+                continue
+            s = c + r
+            f = 1.0
+            g = r / 2.0
+            while c < g:
+                f *= 2.0
+                c *= 4.0
+            g = r * 2.0
+            while c > g:
+                f /= 2.0
+                c /= 4.0
+            if (c + r) / f < 0.95 * s:
+                done = False
+                d[i] *= f
+                for j in range(n):
+                    b[i][j] /= f
+                    b[j][i] *= f
+        if done:
+            break
+    norm = max(sum(abs(b[i][j]) for i in range(n)) for j in range(n))
+    squarings = max(0, math.ceil(math.log2(norm / 0.5))) if norm > 0.5 else 0
+    scale = 2.0**-squarings
+    b = [[x * scale for x in row] for row in b]
+    result = [[1.0 if i == j else 0.0 for j in range(n)] for i in range(n)]
+    term = [row[:] for row in result]
+    for k in range(1, 40):
+        term = _matmul(term, b)
+        term = [[x / k for x in row] for row in term]
+        big = 0.0
+        for i in range(n):
+            ri, ti = result[i], term[i]
+            for j in range(n):
+                ri[j] += ti[j]
+                big = max(big, abs(ti[j]))
+        if big < 1e-20:
+            break
+    for _ in range(squarings):
+        result = _matmul(result, result)
+    return [[result[i][j] * d[i] / d[j] for j in range(n)] for i in range(n)]
+
+
+# --------------------------------------------------------------------------------------------
+
+
+class PlantModel:
+    """One-DOF single-chamber PVI: payload, diaphragm (spring, damper, Dahl hysteresis),
+    linear or polytropic chamber, first-order servo valve, accelerometer with ADC.
+
+    States (deviation form): x_p, v_p, p = P - P0, q (valve mass flow), dm = m_gas - m_gas0, F_h.
+    Outputs after `reset()`/`step()`: acc_sensor, a_p, v_p, x_p, P_chamber, mdot, F_diaphragm, m_gas.
+    """
+
+    def __init__(self, params: dict | None = None):
+        self.params = dict(DEFAULTS)
+        if params:
+            unknown = sorted(set(params) - set(DEFAULTS))
+            if unknown:
+                raise ValueError(f"unknown PviPlant parameters: {', '.join(unknown)}")
+            self.params.update(params)
+        self.rng = random.Random(0)
+        self.configure()
+        self.reset()
+
+    # ---- parameters ------------------------------------------------------------------------
+
+    def configure(self, params: dict | None = None) -> None:
+        """Validate and adopt parameters (keeps the current state); raises ValueError."""
+        if params:
+            merged = dict(self.params)
+            merged.update(params)
+        else:
+            merged = self.params
+        validate(merged)
+        self.params = merged
+        p = merged
+        self.m = float(p["m_p"])
+        self.Ap = float(p["A_p"])
+        self.Vt = float(p["V_t"])
+        self.P0 = float(p["P0"])
+        self.RT = float(p["R_gas"]) * float(p["T_gas"])
+        self.n = float(p["n_poly"])
+        self.nonlinear = bool(p["nonlinear_chamber"])
+        self.kd = float(p["k_d"])
+        self.cd = float(p["c_d"])
+        self.Fc = float(p["hyst_force"])
+        self.sigma = float(p["hyst_stiffness"])
+        self.tau = float(p["valve_tau"])
+        self.K = float(p["valve_K"])
+        self.vlim = float(p["valve_limit"])
+        self.sens = float(p["sensor_sensitivity"])
+        self.noise = float(p["sensor_noise_rms"])
+        self.bits = int(p["adc_bits"])
+        self.range = float(p["adc_range"])
+        self.max_substep = float(p["max_substep"])
+        self.hyst = self.Fc > 0.0
+        # Linear chamber coefficients of eq. (2): dp/dt = -Bp (v_p - v_b) + Cq q.
+        self.Bp = self.n * self.Ap * self.P0 / self.Vt
+        self.Cq = self.n * self.RT / self.Vt
+        self.m_gas0 = self.P0 * self.Vt / self.RT
+        code = int(p["integrator"])
+        if code == AUTO:
+            code = RK4 if (self.nonlinear or self.hyst) else EXACT
+        self.method = code
+        if self.bits > 0:
+            self.lsb = 2.0 * self.range / 2.0**self.bits
+            self.code_max = 2 ** (self.bits - 1) - 1
+            self.code_min = -(2 ** (self.bits - 1))
+        else:
+            self.lsb = 0.0
+        self._phi: dict[float, tuple] = {}
+
+    @property
+    def stiffness(self) -> float:
+        """Linearized total stiffness k = n A_p^2 P0 / V_t + k_d [N/m]."""
+        return self.Bp * self.Ap + self.kd
+
+    @property
+    def natural_frequency(self) -> float:
+        """Undamped linear natural frequency sqrt(k / m_p) / 2 pi [Hz]."""
+        return math.sqrt(self.stiffness / self.m) / (2.0 * math.pi)
+
+    # ---- state -----------------------------------------------------------------------------
+
+    def reset(self, inputs=(0.0, 0.0, 0.0, 0.0, 0.0)) -> None:
+        """Initial state from the parameters; seeds the noise generator; computes the outputs.
+
+        The payload starts at rest at x_p0 with the equilibrium gas mass m_gas0 = P0 V_t/(R T)
+        in the chamber, as if displaced slowly from equilibrium with the valve closed: the linear
+        chamber starts at p = -Bp (x_p0 - x_b), the polytropic one at P0 (V_t/V)^n.
+        """
+        V_valve, x_b, v_b, a_b, F_d = inputs
+        self.rng.seed(int(self.params["noise_seed"]))
+        x0 = float(self.params["x_p0"])
+        self.x = x0
+        self.v = 0.0
+        if self.nonlinear:
+            V = self.Vt + self.Ap * (x0 - x_b)
+            if V <= 0:
+                raise PlantError(f"initial chamber volume {V} m3 <= 0 (x_p0={x0}, x_base={x_b})")
+            self.p = self.P0 * (self.Vt / V) ** self.n - self.P0
+        else:
+            self.p = -self.Bp * (x0 - x_b)
+        self.q = 0.0
+        self.dm = 0.0
+        self.Fh = 0.0
+        self._outputs(x_b, v_b, F_d)
+
+    def get_state(self) -> list:
+        """Full internal state (JSON-friendly, fresh objects) for FMU state get/set."""
+        version, internal, gauss_next = self.rng.getstate()
+        return [
+            [self.x, self.v, self.p, self.q, self.dm, self.Fh, self.acc_sensor, self.a_p, self.F_diaphragm],
+            [version, list(internal), gauss_next],
+        ]
+
+    def set_state(self, state) -> None:
+        values, rng = state
+        self.x, self.v, self.p, self.q, self.dm, self.Fh, self.acc_sensor, self.a_p, self.F_diaphragm = (
+            float(v) for v in values
+        )
+        self.rng.setstate((int(rng[0]), tuple(int(i) for i in rng[1]), rng[2]))
+        self.P_chamber = self.P0 + self.p
+        self.m_gas = self.m_gas0 + self.dm
+        self.mdot = self.q
+        self.v_p = self.v
+        self.x_p = self.x
+
+    # ---- stepping --------------------------------------------------------------------------
+
+    def step(self, t: float, h: float, inputs) -> None:
+        """Advance from t to t+h with inputs (V_valve, x_base, v_base, a_base, F_d) sampled at t.
+
+        V_valve and F_d are held constant; the base follows x_b(t+s) = x_base + v_base s +
+        a_base s^2/2. Raises PlantError on a non-finite state or collapsed chamber volume.
+        """
+        V_valve, x_b, v_b, a_b, F_d = inputs
+        if h > 0.0:
+            lim = self.vlim
+            Vc = lim if V_valve > lim else (-lim if V_valve < -lim else V_valve)
+            if self.method == EXACT:
+                self._step_exact(h, Vc, F_d, x_b, v_b, a_b)
+            else:
+                self._step_rk4(h, Vc, F_d, x_b, v_b, a_b)
+            if not math.isfinite(self.x + self.v + self.p + self.q + self.dm + self.Fh):
+                raise PlantError(
+                    f"non-finite plant state at t={t + h:.9g} s: x_p={self.x}, v_p={self.v}, "
+                    f"P-P0={self.p}, q={self.q}, F_h={self.Fh} (inputs {tuple(inputs)})"
+                )
+        elif h < 0.0:
+            raise PlantError(f"negative step size h={h}")
+        self._outputs(x_b + (v_b + 0.5 * a_b * h) * h, v_b + a_b * h, F_d)
+
+    def _outputs(self, x_b: float, v_b: float, F_d: float) -> None:
+        F_dia = -self.kd * (self.x - x_b) - self.cd * (self.v - v_b) + self.Fh
+        a = (self.Ap * self.p + F_d + F_dia) / self.m
+        self.F_diaphragm = F_dia
+        self.a_p = a
+        self.v_p = self.v
+        self.x_p = self.x
+        self.P_chamber = self.P0 + self.p
+        self.mdot = self.q
+        self.m_gas = self.m_gas0 + self.dm
+        y = self.sens * a
+        if self.noise > 0.0:
+            y += self.rng.gauss(0.0, self.noise)
+        r = self.range
+        if self.lsb:
+            c = round(y / self.lsb) if -r <= y <= r else (self.code_max if y > 0 else self.code_min)
+            if c > self.code_max:
+                c = self.code_max
+            elif c < self.code_min:
+                c = self.code_min
+            y = c * self.lsb
+        elif y > r:
+            y = r
+        elif y < -r:
+            y = -r
+        self.acc_sensor = y
+
+    # Exact discretization of the linear model ----------------------------------------------
+
+    def augmented_matrix(self) -> list[list[float]]:
+        """Continuous-time matrix of [x, v, p, q, dm | Vc, F_d, x_b, v_b, a_b] (linear model)."""
+        m, kd, cd = self.m, self.kd, self.cd
+        z = [0.0] * 10
+        rows = [list(z) for _ in range(10)]
+        rows[0][1] = 1.0
+        rows[1][0], rows[1][1], rows[1][2] = -kd / m, -cd / m, self.Ap / m
+        rows[1][6], rows[1][7], rows[1][8] = 1.0 / m, kd / m, cd / m
+        rows[2][1], rows[2][3], rows[2][8] = -self.Bp, self.Cq, self.Bp
+        rows[3][3], rows[3][5] = -1.0 / self.tau, self.K / self.tau
+        rows[4][3] = 1.0
+        rows[7][8] = 1.0  # dx_b/ds = v_b
+        rows[8][9] = 1.0  # dv_b/ds = a_b
+        return rows
+
+    def transition(self, h: float) -> tuple:
+        """Rows of exp(M h) for the five dynamic states (cached per step size)."""
+        phi = self._phi.get(h)
+        if phi is None:
+            mh = [[x * h for x in row] for row in self.augmented_matrix()]
+            e = expm(mh)
+            phi = tuple(tuple(e[i]) for i in range(5))
+            if len(self._phi) >= _CACHE_LIMIT:
+                self._phi.clear()
+            self._phi[h] = phi
+        return phi
+
+    def _step_exact(self, h, Vc, F_d, x_b, v_b, a_b) -> None:
+        r0, r1, r2, r3, r4 = self.transition(h)
+        u = (self.x, self.v, self.p, self.q, self.dm, Vc, F_d, x_b, v_b, a_b)
+        self.x = sum(map(mul, r0, u))
+        self.v = sum(map(mul, r1, u))
+        self.p = sum(map(mul, r2, u))
+        self.q = sum(map(mul, r3, u))
+        self.dm = sum(map(mul, r4, u))
+
+    # Runge-Kutta 4 ---------------------------------------------------------------------------
+
+    def _step_rk4(self, h, Vc, F_d, x_b0, v_b0, a_b) -> None:
+        nsub = max(1, math.ceil(h / self.max_substep * (1.0 - 1e-12)))
+        dt = h / nsub
+        m, Ap, kd, cd, P0, n, RT, Vt = self.m, self.Ap, self.kd, self.cd, self.P0, self.n, self.RT, self.Vt
+        Bp, Cq, Kq, itau = self.Bp, self.Cq, self.K * Vc, 1.0 / self.tau
+        hyst, Fc, sigma, nonlinear = self.hyst, self.Fc, self.sigma, self.nonlinear
+        x, v, p, q, dm, Fh = self.x, self.v, self.p, self.q, self.dm, self.Fh
+
+        def deriv(x, v, p, q, Fh, s):
+            vb = v_b0 + a_b * s
+            xb = x_b0 + (v_b0 + 0.5 * a_b * s) * s
+            vr = v - vb
+            a = (Ap * p + F_d - kd * (x - xb) - cd * vr + Fh) / m
+            if nonlinear:
+                V = Vt + Ap * (x - xb)
+                if V <= 0.0:
+                    raise PlantError(f"chamber volume collapsed: V={V} m3 (x_p - x_b = {x - xb} m)")
+                dp = n / V * (RT * q - (P0 + p) * Ap * vr)
+            else:
+                dp = Cq * q - Bp * vr
+            dFh = sigma * (-vr - abs(vr) * Fh / Fc) if hyst else 0.0
+            return a, dp, (Kq - q) * itau, dFh
+
+        half = 0.5 * dt
+        s = 0.0
+        for k in range(nsub):
+            s = k * dt
+            a1, p1, q1, f1 = deriv(x, v, p, q, Fh, s)
+            x2, v2, pp2, qq2, F2 = x + half * v, v + half * a1, p + half * p1, q + half * q1, Fh + half * f1
+            a2, p2, q2, f2 = deriv(x2, v2, pp2, qq2, F2, s + half)
+            x3, v3, pp3, qq3, F3 = x + half * v2, v + half * a2, p + half * p2, q + half * q2, Fh + half * f2
+            a3, p3, q3, f3 = deriv(x3, v3, pp3, qq3, F3, s + half)
+            x4, v4, pp4, qq4, F4 = x + dt * v3, v + dt * a3, p + dt * p3, q + dt * q3, Fh + dt * f3
+            a4, p4, q4, f4 = deriv(x4, v4, pp4, qq4, F4, s + dt)
+            w = dt / 6.0
+            x += w * (v + 2.0 * (v2 + v3) + v4)
+            v += w * (a1 + 2.0 * (a2 + a3) + a4)
+            p += w * (p1 + 2.0 * (p2 + p3) + p4)
+            dm += w * (q + 2.0 * (qq2 + qq3) + qq4)
+            q += w * (q1 + 2.0 * (q2 + q3) + q4)
+            Fh += w * (f1 + 2.0 * (f2 + f3) + f4)
+        self.x, self.v, self.p, self.q, self.dm, self.Fh = x, v, p, q, dm, Fh
