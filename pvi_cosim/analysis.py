@@ -214,23 +214,30 @@ def settling_time(t: np.ndarray, y: np.ndarray, fraction: float = 0.02, event_ti
     return float(ta[k] + s * (ta[k + 1] - ta[k]) - event_time)
 
 
-def offline_H(vc_prime: np.ndarray, acc: np.ndarray, fs: float, mbar_p: float, window_length: int,
-              polyorder: int, alignment: Literal["interval", "sample"] = "interval") -> np.ndarray:
+def offline_H(vc_prime: np.ndarray, acc: np.ndarray, fs: float, mbar_p: float, window_length: int = 11,
+              polyorder: int = 3, alignment: Literal["tde", "interval", "sample"] = "tde") -> np.ndarray:
     """The real uncertainty H of eq. (30), evaluated off line: ``H = V'_c - M' * jerk``.
 
     The jerk (payload acceleration derivative) comes from a Savitzky-Golay differentiator,
     ``scipy.signal.savgol_filter(acc, window_length, polyorder, deriv=1, delta=1/fs)``, the
     "sophisticated off-line scheme" of the paper, instead of the controller's backward difference.
+    The default window (11 samples, cubic) differentiates to within 1 % up to about fs/25.
 
-    Timing: ``vc_prime[k]`` is computed at sample ``k`` and held over ``[t_k, t_{k+1}]``.
+    Timing: ``vc_prime[k]`` is computed at sample ``k`` and held over ``[t_k, t_{k+1}]``; the
+    controller's TDE computed at sample k, ``Hhat[k] = V'_c[k-1] - M' (a[k] - a[k-1]) fs``, uses
+    the mean jerk over the previous interval ``[t_{k-1}, t_k]``, so it estimates H on that
+    interval. ``alignment`` says which instant ``H[k]`` refers to:
 
-    * ``alignment="interval"`` (default): ``H[k] = vc_prime[k] - mbar_p * jerk(t_k + 1/(2 fs))``,
-      the jerk at the middle of the interval over which ``vc_prime[k]`` acts (mean of the
-      Savitzky-Golay jerks at k and k+1; the last sample uses the jerk at k). The controller's
-      TDE computed at sample k, ``Hhat[k] = V'_c[k-1] - M' (a[k]-a[k-1]) fs``, estimates exactly
-      this ``H[k-1]``; compare with ``tde_error_ratio(H, Hhat, lag=1)``.
-    * ``alignment="sample"``: ``H[k] = vc_prime[k] - mbar_p * jerk(t_k)``, eq. (30) read sample by
-      sample.
+    * ``"tde"`` (default): ``H[k] = vc_prime[k-1] - mbar_p * jerk(t_k - 1/(2 fs))``, the value
+      that ``Hhat[k]`` estimates, so ``tde_error_ratio(H, Hhat)`` compares sample by sample;
+      ``H[0]`` is nan (nothing precedes it).
+    * ``"interval"``: ``H[k] = vc_prime[k] - mbar_p * jerk(t_k + 1/(2 fs))``, H on the interval
+      over which ``vc_prime[k]`` acts (``"tde"`` shifted back by one sample; compare with
+      ``tde_error_ratio(H, Hhat, lag=1)``). The last sample uses the jerk at ``t_k``.
+    * ``"sample"``: ``H[k] = vc_prime[k] - mbar_p * jerk(t_k)``, eq. (30) read sample by sample.
+
+    The mid-interval jerk is the mean of the Savitzky-Golay jerks at the two ends (error of
+    second order in the step).
 
     Parameters
     ----------
@@ -255,12 +262,16 @@ def offline_H(vc_prime: np.ndarray, acc: np.ndarray, fs: float, mbar_p: float, w
     a = np.asarray(acc, dtype=float)
     if vc.shape != a.shape or vc.ndim != 1:
         raise ValueError("vc_prime and acc must be 1-D arrays of equal length")
+    if alignment not in ("tde", "interval", "sample"):
+        raise ValueError("alignment must be 'tde', 'interval' or 'sample'")
     jerk = sp_signal.savgol_filter(a, window_length, polyorder, deriv=1, delta=1.0 / fs)
+    if alignment == "sample":
+        return vc - mbar_p * jerk
+    mid = np.concatenate([0.5 * (jerk[:-1] + jerk[1:]), jerk[-1:]])
+    h_interval = vc - mbar_p * mid
     if alignment == "interval":
-        jerk = np.concatenate([0.5 * (jerk[:-1] + jerk[1:]), jerk[-1:]])
-    elif alignment != "sample":
-        raise ValueError("alignment must be 'interval' or 'sample'")
-    return vc - mbar_p * jerk
+        return h_interval
+    return np.concatenate([[np.nan], h_interval[:-1]])
 
 
 def align_tde(H: np.ndarray, Hhat: np.ndarray, lag: int = 0) -> tuple[np.ndarray, np.ndarray]:
@@ -281,9 +292,10 @@ def align_tde(H: np.ndarray, Hhat: np.ndarray, lag: int = 0) -> tuple[np.ndarray
 def tde_error_ratio(H: np.ndarray, Hhat: np.ndarray, lag: int = 0) -> float:
     """TDE error ratio ``rms(H - Hhat) / rms(H)`` [1] (section 4.3; 0.0312 in the paper).
 
-    ``Hhat[k + lag]`` is compared with ``H[k]`` (see :func:`align_tde`); with :func:`offline_H`'s
-    default interval alignment and the controller's ``Hhat`` output sampled per step use
-    ``lag=1``. Samples where either is nan are ignored.
+    ``Hhat[k + lag]`` is compared with ``H[k]`` (see :func:`align_tde`). With :func:`offline_H`'s
+    default ``alignment="tde"`` and the controller's ``Hhat`` output sampled per step, ``lag=0``
+    is right; with ``alignment="interval"`` use ``lag=1``. Samples where either is nan are
+    ignored.
     """
     h, hh = align_tde(H, Hhat, lag)
     ok = np.isfinite(h) & np.isfinite(hh)

@@ -17,7 +17,7 @@ import shutil
 import sys
 import tempfile
 import zipfile
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
@@ -94,19 +94,22 @@ def build_fmu(name: str, out_dir: Path | None = None, *, force: bool = False) ->
         if not force and target.is_file() and stamp.is_file() and stamp.read_text().strip() == wanted:
             return target
         files = source_files(name)
-        with tempfile.TemporaryDirectory(prefix=f"pvi-build-{name}-") as tmp:
-            built = FmuBuilder.build_FMU(
-                files[0],
-                dest=tmp,
-                project_files=files[1:],
-                handleState=True,
-                serializeState=True,
-            )
-            _add_units(Path(built), _declared_units(files[0], name))
-            partial = out_dir / f".{name}.fmu.partial"
-            shutil.copyfile(built, partial)
-            os.replace(partial, target)
+        build_script(files[0], target, files[1:])
         stamp.write_text(wanted + "\n")
+    return target
+
+
+def build_script(script: Path, target: Path, project_files: Sequence[Path] = ()) -> Path:
+    """Build any pythonfmu slave script (class named as the file) into `target`, units added."""
+    script = Path(script)
+    with tempfile.TemporaryDirectory(prefix=f"pvi-build-{script.stem}-") as tmp:
+        built = FmuBuilder.build_FMU(script, dest=tmp, project_files=list(project_files),
+                                     canGetAndSetFMUstate=True, canSerializeFMUstate=True)
+        _add_units(Path(built), _declared_units(script, script.stem))
+        target.parent.mkdir(parents=True, exist_ok=True)
+        partial = target.parent / f".{target.name}.partial"
+        shutil.copyfile(built, partial)
+        os.replace(partial, target)
     return target
 
 

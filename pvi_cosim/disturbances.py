@@ -1,0 +1,87 @@
+"""Turn a scenario's `disturbances` section into the signals the master feeds to FMU inputs."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from pydantic import TypeAdapter, ValidationError
+
+from . import signals
+from .errors import BadInput
+
+#: Scenario `kind` -> source class in signals.py; hammers give force, the others base motion.
+KINDS: dict[str, type] = {
+    "hammer": signals.Hammer,
+    "band_limited": signals.BandLimitedRandom,
+    "jumping": signals.Jumping,
+    "csv": signals.CsvRecord,
+}
+FORCE_KINDS = ("hammer",)
+
+
+def build_sources(spec: dict[str, dict[str, Any]], where: str, base_dir: Path) -> dict[str, object]:
+    """Construct each named disturbance; BadInput naming `disturbances.<name>.<key>` on error."""
+    sources: dict[str, object] = {}
+    for name, params in spec.items():
+        params = dict(params)
+        kind = params.pop("kind")
+        key = f"{where}: disturbances.{name}"
+        if kind not in KINDS:
+            raise BadInput(f"{key}.kind: {kind!r} is not one of {', '.join(KINDS)}")
+        cls = KINDS[kind]
+        fields = {f.name for f in dataclasses.fields(cls)}
+        for p in params:
+            if p not in fields:
+                raise BadInput(f"{key}.{p}: unknown key for a {kind} disturbance "
+                               f"(keys: {', '.join(sorted(fields))})")
+        if kind == "csv" and "path" in params:
+            p = Path(str(params["path"]))
+            params["path"] = str(p if p.is_absolute() else base_dir / p)
+            if not Path(params["path"]).is_file():
+                raise BadInput(f"{key}.path: CSV file {params['path']} not found")
+        try:
+            for p, v in params.items():
+                if isinstance(v, float) and not math.isfinite(v):
+                    raise BadInput(f"{key}.{p}: must be finite, got {v}")
+            sources[name] = TypeAdapter(cls).validate_python(params)
+        except ValidationError as exc:
+            err = exc.errors()[0]
+            loc = ".".join(str(x) for x in err["loc"])
+            raise BadInput(f"{key}{'.' + loc if loc else ''}: {err['msg']}") from None
+        except (TypeError, ValueError) as exc:
+            raise BadInput(f"{key}: {exc}") from None
+    return sources
+
+
+def has_force(spec: dict[str, dict[str, Any]]) -> bool:
+    return any(p["kind"] in FORCE_KINDS for p in spec.values())
+
+
+def has_base_motion(spec: dict[str, dict[str, Any]]) -> bool:
+    return any(p["kind"] not in FORCE_KINDS for p in spec.values())
+
+
+def first_force_time(sources: dict[str, object]) -> float | None:
+    """When the first hammer blow starts, or None without hammers."""
+    times = [t for s in sources.values() if isinstance(s, signals.Hammer) for t in s.times]
+    return min(times) if times else None
+
+
+def evaluate(sources: dict[str, object], t: np.ndarray, where: str) -> dict[str, np.ndarray]:
+    """Signals on the grid `t`: force [N] and base displacement, velocity, acceleration."""
+    forces = [s for s in sources.values() if isinstance(s, signals.Hammer)]
+    motions = [s for s in sources.values() if not isinstance(s, signals.Hammer)]
+    try:
+        force = signals.evaluate_force(forces, t) if forces else np.zeros_like(t)
+        base = signals.evaluate_base_motion(motions, t) if motions else signals.BaseMotion.zeros(len(t))
+    except (OSError, ValueError, KeyError) as exc:
+        raise BadInput(f"{where}: disturbances: {exc}") from None
+    out = {"force": force, "base_displacement": base.x, "base_velocity": base.v, "base_acceleration": base.a}
+    for name, values in out.items():
+        if not np.all(np.isfinite(values)):
+            raise BadInput(f"{where}: disturbances: the {name} signal is not finite; check the magnitudes")
+    return out

@@ -1,0 +1,356 @@
+"""The fixed-step co-simulation master: `simulate(system, ...)` is the one entry point.
+
+Shape (after OSP libcosim): an *algorithm* decides how a macro step is taken (`sampled`, a
+Gauss-Seidel sweep in a given order, or `jacobi`), *manipulators* inject external signals into FMU
+inputs, *observers* record or check what the FMUs output. `simulate` wires them together, checks
+every FMI status, and always returns what it computed: a failure, an interrupt or an unstable run
+ends the loop but keeps the rows recorded so far (`RunResult.status` says why it ended).
+
+Timing conventions (documented in docs/master.md):
+- communication points t_k = start + k*step, k = 0..N;
+- in `sampled` mode with the order [controller, plant], at t_k the controller reads the plant's
+  outputs at t_k, steps, and the plant then advances over [t_k, t_k+1] holding the controller's new
+  output: a sampled-data loop with zero-order hold and no extra delay (the dSPACE rig);
+- in `jacobi` mode every FMU steps on the outputs of t_k (before anyone stepped), so a command
+  computed at t_k reaches the plant one step later;
+- row j of the record holds every output as it is at t = start + j*output_interval after the step
+  ending there; an external signal column holds the signal at that same time.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import time as _time
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from .checks import check_system, load_infos
+from .errors import BadInput, PviCosimError, SimulationError
+from .fmu import FmuInstance, RealPort
+from .system import System, VarRef
+
+ALGORITHMS = ("sampled", "jacobi")
+
+
+@dataclass
+class RunResult:
+    """What a run produced. `columns` maps "component.variable" (or a signal name) to its samples."""
+
+    time: np.ndarray
+    columns: dict[str, np.ndarray]
+    status: str = "ok"  # "ok", "failed", "unstable", "interrupted"
+    message: str | None = None
+    error: PviCosimError | None = None
+    failed_at: float | None = None
+    wall_time_s: float = 0.0
+    steps: int = 0
+    log: dict[str, list[str]] = field(default_factory=dict)
+
+    @property
+    def ok(self) -> bool:
+        return self.status == "ok"
+
+
+class Observer(Protocol):
+    """Called once after every macro step with the step index k (the step that ended at t)."""
+
+    def observe(self, k: int, t: float) -> None: ...
+
+
+class Unstable(SimulationError):
+    """The run left the physically meaningful range or produced a non-finite value."""
+
+
+# -- manipulators ----------------------------------------------------------------------------
+
+
+@dataclass
+class SignalFeed:
+    """Writes `values[k]` into one slot of an FMU input port before each step k."""
+
+    name: str
+    values: np.ndarray
+    port: RealPort
+    index: int
+
+
+# -- observers -------------------------------------------------------------------------------
+
+
+class Recorder:
+    """Stores selected outputs every `stride` steps into preallocated arrays (memory ~ rows x columns)."""
+
+    def __init__(self, sources: list[tuple[str, RealPort, int]], signals: list[tuple[str, np.ndarray]],
+                 n_steps: int, stride: int, start: float, step: float) -> None:
+        self.sources = sources
+        self.signals = signals
+        self.stride = stride
+        self.start, self.step = start, step
+        rows = n_steps // stride + 1
+        self.data = np.full((rows, len(sources) + len(signals)), np.nan)
+        self.rows = 0
+
+    def record(self, k_end: int) -> None:
+        """Record the state at communication point k_end."""
+        row = self.data[self.rows]
+        for j, (_, port, idx) in enumerate(self.sources):
+            row[j] = port.values[idx]
+        off = len(self.sources)
+        for j, (_, values) in enumerate(self.signals):
+            row[off + j] = values[k_end]
+        self.rows += 1
+
+    def observe(self, k: int, t: float) -> None:
+        if (k + 1) % self.stride == 0:
+            self.record(k + 1)
+
+    def result_columns(self) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        n = self.rows
+        times = self.start + np.arange(n) * self.stride * self.step
+        names = [s[0] for s in self.sources] + [s[0] for s in self.signals]
+        return times, {name: self.data[:n, j].copy() for j, name in enumerate(names)}
+
+
+class RangeGuard:
+    """Declares the run unstable when a watched output is non-finite or leaves its [low, high] range."""
+
+    def __init__(self, watched: list[tuple[str, RealPort, int, float, float]]) -> None:
+        self.watched = watched
+
+    def observe(self, k: int, t: float) -> None:
+        for name, port, idx, low, high in self.watched:
+            value = port.values[idx]
+            if not (low <= value <= high):  # also catches NaN
+                what = "non-finite" if not math.isfinite(value) else f"out of range [{low:g}, {high:g}]"
+                raise Unstable(f"unstable run: {name} = {value:.6g} is {what} at t = {t:.6g} s",
+                               component=name.split(".")[0], time=t)
+
+
+class FiniteGuard:
+    """Declares the run unstable at the first non-finite output of any port."""
+
+    def __init__(self, ports: list[tuple[str, RealPort]]) -> None:
+        self.ports = [(n, p) for n, p in ports if p.size]
+
+    def observe(self, k: int, t: float) -> None:
+        for name, port in self.ports:
+            if not math.isfinite(sum(port.values)):
+                bad = next(port.names[i] for i in range(port.size) if not math.isfinite(port.values[i]))
+                raise Unstable(f"unstable run: {name}.{bad} is non-finite at t = {t:.6g} s",
+                               component=name, time=t)
+
+
+# -- the master ------------------------------------------------------------------------------
+
+
+def step_count(start: float, stop: float, step: float) -> int:
+    """Number of communication steps; BadInput unless `step` divides [start, stop]."""
+    if not (math.isfinite(start) and math.isfinite(stop) and math.isfinite(step)):
+        raise BadInput("experiment: start, stop and step must be finite")
+    if step <= 0:
+        raise BadInput(f"experiment.step: must be positive, got {step:g}")
+    if stop <= start:
+        raise BadInput(f"experiment.stop: must be after start ({stop:g} <= {start:g})")
+    n = round((stop - start) / step)
+    if n < 1 or abs(n * step - (stop - start)) > 1e-9 * max(1.0, abs(stop - start)):
+        raise BadInput(f"experiment.step: {step:g} s does not divide [{start:g}, {stop:g}] into whole steps")
+    return n
+
+
+def simulate(
+    system: System,
+    *,
+    start: float = 0.0,
+    stop: float,
+    step: float = 1e-3,
+    algorithm: str = "sampled",
+    signals: dict[str, np.ndarray] | None = None,
+    record: Sequence[VarRef | str] = (),
+    output_interval: float | None = None,
+    limits: dict[str, tuple[float, float]] | None = None,
+    progress: bool | Callable[[int, int], None] = False,
+    logging_on: bool = False,
+    observers: Iterable[Observer] = (),
+) -> RunResult:
+    """Run `system` from `start` to `stop` with fixed communication step `step` [s].
+
+    `signals` maps each name in `system.inputs` to its samples on the grid t_k, k = 0..N (N+1
+    values). `record` lists "component.variable" outputs to keep, and every signal is kept too.
+    `output_interval` must be a whole multiple of `step` (default: `step`). `limits` maps an output
+    to its physical range; leaving it ends the run as "unstable". `progress` shows a tqdm bar on
+    runs longer than two seconds (or is called as progress(done, total)).
+
+    Raises BadInput for a bad system or arguments before anything is instantiated; every later
+    problem ends the run and is reported in the returned `RunResult`.
+    """
+    if algorithm not in ALGORITHMS:
+        raise BadInput(f"experiment.algorithm: {algorithm!r} is not one of {', '.join(ALGORITHMS)}")
+    n_steps = step_count(start, stop, step)
+    stride = 1
+    if output_interval is not None:
+        stride = round(output_interval / step)
+        if stride < 1 or abs(stride * step - output_interval) > 1e-9 * output_interval:
+            raise BadInput(f"record.interval: {output_interval:g} s is not a whole multiple of the step {step:g} s")
+    signals = dict(signals or {})
+    for name in system.inputs:
+        if name not in signals:
+            raise BadInput(f"inputs.{name}: no signal of that name is defined by the disturbances")
+        if len(signals[name]) != n_steps + 1:
+            raise BadInput(f"signal {name}: {len(signals[name])} samples for {n_steps + 1} grid points")
+    record_refs = [r if isinstance(r, VarRef) else VarRef.parse(r) for r in record]
+    infos = load_infos(system)
+    check_system(system, infos)
+    for ref in record_refs:
+        if ref.component not in infos:
+            raise BadInput(f"record.variables: no component named {ref.component!r}")
+        infos[ref.component].variable(ref.variable)
+    limit_refs = {VarRef.parse(k): v for k, v in (limits or {}).items()}
+    for ref in limit_refs:
+        if ref.component not in infos:
+            raise BadInput(f"limits: no component named {ref.component!r}")
+        infos[ref.component].variable(ref.variable)
+
+    order = system.order or [c.name for c in system.components]
+    wall0 = _time.perf_counter()
+    with contextlib.ExitStack() as stack:
+        inst: dict[str, FmuInstance] = {}
+        result_stub = RunResult(time=np.zeros(0), columns={})
+        try:
+            for comp in system.components:
+                inst[comp.name] = stack.enter_context(
+                    FmuInstance(infos[comp.name], comp.name, logging_on=logging_on))
+        except SimulationError as exc:
+            result_stub.status, result_stub.message, result_stub.error = "failed", str(exc), exc
+            return result_stub
+
+        # Ports: per component, the inputs we write and the outputs we read every step.
+        in_names: dict[str, list[str]] = {c: [] for c in inst}
+        out_names: dict[str, list[str]] = {c: [] for c in inst}
+        for conn in system.connections:
+            _add(in_names[conn.target.component], conn.target.variable)
+            _add(out_names[conn.source.component], conn.source.variable)
+        for refs in system.inputs.values():
+            for ref in refs:
+                _add(in_names[ref.component], ref.variable)
+        for ref in [*record_refs, *limit_refs]:
+            _add(out_names[ref.component], ref.variable)
+        in_port = {c: inst[c].port(in_names[c]) for c in inst}
+        out_port = {c: inst[c].port(out_names[c]) for c in inst}
+
+        def slot(ports: dict[str, RealPort], ref: VarRef) -> tuple[RealPort, int]:
+            p = ports[ref.component]
+            return p, p.names.index(ref.variable)
+
+        # Copy plan per destination component: (dst values, dst index, src values, src index).
+        copies: dict[str, list[tuple[object, int, object, int]]] = {c: [] for c in inst}
+        for conn in system.connections:
+            dp, di = slot(in_port, conn.target)
+            sp, si = slot(out_port, conn.source)
+            copies[conn.target.component].append((dp.values, di, sp.values, si))
+        feeds: dict[str, list[SignalFeed]] = {c: [] for c in inst}
+        for name, refs in system.inputs.items():
+            values = np.ascontiguousarray(signals[name], dtype=float)
+            for ref in refs:
+                p, i = slot(in_port, ref)
+                feeds[ref.component].append(SignalFeed(name, values, p, i))
+
+        recorder = Recorder([(str(r), *slot(out_port, r)) for r in record_refs],
+                            [(n, np.asarray(v, dtype=float)) for n, v in signals.items()],
+                            n_steps, stride, start, step)
+        guards: list[Observer] = [FiniteGuard([(c, out_port[c]) for c in order])]
+        if limit_refs:
+            guards.append(RangeGuard([(str(r), *slot(out_port, r), lo, hi)
+                                      for r, (lo, hi) in limit_refs.items()]))
+        all_observers: list[Observer] = [recorder, *guards, *observers]
+
+        status, message, error, failed_at = "ok", None, None, None
+        k = 0
+        bar = _progress_bar(progress, n_steps)
+        try:
+            params = {c.name: c.parameters for c in system.components}
+            for c in order:
+                inst[c].initialize(start, stop, params[c])
+            for c in order:
+                inst[c].get_real(out_port[c])
+            recorder.record(0)
+            run_step = _sampled_step if algorithm == "sampled" else _jacobi_step
+            chunk = max(1, n_steps // 200)
+            for k in range(n_steps):
+                t = start + k * step
+                run_step(order, inst, in_port, out_port, copies, feeds, k, t, step)
+                for obs in all_observers:
+                    obs.observe(k, t + step)
+                if bar is not None and (k + 1) % chunk == 0:
+                    bar(k + 1, n_steps)
+            k = n_steps
+        except Unstable as exc:
+            status, message, error, failed_at = "unstable", str(exc), exc, exc.time
+        except SimulationError as exc:
+            status, message, error, failed_at = "failed", str(exc), exc, exc.time
+        except KeyboardInterrupt:
+            status, message, failed_at = "interrupted", f"interrupted at t = {start + k * step:.6g} s", start + k * step
+        finally:
+            if bar is not None:
+                bar(-1, n_steps)
+        times, columns = recorder.result_columns()
+        return RunResult(time=times, columns=columns, status=status, message=message, error=error,
+                         failed_at=failed_at, wall_time_s=_time.perf_counter() - wall0, steps=k,
+                         log={c: list(i.log) for c, i in inst.items()})
+
+
+def _add(names: list[str], name: str) -> None:
+    if name not in names:
+        names.append(name)
+
+
+def _exchange(copies: list, feeds: list[SignalFeed], k: int) -> None:
+    for dst, di, src, si in copies:
+        dst[di] = src[si]
+    for f in feeds:
+        f.port.values[f.index] = f.values[k]
+
+
+def _sampled_step(order, inst, in_port, out_port, copies, feeds, k, t, h) -> None:  # noqa: ANN001
+    # Gauss-Seidel: each FMU reads what the FMUs before it in `order` have just produced.
+    for c in order:
+        _exchange(copies[c], feeds[c], k)
+        fmu = inst[c]
+        fmu.set_real(in_port[c])
+        fmu.do_step(t, h)
+        fmu.get_real(out_port[c])
+
+
+def _jacobi_step(order, inst, in_port, out_port, copies, feeds, k, t, h) -> None:  # noqa: ANN001
+    # Jacobi: all inputs come from the outputs at t_k, before any FMU has stepped.
+    for c in order:
+        _exchange(copies[c], feeds[c], k)
+    for c in order:
+        fmu = inst[c]
+        fmu.set_real(in_port[c])
+        fmu.do_step(t, h)
+    for c in order:
+        inst[c].get_real(out_port[c])
+
+
+def _progress_bar(progress: bool | Callable[[int, int], None], total: int) -> Callable[[int, int], None] | None:
+    if callable(progress):
+        return progress
+    if not progress:
+        return None
+    from tqdm import tqdm
+
+    bar = tqdm(total=total, unit="step", unit_scale=True, delay=2.0, leave=False, dynamic_ncols=True)
+    done = [0]
+
+    def update(k: int, n: int) -> None:
+        if k < 0:
+            bar.close()
+            return
+        bar.update(k - done[0])
+        done[0] = k
+
+    return update

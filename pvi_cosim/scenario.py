@@ -1,0 +1,340 @@
+"""Scenario files: YAML -> validated `Scenario` -> one `System` and run settings per case.
+
+Validation happens in layers, all before any FMU binary is loaded: YAML syntax (duplicate keys
+refused), the pydantic schema (unknown keys, types, ranges), files, then the FMUs' model
+descriptions (variables, causalities, units; see checks.py). Every failure is a `BadInput` whose
+message is one line: `<file>: <key path>: <what is wrong>`.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+from .build import BUILTIN, builtin_path
+from .errors import BadInput
+from .system import Component, Connection, System, VarRef
+
+#: External signal names a scenario can route to FMU inputs (see disturbances.py).
+SIGNALS = ("force", "base_displacement", "base_velocity", "base_acceleration")
+
+MAX_FILE_BYTES = 5_000_000
+
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+Scalar = bool | int | float | str
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+
+
+def _check_ref(value: str) -> str:
+    try:
+        VarRef.parse(value)
+    except ValueError as exc:
+        raise ValueError(str(exc)) from None
+    return value
+
+
+class ComponentModel(_Strict):
+    fmu: str = Field(min_length=1, description="built-in FMU name or path to a .fmu (relative to the file)")
+    parameters: dict[str, Scalar] = Field(default_factory=dict)
+
+    @field_validator("parameters")
+    @classmethod
+    def _finite(cls, params: dict[str, Scalar]) -> dict[str, Scalar]:
+        for k, v in params.items():
+            if isinstance(v, float) and not math.isfinite(v):
+                raise ValueError(f"{k}: value must be finite")
+        return params
+
+
+class CaseComponentModel(_Strict):
+    fmu: str | None = Field(default=None, min_length=1)
+    parameters: dict[str, Scalar] = Field(default_factory=dict)
+
+
+class ConnectionModel(_Strict):
+    model_config = ConfigDict(extra="forbid", populate_by_name=True)
+    source: str = Field(alias="from")
+    to: str
+
+    _v_source = field_validator("source", "to")(lambda cls, v: _check_ref(v))
+
+
+class InputsModel(_Strict):
+    force: list[str] = Field(default_factory=list)
+    base_displacement: list[str] = Field(default_factory=list)
+    base_velocity: list[str] = Field(default_factory=list)
+    base_acceleration: list[str] = Field(default_factory=list)
+
+    @field_validator("*", mode="before")
+    @classmethod
+    def _one_or_many(cls, v: Any) -> Any:
+        return [v] if isinstance(v, str) else v
+
+    @field_validator("*")
+    @classmethod
+    def _refs(cls, v: list[str]) -> list[str]:
+        return [_check_ref(x) for x in v]
+
+
+class ExperimentModel(_Strict):
+    start: Finite = 0.0
+    stop: Finite
+    step: Finite = Field(default=1e-3, gt=0)
+    algorithm: Literal["sampled", "jacobi"] = "sampled"
+    order: list[str] | None = None
+
+    @model_validator(mode="after")
+    def _span(self) -> ExperimentModel:
+        if self.stop <= self.start:
+            raise ValueError(f"stop ({self.stop:g}) must be after start ({self.start:g})")
+        n = round((self.stop - self.start) / self.step)
+        if n > 50_000_000:
+            raise ValueError(f"{n} steps is more than the 50 million a run may take")
+        if n < 1 or abs(n * self.step - (self.stop - self.start)) > 1e-9 * max(1.0, self.stop - self.start):
+            raise ValueError(f"step {self.step:g} s does not divide [{self.start:g}, {self.stop:g}] into whole steps")
+        return self
+
+
+class RecordModel(_Strict):
+    interval: Finite | None = Field(default=None, gt=0)
+    variables: list[str] = Field(default_factory=list)
+
+    _v = field_validator("variables")(lambda cls, v: [_check_ref(x) for x in v])
+
+
+class TdeModel(_Strict):
+    hhat: str = "controller.Hhat"
+    vc_prime: str = "controller.Vc_prime"
+    acceleration: str = "plant.a_p"
+    mbar_p: str = "controller.Mbar_p"
+
+
+class AnalysisModel(_Strict):
+    payload_acceleration: str = "plant.a_p"
+    settling_signal: str = "plant.a_p"
+    transient: Finite = Field(default=10.0, ge=0, description="seconds discarded before spectra")
+    resolution: Finite = Field(default=0.2, gt=0)
+    averages: int | None = Field(default=50, gt=0)
+    tde: TdeModel | None = Field(default_factory=TdeModel)
+
+
+class CaseModel(_Strict):
+    description: str | None = None
+    components: dict[str, CaseComponentModel] = Field(default_factory=dict)
+
+
+class ScenarioModel(_Strict):
+    name: str = Field(min_length=1, pattern=r"^[A-Za-z0-9_.-]+$")
+    description: str | None = None
+    components: dict[str, ComponentModel] = Field(min_length=1)
+    connections: list[ConnectionModel] = Field(default_factory=list)
+    disturbances: dict[str, dict[str, Any]] = Field(default_factory=dict)
+    inputs: InputsModel = Field(default_factory=InputsModel)
+    experiment: ExperimentModel
+    record: RecordModel = Field(default_factory=RecordModel)
+    limits: dict[str, tuple[Finite, Finite]] = Field(default_factory=dict)
+    analysis: AnalysisModel = Field(default_factory=AnalysisModel)
+    cases: dict[str, CaseModel] = Field(default_factory=lambda: {"default": CaseModel()})
+
+    @field_validator("cases")
+    @classmethod
+    def _case_names(cls, cases: dict[str, CaseModel]) -> dict[str, CaseModel]:
+        import re
+
+        for name in cases:
+            if not re.fullmatch(r"[A-Za-z0-9_-]+", name):
+                raise ValueError(f"case name {name!r} may hold only letters, digits, _ and -")
+        if not cases:
+            raise ValueError("at least one case is needed")
+        return cases
+
+    @field_validator("disturbances")
+    @classmethod
+    def _kinds(cls, d: dict[str, dict[str, Any]]) -> dict[str, dict[str, Any]]:
+        for name, spec in d.items():
+            if not isinstance(spec, dict) or "kind" not in spec:
+                raise ValueError(f"{name}: each disturbance needs a 'kind'")
+        return d
+
+
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """SafeLoader that refuses duplicate mapping keys instead of silently keeping the last."""
+
+
+def _construct_mapping(loader: _UniqueKeyLoader, node: yaml.MappingNode, deep: bool = False) -> dict:
+    seen: set[Any] = set()
+    for key_node, _ in node.value:
+        key = loader.construct_object(key_node, deep=deep)
+        if key in seen:
+            raise yaml.constructor.ConstructorError(
+                None, None, f"duplicate key {key!r} (line {key_node.start_mark.line + 1})", key_node.start_mark)
+        seen.add(key)
+    return yaml.SafeLoader.construct_mapping(loader, node, deep=deep)
+
+
+_UniqueKeyLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
+
+
+def load_yaml(path: Path) -> dict[str, Any]:
+    """Read a YAML mapping; BadInput naming the file for every way it can be unreadable."""
+    if not path.exists():
+        raise BadInput(f"{path}: scenario file not found")
+    if not path.is_file():
+        raise BadInput(f"{path}: is not a file")
+    raw = path.read_bytes()
+    if len(raw) > MAX_FILE_BYTES:
+        raise BadInput(f"{path}: {len(raw)} bytes is larger than a scenario may be ({MAX_FILE_BYTES})")
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise BadInput(f"{path}: not UTF-8 text (byte {exc.start})") from None
+    try:
+        doc = yaml.load(text, Loader=_UniqueKeyLoader)  # noqa: S506 - a SafeLoader subclass
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" (line {mark.line + 1}, column {mark.column + 1})" if mark else ""
+        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        raise BadInput(f"{path}: invalid YAML{where}: {problem}") from None
+    except RecursionError:
+        raise BadInput(f"{path}: YAML nests too deeply") from None
+    if not isinstance(doc, dict):
+        raise BadInput(f"{path}: a scenario is a YAML mapping, got {type(doc).__name__}")
+    return doc
+
+
+def apply_overrides(doc: dict[str, Any], overrides: list[str], where: str) -> dict[str, Any]:
+    """Apply `key.path=value` overrides (value parsed as YAML) to a copy of `doc`."""
+    doc = copy.deepcopy(doc)
+    for item in overrides:
+        key, sep, text = item.partition("=")
+        if not sep or not key:
+            raise BadInput(f"--set {item!r}: expected key.path=value")
+        try:
+            value = yaml.safe_load(text) if text.strip() else ""
+        except yaml.YAMLError:
+            value = text
+        parts = key.split(".")
+        node: Any = doc
+        for i, part in enumerate(parts):
+            last = i == len(parts) - 1
+            if isinstance(node, list):
+                if not part.isdigit() or int(part) >= len(node):
+                    raise BadInput(f"{where}: --set {key}: {'.'.join(parts[:i]) or 'top level'} "
+                                   f"is a list; {part!r} is not an index in it")
+                if last:
+                    node[int(part)] = value
+                else:
+                    node = node[int(part)]
+            elif isinstance(node, dict):
+                if last:
+                    node[part] = value
+                else:
+                    if part not in node or node[part] is None:
+                        node[part] = {}
+                    node = node[part]
+            else:
+                raise BadInput(f"{where}: --set {key}: {'.'.join(parts[:i])} is a value, not a mapping")
+    return doc
+
+
+def _format_validation(where: str, exc: ValidationError) -> BadInput:
+    err = exc.errors()[0]
+    loc = ".".join(str(p) for p in err["loc"] if not (isinstance(p, str) and p.startswith("function-")))
+    msg = err["msg"]
+    if err["type"] == "extra_forbidden":
+        msg = "unknown key; check its spelling against docs/scenarios.md"
+    elif err["type"] == "missing":
+        msg = "required key is missing"
+    more = f" (and {len(exc.errors()) - 1} more)" if len(exc.errors()) > 1 else ""
+    return BadInput(f"{where}: {loc or 'top level'}: {msg}{more}")
+
+
+class Scenario:
+    """A validated scenario file. `system(case)` gives the system each case runs."""
+
+    def __init__(self, model: ScenarioModel, path: Path) -> None:
+        self.model = model
+        self.path = path
+        self.where = str(path)
+
+    @classmethod
+    def load(cls, path: Path | str, overrides: list[str] | None = None) -> Scenario:
+        path = Path(path)
+        doc = apply_overrides(load_yaml(path), overrides or [], str(path))
+        try:
+            model = ScenarioModel.model_validate(doc)
+        except ValidationError as exc:
+            raise _format_validation(str(path), exc) from None
+        scenario = cls(model, path)
+        scenario._check_structure()
+        return scenario
+
+    @property
+    def name(self) -> str:
+        return self.model.name
+
+    @property
+    def cases(self) -> list[str]:
+        return list(self.model.cases)
+
+    def _check_structure(self) -> None:
+        m = self.model
+        names = set(m.components)
+        for case_name, case in m.cases.items():
+            for comp in case.components:
+                if comp not in names:
+                    raise BadInput(f"{self.where}: cases.{case_name}.components.{comp}: no such component "
+                                   f"(components: {', '.join(names)})")
+        if m.experiment.order is not None and sorted(m.experiment.order) != sorted(names):
+            raise BadInput(f"{self.where}: experiment.order: must list each component once ({', '.join(names)})")
+        for key in m.limits:
+            _check_ref(key)
+            low, high = m.limits[key]
+            if low >= high:
+                raise BadInput(f"{self.where}: limits.{key}: low {low:g} must be below high {high:g}")
+        for signal in SIGNALS:
+            for ref in getattr(m.inputs, signal):
+                if VarRef.parse(ref).component not in names:
+                    raise BadInput(f"{self.where}: inputs.{signal}: no component named {VarRef.parse(ref).component!r}")
+
+    def resolve_fmu(self, value: str, key: str) -> Path:
+        """A built-in name (built on first use) or a path relative to the scenario file."""
+        if value in BUILTIN:
+            return builtin_path(value)
+        path = Path(value)
+        if not path.is_absolute():
+            path = self.path.parent / path
+        if path.suffix != ".fmu":
+            raise BadInput(f"{self.where}: {key}: {value!r} is neither a built-in FMU "
+                           f"({', '.join(sorted(BUILTIN))}) nor a path to an .fmu file")
+        if not path.is_file():
+            raise BadInput(f"{self.where}: {key}: FMU file {path} not found")
+        return path
+
+    def system(self, case: str) -> System:
+        """The system of `case`: the scenario's components with the case's replacements and parameters."""
+        m = self.model
+        if case not in m.cases:
+            raise BadInput(f"{self.where}: no case {case!r} (cases: {', '.join(m.cases)})")
+        overlay = m.cases[case].components
+        components = []
+        for name, comp in m.components.items():
+            fmu_value, key = comp.fmu, f"components.{name}.fmu"
+            params = dict(comp.parameters)
+            if name in overlay:
+                if overlay[name].fmu is not None:
+                    fmu_value, key = overlay[name].fmu, f"cases.{case}.components.{name}.fmu"
+                    params = {}  # a replaced FMU does not inherit parameters meant for another
+                params.update(overlay[name].parameters)
+            components.append(Component(name, self.resolve_fmu(fmu_value, key), params))
+        connections = [Connection(VarRef.parse(c.source), VarRef.parse(c.to)) for c in m.connections]
+        inputs = {s: [VarRef.parse(r) for r in getattr(m.inputs, s)] for s in SIGNALS if getattr(m.inputs, s)}
+        return System(components, connections, inputs, order=m.experiment.order)

@@ -1,0 +1,62 @@
+"""A co-simulation system as plain data: components, connections, external inputs.
+
+Scenarios (YAML) and SSP archives both become a `System`; the master runs a `System`. Nothing here
+loads an FMU binary.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+
+@dataclass(frozen=True)
+class VarRef:
+    """`component.variable`."""
+
+    component: str
+    variable: str
+
+    def __str__(self) -> str:
+        return f"{self.component}.{self.variable}"
+
+    @classmethod
+    def parse(cls, text: str) -> VarRef:
+        component, sep, variable = text.partition(".")
+        if not sep or not component or not variable:
+            raise ValueError(f"{text!r} is not of the form component.variable")
+        return cls(component, variable)
+
+
+@dataclass
+class Component:
+    """One FMU in the system: its instance name, file and parameter values (by variable name)."""
+
+    name: str
+    fmu: Path
+    parameters: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Connection:
+    """The output `source` drives the input `target` at every communication point."""
+
+    source: VarRef
+    target: VarRef
+
+
+@dataclass
+class System:
+    components: list[Component]
+    connections: list[Connection]
+    #: signal name -> FMU inputs it drives (signals come from the disturbances, see signals.py)
+    inputs: dict[str, list[VarRef]] = field(default_factory=dict)
+    #: the Gauss-Seidel order; the controller first gives the sampled-data (ZOH) loop
+    order: list[str] | None = None
+
+    def component(self, name: str) -> Component:
+        for c in self.components:
+            if c.name == name:
+                return c
+        raise KeyError(name)

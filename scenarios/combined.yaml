@@ -1,0 +1,64 @@
+# The paper's simultaneous experiment (section 4.2.3): seismic vibration and hammer blows together.
+name: combined
+description: Jumping-person ground motion and hammer blows at once (paper Fig. 12, Fig. 15).
+
+components:
+  plant:
+    fmu: PviPlant            # built-in; or a path to any FMI 2.0 co-simulation .fmu
+    parameters: {}
+  controller:
+    fmu: TdcController
+    parameters:
+      Mbar_p: 0.04           # V/(m/s3), eq. (25)
+      zeta: 1.0              # eq. (24)
+      f_n: 22.0              # Hz, eq. (24)
+      a_leak: 0.1            # Hz, eq. (26)
+
+connections:
+  - {from: plant.acc_sensor, to: controller.acc_sensor}
+  - {from: controller.V_valve, to: plant.V_valve}
+
+disturbances:
+  blow:
+    kind: hammer
+    amplitude: -200.0        # N, downward
+    width: 0.008             # s, half-sine
+    times: [20.0]
+  ground:
+    kind: jumping
+    seed: 1
+
+inputs:
+  force: plant.F_d
+  base_displacement: plant.x_base
+  base_velocity: plant.v_base
+  base_acceleration: plant.a_base
+
+experiment:
+  start: 0.0
+  stop: 60.0
+  step: 0.001                # L = 1 ms, the controller's sampling period
+  algorithm: sampled         # controller samples at t_k, plant advances holding its output
+  order: [controller, plant]
+
+record:
+  interval: 0.001
+  variables: [plant.a_p, plant.v_p, plant.x_p, plant.acc_sensor, plant.P_chamber, plant.mdot,
+              controller.V_valve, controller.Vc_prime, controller.Hhat, controller.u]
+
+limits:
+  plant.P_chamber: [0.0, 2.0e6]   # Pa: a chamber below vacuum or far above supply means the loop diverged
+  plant.x_p: [-0.02, 0.02]        # m: the isolator's stroke
+
+cases:
+  passive:
+    description: controller off, the pneumatic spring alone
+    components:
+      controller: {parameters: {enabled: false}}
+  tdc:
+    description: TDC with the paper's gains
+    components:
+      controller: {parameters: {enabled: true}}
+
+analysis:
+  averages: null           # 50 s of record after the transient: as many 5 s segments as fit
