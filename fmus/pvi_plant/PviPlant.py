@@ -141,6 +141,9 @@ class PviPlant(Fmi2Slave):
             except PlantError as exc:
                 self._error = str(exc)
                 self.log(self._error, Fmi2Status.error)
+        if self._error is not None:
+            # pythonfmu turns the exception into an fmi2Error status of fmi2ExitInitializationMode.
+            raise ValueError(self._error)
 
     def do_step(self, current_time: float, step_size: float) -> bool:
         if self._dirty and not self._configure():
