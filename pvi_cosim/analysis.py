@@ -218,26 +218,28 @@ def offline_H(vc_prime: np.ndarray, acc: np.ndarray, fs: float, mbar_p: float, w
               polyorder: int = 3, alignment: Literal["tde", "interval", "sample"] = "tde") -> np.ndarray:
     """The real uncertainty H of eq. (30), evaluated off line: ``H = V'_c - M' * jerk``.
 
-    The jerk (payload acceleration derivative) comes from a Savitzky-Golay differentiator,
-    ``scipy.signal.savgol_filter(acc, window_length, polyorder, deriv=1, delta=1/fs)``, the
-    "sophisticated off-line scheme" of the paper, instead of the controller's backward difference.
-    The default window (11 samples, cubic) differentiates to within 1 % up to about fs/25.
+    The jerk (payload acceleration derivative) comes from Savitzky-Golay smoothing
+    (``scipy.signal.savgol_filter``), the "sophisticated off-line scheme" of the paper, instead
+    of the controller's raw backward difference. The default window (11 samples, cubic) passes
+    signals up to about fs/25 with less than 1 % error.
 
     Timing: ``vc_prime[k]`` is computed at sample ``k`` and held over ``[t_k, t_{k+1}]``; the
     controller's TDE computed at sample k, ``Hhat[k] = V'_c[k-1] - M' (a[k] - a[k-1]) fs``, uses
     the mean jerk over the previous interval ``[t_{k-1}, t_k]``, so it estimates H on that
     interval. ``alignment`` says which instant ``H[k]`` refers to:
 
-    * ``"tde"`` (default): ``H[k] = vc_prime[k-1] - mbar_p * jerk(t_k - 1/(2 fs))``, the value
-      that ``Hhat[k]`` estimates, so ``tde_error_ratio(H, Hhat)`` compares sample by sample;
-      ``H[0]`` is nan (nothing precedes it).
-    * ``"interval"``: ``H[k] = vc_prime[k] - mbar_p * jerk(t_k + 1/(2 fs))``, H on the interval
-      over which ``vc_prime[k]`` acts (``"tde"`` shifted back by one sample; compare with
-      ``tde_error_ratio(H, Hhat, lag=1)``). The last sample uses the jerk at ``t_k``.
-    * ``"sample"``: ``H[k] = vc_prime[k] - mbar_p * jerk(t_k)``, eq. (30) read sample by sample.
+    * ``"tde"`` (default): ``H[k] = vc_prime[k-1] - mbar_p * J[k-1]``, the value that ``Hhat[k]``
+      estimates, so ``tde_error_ratio(H, Hhat)`` compares sample by sample; ``H[0]`` is nan
+      (nothing precedes it).
+    * ``"interval"``: ``H[k] = vc_prime[k] - mbar_p * J[k]``, H on the interval over which
+      ``vc_prime[k]`` acts (``"tde"`` shifted back by one sample; compare with
+      ``tde_error_ratio(H, Hhat, lag=1)``). The last sample repeats ``J`` of the one before.
+    * ``"sample"``: ``H[k] = vc_prime[k] - mbar_p * jerk(t_k)``, eq. (30) read sample by sample,
+      with the Savitzky-Golay derivative at ``t_k``.
 
-    The mid-interval jerk is the mean of the Savitzky-Golay jerks at the two ends (error of
-    second order in the step).
+    ``J[k] = (s[k+1] - s[k]) * fs`` is the mean jerk over ``[t_k, t_{k+1}]`` of the
+    Savitzky-Golay-smoothed acceleration ``s = savgol_filter(acc, window_length, polyorder)``:
+    the quantity the controller's backward difference measures, without its noise.
 
     Parameters
     ----------
@@ -264,11 +266,14 @@ def offline_H(vc_prime: np.ndarray, acc: np.ndarray, fs: float, mbar_p: float, w
         raise ValueError("vc_prime and acc must be 1-D arrays of equal length")
     if alignment not in ("tde", "interval", "sample"):
         raise ValueError("alignment must be 'tde', 'interval' or 'sample'")
-    jerk = sp_signal.savgol_filter(a, window_length, polyorder, deriv=1, delta=1.0 / fs)
     if alignment == "sample":
+        jerk = sp_signal.savgol_filter(a, window_length, polyorder, deriv=1, delta=1.0 / fs)
         return vc - mbar_p * jerk
-    mid = np.concatenate([0.5 * (jerk[:-1] + jerk[1:]), jerk[-1:]])
-    h_interval = vc - mbar_p * mid
+    # The mean jerk over [t_k, t_k+1] is the difference of the smoothed acceleration, exactly
+    # the quantity the controller's backward difference measures, minus the noise.
+    smooth = sp_signal.savgol_filter(a, window_length, polyorder, deriv=0)
+    mean_jerk = np.diff(smooth) * fs
+    h_interval = vc - mbar_p * np.concatenate([mean_jerk, mean_jerk[-1:]])
     if alignment == "interval":
         return h_interval
     return np.concatenate([[np.nan], h_interval[:-1]])

@@ -35,6 +35,7 @@ DEFAULT_BUILD_DIR = REPO_ROOT / "build" / "fmus"
 BUILTIN: dict[str, str] = {
     "PviPlant": "pvi_plant",
     "TdcController": "tdc_controller",
+    "PidController": "pid_controller",
 }
 
 # Bump when the post-processing below changes, so cached FMUs are rebuilt.

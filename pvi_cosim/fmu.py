@@ -104,7 +104,7 @@ class RealPort:
 class FmuInstance:
     """An instantiated FMU. Use as a context manager so it is freed and its files removed on every path."""
 
-    def __init__(self, info: FmuInfo, instance_name: str, *, logging_on: bool = False,
+    def __init__(self, info: FmuInfo, instance_name: str, *, logging_on: bool = True,
                  log_size: int = 200) -> None:
         self.info = info
         self.name = instance_name

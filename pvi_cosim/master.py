@@ -173,7 +173,7 @@ def simulate(
     output_interval: float | None = None,
     limits: dict[str, tuple[float, float]] | None = None,
     progress: bool | Callable[[int, int], None] = False,
-    logging_on: bool = False,
+    logging_on: bool = True,
     observers: Iterable[Observer] = (),
 ) -> RunResult:
     """Run `system` from `start` to `stop` with fixed communication step `step` [s].
