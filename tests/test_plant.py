@@ -423,3 +423,23 @@ def test_dahl_hysteresis_monotonic_branch():
         assert Fh == pytest.approx(Fc * (1 - math.exp(-sigma * u / Fc)), rel=1e-6, abs=1e-12)
         checked += 1
     assert checked > 100 and model.F_diaphragm > 0.9 * Fc
+
+
+def test_tunable_parameter_and_runtime_error(fmu, tmp_path):
+    s, vr = _slave(fmu, tmp_path, {"V_valve": 1.0})
+    s.exitInitializationMode()
+    t = 0.0
+    for _ in range(100):
+        s.doStep(t, 1e-3)
+        t += 1e-3
+    assert s.getReal([vr["mdot"]])[0] == pytest.approx(1e-4 * (1 - math.exp(-0.1 / 0.005)), rel=1e-9)
+    s.setReal([vr["valve_K"]], [2e-4])  # tunable: takes effect at the next step
+    for _ in range(100):
+        s.doStep(t, 1e-3)
+        t += 1e-3
+    assert s.getReal([vr["mdot"]])[0] == pytest.approx(2e-4, rel=1e-6)
+    s.setReal([vr["F_d"]], [float("nan")])
+    with pytest.raises(Exception, match="DoStep"):
+        s.doStep(t, 1e-3)
+    s.terminate()
+    s.freeInstance()

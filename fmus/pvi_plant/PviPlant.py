@@ -184,4 +184,3 @@ def _model_getter(model, name):
         return getattr(model, name)
 
     return getter
-
