@@ -300,10 +300,13 @@ def test_fmu_units_and_validation(fmu):
     assert "Timing" in root.get("description", "")
 
 
+TDC_OUTPUTS = ("V_valve", "Hhat", "u", "Vc_prime", "v_est", "a_est", "jerk_est")
+
+
 class Slave:
     """Thin fmpy FMU2Slave driver."""
 
-    def __init__(self, fmu: str, **params):
+    def __init__(self, fmu: str, outputs=TDC_OUTPUTS, **params):
         md = read_model_description(fmu)
         self.vr = {v.name: v.valueReference for v in md.modelVariables}
         self.types = {v.name: v.type for v in md.modelVariables}
@@ -329,7 +332,7 @@ class Slave:
             else:
                 self.s.setReal([self.vr[name]], [float(value)])
         self.s.exitInitializationMode()
-        self.out = [self.vr[n] for n in ("V_valve", "Hhat", "u", "Vc_prime", "v_est", "a_est", "jerk_est")]
+        self.out = [self.vr[n] for n in outputs]
 
     def step(self, t: float, h: float, acc: float) -> list[float]:
         self.s.setReal([self.vr["acc_sensor"]], [acc])
@@ -476,3 +479,94 @@ def test_small_mbar_instability_at_1ms():
     _, v_bad = closed_loop(h, 2.0, a0, Mbar_p=0.04)
     assert np.max(np.abs(v_ok[-500:])) < 2 * h * a0  # settled at the offset -c
     assert np.max(np.abs(v_bad[-500:])) > 100 * np.max(np.abs(v_bad[:500]))
+
+
+# ------------------------------------------------------------------------------- PID baseline ----
+sys.path.insert(0, str(REPO / "fmus" / "pid_controller"))
+from pid_law import PidLaw, PidParams  # noqa: E402
+
+# Same input a = [0, 1, 1, 0.5, 0] (S = 2), L = 1e-3, a_leak = 0; kp = 1000, ki = 1e5, kd = 10.
+# v = [0, 0.0005, 0.0015, 0.00225, 0.0025] (as above)
+# x_k = x_{k-1} + 0.0005 (v_k + v_{k-1}), x_{-1} = 0, v_{-1} = v_0:
+#   x0 = 0; x1 = 0.0005 * 0.0005 = 2.5e-7; x2 = 2.5e-7 + 0.0005 * 0.002 = 1.25e-6;
+#   x3 = 1.25e-6 + 0.0005 * 0.00375 = 3.125e-6; x4 = 3.125e-6 + 0.0005 * 0.00475 = 5.5e-6
+# V = -(10 a + 1000 v + 1e5 x):
+#   k0: 0; k1: -(10 + 0.5 + 0.025) = -10.525; k2: -(10 + 1.5 + 0.125) = -11.625;
+#   k3: -(5 + 2.25 + 0.3125) = -7.5625; k4: -(0 + 2.5 + 0.55) = -3.05
+PID_BASE = dict(kp=1000.0, ki=1.0e5, kd=10.0, a_leak=0.0, sensor_sensitivity=S, v_limit=100.0)
+X_PID = [0.0, 2.5e-7, 1.25e-6, 3.125e-6, 5.5e-6]
+V_PID = [0.0, -10.525, -11.625, -7.5625, -3.05]
+
+
+def run_pid(acc: list[float], step: float = L, **overrides) -> dict[str, list[float]]:
+    law = PidLaw(PidParams(**{**PID_BASE, **overrides}))
+    rows: dict[str, list[float]] = {k: [] for k in ("a", "v", "x", "v_valve")}
+    for value in acc:
+        law.sample(value, step)
+        for k in rows:
+            rows[k].append(getattr(law, k))
+    return rows
+
+
+def test_pid_hand_computed():
+    r = run_pid(ACC)
+    assert close(r["a"], A_REF)
+    assert close(r["v"], V_REF)
+    assert close(r["x"], X_PID, abs_=1e-15)
+    assert close(r["v_valve"], V_PID)
+    # saturation at 10 V: [0, -10, -10, -7.5625, -3.05]; disabled: all 0, estimators unchanged
+    assert close(run_pid(ACC, v_limit=10.0)["v_valve"], [0.0, -10.0, -10.0, -7.5625, -3.05])
+    off = run_pid(ACC, enabled=False)
+    assert off["v_valve"] == [0.0] * 5 and close(off["x"], X_PID, abs_=1e-15)
+
+
+def test_pid_first_sample_and_leak():
+    # a = [1, 1]: v_0 = 0.0005 (1 + 1) = 0.001, x_0 = 0.0005 (0.001 + 0.001) = 1e-6; v_1 = 0.002,
+    # x_1 = 1e-6 + 0.0005 (0.002 + 0.001) = 2.5e-6
+    r = run_pid([S, S])
+    assert close(r["v"], [0.001, 0.002]) and close(r["x"], [1e-6, 2.5e-6], abs_=1e-15)
+    # leak c L / 2 = 0.1: v_0 = 0.001 / 1.1 = 9.0909090909e-4, x_0 = 0.001 v_0 / 1.1 = 8.2644628099e-7
+    r = run_pid([S], a_leak=200.0 / (2.0 * math.pi))
+    assert close(r["v"], [9.0909090909091e-4], rel=1e-12)
+    assert close(r["x"], [8.2644628099174e-7], rel=1e-12, abs_=0.0)
+
+
+@pytest.fixture(scope="module")
+def pid_fmu(tmp_path_factory) -> str:
+    return str(build_fmu("PidController", tmp_path_factory.mktemp("pid_fmu")))
+
+
+def test_pid_fmu_reproduces_hand_sequence(pid_fmu):
+    assert validate_fmu(pid_fmu) == []
+    units = {v.name: v.unit for v in read_model_description(pid_fmu).modelVariables}
+    assert units["V_valve"] == "V" and units["x_est"] == "m" and units["kd"] == "V/(m/s2)"
+    times = np.arange(len(ACC) + 1) * L
+    signal = np.array(list(zip(times, [*ACC, ACC[-1]], strict=True)), dtype=[("time", float), ("acc_sensor", float)])
+    res = simulate_fmu(
+        pid_fmu,
+        stop_time=times[-1],
+        step_size=L,
+        output_interval=L,
+        input=signal,
+        output=["V_valve", "v_est", "x_est", "a_est"],
+        start_values=PID_BASE,
+    )
+    assert close(list(res["V_valve"][1:]), V_PID)
+    assert close(list(res["x_est"][1:]), X_PID, abs_=1e-15)
+    assert close(list(res["v_est"][1:]), V_REF)
+    assert list(res["V_valve"][1:]) == run_pid(ACC)["v_valve"]
+
+
+def test_pid_fmu_state_round_trip(pid_fmu):
+    sl = Slave(pid_fmu, outputs=("V_valve", "v_est", "x_est", "a_est"), **{**PID_BASE, "v_limit": 1e9})
+    acc = [S * math.sin(0.7 * k) for k in range(20)]
+    try:
+        for k in range(5):
+            sl.step(k * L, L, acc[k])
+        state = sl.s.getFMUstate()
+        first = [sl.step(k * L, L, acc[k]) for k in range(5, 20)]
+        sl.s.setFMUstate(state)
+        again = [sl.step(k * L, L, acc[k]) for k in range(5, 20)]
+    finally:
+        sl.close()
+    assert first == again and len({row[0] for row in first}) > 3

@@ -107,9 +107,7 @@ class TdcController(Fmi2Slave):
                 "jerk_delay",
                 causality=param,
                 variability=tunable,
-                description=(
-                    "TDE jerk: 0 = jerk over [t_{k-1}, t_k] (standard discrete TDE); 1 = one sample older"
-                ),
+                description=("TDE jerk: 0 = jerk over [t_{k-1}, t_k] (standard discrete TDE); 1 = one sample older"),
                 getter=lambda: p.jerk_delay,
                 setter=lambda value: setattr(p, "jerk_delay", int(value)),
             )
