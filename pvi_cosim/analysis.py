@@ -311,10 +311,12 @@ def tde_error_ratio(H: np.ndarray, Hhat: np.ndarray, lag: int = 0) -> float:
 def third_octave_centers(f_min: float = 1.0, f_max: float = 100.0) -> np.ndarray:
     """Exact IEC 61260 base-10 1/3-octave centre frequencies ``10**(n/10)`` [Hz] in [f_min, f_max].
 
-    (The nominal labels 1, 1.25, 1.6, 2, 2.5, 3.15, 4, 5, 6.3, 8, 10, ... round these.)
+    The nominal labels 1, 1.25, 1.6, 2, 2.5, 3.15, 4, 5, 6.3, 8, 10, ... round these by up to
+    1.3 %, so the limits are widened by 1.5 %: ``f_min=4`` includes the 3.98 Hz ("4 Hz") band and
+    ``f_max=31.5`` the 31.62 Hz one.
     """
-    n_lo = math.ceil(10 * math.log10(f_min) - 1e-9)
-    n_hi = math.floor(10 * math.log10(f_max) + 1e-9)
+    n_lo = math.ceil(10 * math.log10(f_min / 1.015))
+    n_hi = math.floor(10 * math.log10(f_max * 1.015))
     return 10.0 ** (np.arange(n_lo, n_hi + 1) / 10.0)
 
 

@@ -36,9 +36,10 @@ def case_metrics(result: RunResult, analysis_cfg: AnalysisModel, *, force_time: 
         out["peak_response"] = _finite_or_none(float(np.max(np.abs(y[after])))) if after.any() else None
     if has_base and analysis_cfg.payload_acceleration in cols and "base_acceleration" in cols:
         keep = t >= t[0] + analysis_cfg.transient
+        base, payload = cols["base_acceleration"][keep], cols[analysis_cfg.payload_acceleration][keep]
         try:
-            f, T = analysis.transmissibility(cols["base_acceleration"][keep], cols[analysis_cfg.payload_acceleration][keep],
-                                             fs, resolution=analysis_cfg.resolution, averages=analysis_cfg.averages)
+            f, T = analysis.transmissibility(base, payload, fs, resolution=analysis_cfg.resolution,
+                                             averages=analysis_cfg.averages)
         except ValueError as exc:
             out["transmissibility_note"] = str(exc)
         else:

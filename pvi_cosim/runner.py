@@ -148,3 +148,11 @@ def write_json(path: Path, doc: dict[str, Any]) -> Path:
     tmp.write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n")
     os.replace(tmp, path)
     return path
+
+
+def read_csv(path: Path) -> dict[str, np.ndarray]:
+    """Read a case CSV written by `write_csv` back into {column name: values}."""
+    with open(path) as fh:
+        names = fh.readline().strip().split(",")
+    data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    return {n: data[:, i] for i, n in enumerate(names)}

@@ -374,7 +374,7 @@ class Jumping:
     * ``B(s) = w_c/(s + w_c) * s/(s + w_h)`` is the broadband, quasi-static low-frequency part of
       the floor deflection under the landing (``w_c = 2*pi*broadband_corner``,
       ``w_h = 2*pi*high_pass``);
-    * ``L(s)`` is a 2nd-order Butterworth low-pass at ``cutoff`` [Hz] (soil and floor attenuation).
+    * ``L(s)`` is a 4th-order Butterworth low-pass at ``cutoff`` [Hz] (soil and floor attenuation).
 
     ``g`` is scaled so that one nominal impact alone has peak ground velocity ``peak_velocity``.
     The defaults give 1/3-octave band velocities between about 0.5 and 1 times VC-C
@@ -415,7 +415,7 @@ class Jumping:
         wc = 2 * np.pi * self.broadband_corner
         wh = 2 * np.pi * self.high_pass
         broad = (wc / (s + wc)) * (s / (s + wh))
-        b, a = sp_signal.butter(2, 2 * np.pi * self.cutoff, analog=True)
+        b, a = sp_signal.butter(4, 2 * np.pi * self.cutoff, analog=True)
         _, low = sp_signal.freqs(b, a, worN=2 * np.pi * f)
         return (mode + self.broadband_weight * broad) * low
 

@@ -1,0 +1,24 @@
+# The two commands a fresh machine needs (see README): `make hammer` and `make test`.
+PYTHON ?= python3
+VENV   := .venv
+BIN    := $(VENV)/bin
+
+.PHONY: setup hammer test lint clean
+
+$(BIN)/.installed: pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e '.[test]'
+	touch $@
+
+setup: $(BIN)/.installed
+
+hammer: setup
+	$(BIN)/pvi-cosim run scenarios/hammer.yaml
+
+test: setup
+	$(BIN)/ruff check pvi_cosim fmus tests
+	$(BIN)/pytest -q
+
+clean:
+	rm -rf build results
