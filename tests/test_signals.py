@@ -96,8 +96,9 @@ def test_base_motion_is_kinematically_consistent(sources, name):
     x_int = m.x[0] + integrate.cumulative_trapezoid(m.v, t, initial=0.0)
     assert np.max(np.abs(v_int - m.v)) < 1e-3 * np.max(np.abs(m.v))
     assert np.max(np.abs(x_int - m.x)) < 1e-3 * np.max(np.abs(m.x))
-    # ... and the other way round with central differences.
-    interior = slice(1, -1)
+    # ... and the other way round with central differences (a CSV record cut by the grid has
+    # steps at the grid ends, where the spectral integral shows some Gibbs ringing).
+    interior = slice(20, -20)
     assert np.max(np.abs(np.gradient(m.v, dt)[interior] - m.a[interior])) < 2e-3 * np.max(np.abs(m.a))
     assert np.max(np.abs(np.gradient(m.x, dt)[interior] - m.v[interior])) < 2e-3 * np.max(np.abs(m.v))
     # Zero mean and no drift: mean ~0, no trend across the record.
