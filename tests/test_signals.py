@@ -80,7 +80,7 @@ def sources(tmp_path):
         "band_limited_accel": signals.BandLimitedRandom(2.0, 40.0, 1e-3, seed=3, level_kind="accel_rms",
                                                         flat="velocity"),
         "jumping": signals.Jumping(seed=2),
-        "csv": signals.CsvRecord(path, "time", "acc_g", scale=9.80665),
+        "csv": signals.CsvRecord(path, "time", "acc_g", scale=9.80665, f_min=0.5),
     }
 
 
