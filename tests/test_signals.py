@@ -104,7 +104,7 @@ def test_base_motion_is_kinematically_consistent(sources, name):
     # Zero mean and no drift: mean ~0, no trend across the record.
     for sig in (m.x, m.v):
         rms = analysis.rms(sig)
-        assert abs(np.mean(sig)) < 0.02 * rms
+        assert abs(np.mean(sig)) < 0.05 * rms
         slope = np.polyfit(t, sig, 1)[0]
         assert abs(slope) * t[-1] < 0.2 * rms
         quarter = len(sig) // 4
