@@ -57,7 +57,9 @@ def source_files(name: str) -> list[Path]:
     if not script.is_file():
         raise BadInput(f"{script}: slave script of built-in FMU {name!r} is missing")
     helpers = sorted(p for p in folder.glob("*.py") if p != script)
-    return [script, *helpers]
+    # Stdlib helpers shared by several FMUs (e.g. the controllers' sample clock) go into each.
+    shared = sorted((FMU_SOURCES / "common").glob("*.py"))
+    return [script, *helpers, *shared]
 
 
 def source_hash(name: str) -> str:
@@ -104,6 +106,13 @@ def build_script(script: Path, target: Path, project_files: Sequence[Path] = ())
     """Build any pythonfmu slave script (class named as the file) into `target`, units added."""
     script = Path(script)
     with tempfile.TemporaryDirectory(prefix=f"pvi-build-{script.stem}-") as tmp:
+        # pythonfmu imports the script from its own folder, so stage it beside its helpers.
+        stage = Path(tmp) / "src"
+        stage.mkdir()
+        for f in [script, *project_files]:
+            shutil.copy2(f, stage / Path(f).name)
+        script = stage / script.name
+        project_files = [stage / Path(f).name for f in project_files]
         built = FmuBuilder.build_FMU(script, dest=tmp, project_files=list(project_files),
                                      canGetAndSetFMUstate=True, canSerializeFMUstate=True)
         _add_units(Path(built), _declared_units(script, script.stem))

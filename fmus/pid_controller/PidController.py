@@ -14,6 +14,7 @@ from typing import Any
 from pid_law import PidLaw, PidParams
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Real
 from pythonfmu.enums import Fmi2Status
+from sample_clock import SampleClock
 
 _SCHED_KEY = "__pid_schedule__"
 _LAW_KEY = "__pid_law_state__"
@@ -45,9 +46,7 @@ class PidController(Fmi2Slave):
         super().__init__(**kwargs)
         self.law = PidLaw(PidParams())
         self.acc_sensor = 0.0
-        self._t0: float | None = None
-        self._n_next = 0
-        self._warned_slow = False
+        self.clock = SampleClock("PidController")
 
         p = self.law.p
         param = Fmi2Causality.parameter
@@ -116,27 +115,17 @@ class PidController(Fmi2Slave):
         if period <= 0.0:
             self.law.sample(acc, step_size)
             return True
-        if self._t0 is None:
-            self._t0 = current_time
-            self._n_next = 0
-        if step_size > period * (1.0 + 1e-9) and not self._warned_slow:
-            self._warned_slow = True
-            self.log(
-                f"PidController: communication step {step_size} > sample_period {period}: the controller "
-                "samples at most once per doStep, still with L = sample_period in the law",
-                Fmi2Status.warning,
-            )
-        t_next = self._t0 + self._n_next * period
-        if current_time >= t_next - 1e-9 * max(period, abs(t_next)):
+        take, warning = self.clock.due(current_time, step_size, period)
+        if warning:
+            self.log(warning, Fmi2Status.warning)
+        if take:
             self.law.sample(acc, period)
-            n_now = math.floor((current_time - self._t0) / period + 1e-9)
-            self._n_next = max(self._n_next, n_now) + 1
         return True
 
     def _get_fmu_state(self) -> dict[str, Any]:
         state = super()._get_fmu_state()
         state[_LAW_KEY] = self.law.get_state()
-        state[_SCHED_KEY] = {"t0": self._t0, "n_next": self._n_next, "warned_slow": self._warned_slow}
+        state[_SCHED_KEY] = self.clock.get_state()
         return state
 
     def _set_fmu_state(self, state: dict[str, Any]) -> None:
@@ -145,6 +134,4 @@ class PidController(Fmi2Slave):
         sched = state.pop(_SCHED_KEY)
         super()._set_fmu_state(state)
         self.law.set_state(law_state)
-        self._t0 = sched["t0"]
-        self._n_next = int(sched["n_next"])
-        self._warned_slow = bool(sched["warned_slow"])
+        self.clock.set_state(sched)
