@@ -4,6 +4,11 @@ An FMU's folder under `fmus/` holds the slave script `<ModelName>.py` (class `<M
 any stdlib-only helper modules beside it; every `.py` file there is packed as a project file. The
 slave class may carry `UNITS = {variable name: unit}`: pythonfmu 0.7 writes no units, so they are
 added to modelDescription.xml here, with a matching <UnitDefinitions> block.
+
+The linux64 binary is then patched for C hosts (`pvi_cosim.shim`: pythonfmu's binary does not link
+libpython, pythonfmu issue #202) when gcc, patchelf and a shared libpython are there; otherwise the
+FMU is left as pythonfmu built it, fine for Python hosts, and a warning says why. See
+docs/fmu-hosts.md.
 """
 
 from __future__ import annotations
@@ -16,6 +21,7 @@ import os
 import shutil
 import sys
 import tempfile
+import warnings
 import zipfile
 from collections.abc import Iterator, Sequence
 from pathlib import Path
@@ -24,6 +30,7 @@ from xml.etree import ElementTree as ET
 import pythonfmu
 from pythonfmu.builder import FmuBuilder
 
+from . import shim
 from .errors import BadInput
 from .units import UNITS
 
@@ -39,7 +46,7 @@ BUILTIN: dict[str, str] = {
 }
 
 # Bump when the post-processing below changes, so cached FMUs are rebuilt.
-_BUILD_RECIPE = "3"
+_BUILD_RECIPE = "4"
 
 
 def build_dir() -> Path:
@@ -57,15 +64,13 @@ def source_files(name: str) -> list[Path]:
     if not script.is_file():
         raise BadInput(f"{script}: slave script of built-in FMU {name!r} is missing")
     helpers = sorted(p for p in folder.glob("*.py") if p != script)
-    # Stdlib helpers shared by several FMUs (e.g. the controllers' sample clock) go into each.
-    shared = sorted((FMU_SOURCES / "common").glob("*.py"))
-    return [script, *helpers, *shared]
+    return [script, *helpers]
 
 
 def source_hash(name: str) -> str:
     """Hash of everything that determines the built FMU's content."""
     digest = hashlib.sha256()
-    digest.update(f"{_BUILD_RECIPE}:{pythonfmu.__version__}:{sys.version_info[:2]}".encode())
+    digest.update(f"{_BUILD_RECIPE}:{pythonfmu.__version__}:{sys.version_info[:2]}:{shim.recipe()}".encode())
     for path in source_files(name):
         digest.update(path.name.encode())
         digest.update(path.read_bytes())
@@ -116,6 +121,7 @@ def build_script(script: Path, target: Path, project_files: Sequence[Path] = ())
         built = FmuBuilder.build_FMU(script, dest=tmp, project_files=list(project_files),
                                      canGetAndSetFMUstate=True, canSerializeFMUstate=True)
         _add_units(Path(built), _declared_units(script, script.stem))
+        _add_c_host_support(Path(built))
         target.parent.mkdir(parents=True, exist_ok=True)
         partial = target.parent / f".{target.name}.partial"
         shutil.copyfile(built, partial)
@@ -133,15 +139,33 @@ def builtin_path(name: str) -> Path:
     return build_fmu(name)
 
 
+_warned_no_c_host = False
+
+
+def _add_c_host_support(fmu: Path) -> bool:
+    """Patch `fmu`'s linux64 binary for C hosts if possible here; warn once per process if not."""
+    global _warned_no_c_host
+    reason = shim.unavailable_reason()
+    if reason is None:
+        return shim.patch_fmu(fmu)
+    if not _warned_no_c_host:
+        _warned_no_c_host = True
+        warnings.warn(f"FMUs are built without C-host support (they still run in Python hosts): {reason}",
+                      RuntimeWarning, stacklevel=3)
+    return False
+
+
 def _declared_units(script: Path, class_name: str) -> dict[str, str]:
     spec = importlib.util.spec_from_file_location(f"_pvi_build_{class_name}", script)
     assert spec is not None and spec.loader is not None
     module = importlib.util.module_from_spec(spec)
-    sys.path.insert(0, str(script.parent))
+    paths = [str(script.parent), str(FMU_SOURCES / "common")]
+    sys.path[:0] = paths
     try:
         spec.loader.exec_module(module)
     finally:
-        sys.path.remove(str(script.parent))
+        for p in paths:
+            sys.path.remove(p)
     units = dict(getattr(getattr(module, class_name), "UNITS", {}))
     unknown = sorted({u for u in units.values() if u not in UNITS})
     if unknown:

@@ -1,0 +1,170 @@
+"""The built-in FMUs run in a C host with no Python of its own (pvi_cosim.shim, docs/fmu-hosts.md).
+
+tests/c_host/host.c is compiled with gcc against fmpy's FMI 2.0 headers. It dlopen()s the FMU's
+binary with RTLD_LOCAL, like FMIL-based tools, and runs the full calling sequence for 1000 steps
+of 1 ms under a minimal environment (PATH=/usr/bin:/bin and nothing else). Its outputs must match
+the same run through fmpy in this process: same code, same doubles.
+"""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import fmpy
+import numpy as np
+import pytest
+from fmpy import read_model_description
+from fmpy.fmi2 import FMU2Slave
+
+from pvi_cosim import build, shim
+
+HOST_SOURCE = Path(__file__).parent / "c_host" / "host.c"
+FMI_HEADERS = Path(fmpy.__file__).parent / "c-code"
+STEPS = 1000
+STEP = 1e-3
+MINIMAL_ENV = {"PATH": "/usr/bin:/bin"}
+
+pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the C-host patch is for linux64")
+
+
+@pytest.fixture(scope="module")
+def host(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    cc = shim.compiler()
+    if cc is None:
+        pytest.skip("no C compiler to build the test host")
+    exe = tmp_path_factory.mktemp("c_host") / "host"
+    subprocess.run([cc, "-std=c11", "-O1", "-Wall", "-Wextra", "-Werror", f"-I{FMI_HEADERS}", "-o", str(exe),
+                    str(HOST_SOURCE), "-ldl"], check=True, capture_output=True, text=True)
+    return exe
+
+
+@pytest.fixture(scope="module")
+def fmus(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    reason = shim.unavailable_reason()
+    if reason is not None:
+        pytest.skip(f"FMUs built here have no C-host support: {reason}")
+    return build.build_all(tmp_path_factory.mktemp("c_host_fmus"))
+
+
+def _unzip(fmu: Path, dest: Path) -> Path:
+    with zipfile.ZipFile(fmu) as z:
+        z.extractall(dest)
+    return dest
+
+
+def _vrs(md, names: list[str]) -> list[int]:  # noqa: ANN001
+    by_name = {v.name: v.valueReference for v in md.modelVariables}
+    return [by_name[n] for n in names]
+
+
+def _run_host(host: Path, fmu_dir: Path, md, params: dict[int, float], inputs: list[int],  # noqa: ANN001
+              values: np.ndarray, outputs: list[int], tmp_path: Path) -> np.ndarray:
+    table = tmp_path / "inputs.txt"
+    table.write_text("".join(" ".join(f"{x:.17g}" for x in row) + "\n" for row in values))
+    cmd = [str(host), str(fmu_dir), md.coSimulation.modelIdentifier, md.guid, str(STEPS), repr(STEP)]
+    for vr, value in params.items():
+        cmd += ["-p", f"{vr}={value:.17g}"]
+    cmd += ["-i", ",".join(map(str, inputs)), "-f", str(table), "-o", ",".join(map(str, outputs))]
+    done = subprocess.run(cmd, env=MINIMAL_ENV, capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, f"host failed ({done.returncode}):\n{done.stderr}"
+    lines = done.stdout.strip().splitlines()
+    assert lines[0] == "time," + ",".join(map(str, outputs))
+    return np.array([[float(x) for x in line.split(",")] for line in lines[1:]])
+
+
+def _run_fmpy(fmu_dir: Path, md, params: dict[int, float], inputs: list[int],  # noqa: ANN001
+              values: np.ndarray, outputs: list[int]) -> np.ndarray:
+    slave = FMU2Slave(guid=md.guid, unzipDirectory=str(fmu_dir), modelIdentifier=md.coSimulation.modelIdentifier,
+                      instanceName="reference")
+    slave.instantiate()
+    try:
+        slave.setupExperiment(startTime=0.0)
+        if params:
+            slave.setReal(list(params), list(params.values()))
+        slave.enterInitializationMode()
+        slave.exitInitializationMode()
+        rows = [[0.0, *slave.getReal(outputs)]]
+        for k in range(STEPS):
+            slave.setReal(inputs, [float(x) for x in values[k]])
+            slave.doStep(k * STEP, STEP)
+            rows.append([(k + 1) * STEP, *slave.getReal(outputs)])
+        slave.terminate()
+    finally:
+        slave.freeInstance()
+    return np.array(rows)
+
+
+def _compare(host: Path, fmu: Path, params: dict[str, float], inputs: list[str], values: np.ndarray,
+             outputs: list[str], tmp_path: Path) -> np.ndarray:
+    md = read_model_description(str(fmu))
+    pvr = dict(zip(_vrs(md, list(params)), params.values(), strict=True))
+    ivr, ovr = _vrs(md, inputs), _vrs(md, outputs)
+    c_rows = _run_host(host, _unzip(fmu, tmp_path / "c"), md, pvr, ivr, values, ovr, tmp_path)
+    py_rows = _run_fmpy(_unzip(fmu, tmp_path / "py"), md, pvr, ivr, values, ovr)
+    assert c_rows.shape == (STEPS + 1, len(outputs) + 1)
+    np.testing.assert_allclose(c_rows, py_rows, rtol=1e-12, atol=0.0)
+    return c_rows
+
+
+def _sensor_signal() -> np.ndarray:
+    # A deterministic accelerometer signal in volts: two tones and a step.
+    t = np.arange(STEPS) * STEP
+    return (0.02 * np.sin(2 * math.pi * 7.0 * t) + 0.01 * np.sin(2 * math.pi * 31.0 * t) + 0.005 * (t >= 0.4))[:, None]
+
+
+def test_plant_with_constant_valve_voltage(host: Path, fmus: dict[str, Path], tmp_path: Path) -> None:
+    values = np.ones((STEPS, 1))  # V_valve = 1 V
+    rows = _compare(host, fmus["PviPlant"], {"m_p": 90.0}, ["V_valve"], values,
+                    ["acc_sensor", "a_p", "v_p", "x_p", "P_chamber", "mdot", "m_gas"], tmp_path)
+    assert rows[-1, 4] > 0.0  # the payload rose: the run did something
+
+
+@pytest.mark.parametrize("name", ["TdcController", "PidController"])
+def test_controller_on_fixed_sensor_sequence(host: Path, fmus: dict[str, Path], tmp_path: Path, name: str) -> None:
+    outputs = ["V_valve", "v_est", "a_est"]
+    rows = _compare(host, fmus[name], {}, ["acc_sensor"], _sensor_signal(), outputs, tmp_path)
+    assert np.any(rows[:, 1] != 0.0)
+
+
+def test_host_has_no_python_and_fmu_binary_needs_shim(host: Path, fmus: dict[str, Path]) -> None:
+    tool = shim.patchelf()
+    assert tool is not None
+    host_needed = subprocess.run([tool, "--print-needed", str(host)], capture_output=True, text=True, check=True)
+    assert "python" not in host_needed.stdout
+    with zipfile.ZipFile(fmus["PviPlant"]) as z:
+        assert "binaries/linux64/libpvishim.so" in z.namelist()
+    assert shim.is_patched(fmus["TdcController"])
+
+
+def test_unpatched_fmu_fails_in_c_host(host: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Without the patch the C host hits pythonfmu issue #202; the build warns once and goes on."""
+    if shim.unavailable_reason() is not None:
+        pytest.skip(shim.unavailable_reason())
+    monkeypatch.setattr(shim, "unavailable_reason", lambda: "disabled by the test")
+    monkeypatch.setattr(build, "_warned_no_c_host", False)
+    script = build.FMU_SOURCES / build.BUILTIN["PviPlant"] / "PviPlant.py"
+    with pytest.warns(RuntimeWarning, match="disabled by the test"):
+        fmu = build.build_script(script, tmp_path / "PviPlant.fmu", build.source_files("PviPlant")[1:])
+    assert not shim.is_patched(fmu)
+    md = read_model_description(str(fmu))
+    fmu_dir = _unzip(fmu, tmp_path / "u")
+    done = subprocess.run([str(host), str(fmu_dir), "PviPlant", md.guid, "1", "0.001"], env=MINIMAL_ENV,
+                          capture_output=True, text=True, timeout=60)
+    assert done.returncode == 3
+    assert "undefined symbol" in done.stderr
+
+
+def test_shim_compiles_with_awkward_home(tmp_path: Path) -> None:
+    """Paths with quotes, backslashes and non-ASCII characters are baked in as valid C literals."""
+    cc = shim.compiler()
+    if cc is None or shim.python_lib() is None:
+        pytest.skip("no C compiler or no shared libpython")
+    lib = shim.python_lib()
+    assert lib is not None
+    odd = shim.PythonLib(soname=lib.soname, path=lib.path, libdir=lib.libdir, home=Path('/opt/py "é\\x"/3'))
+    out = shim.build_shim(tmp_path / "libpvishim.so", odd, cc)
+    assert str(odd.home).encode() in out.read_bytes()
