@@ -64,7 +64,9 @@ def source_files(name: str) -> list[Path]:
     if not script.is_file():
         raise BadInput(f"{script}: slave script of built-in FMU {name!r} is missing")
     helpers = sorted(p for p in folder.glob("*.py") if p != script)
-    return [script, *helpers]
+    # Stdlib helpers shared by several FMUs (e.g. the controllers' sample clock) go into each.
+    shared = sorted((FMU_SOURCES / "common").glob("*.py"))
+    return [script, *helpers, *shared]
 
 
 def source_hash(name: str) -> str:
@@ -159,13 +161,11 @@ def _declared_units(script: Path, class_name: str) -> dict[str, str]:
     spec = importlib.util.spec_from_file_location(f"_pvi_build_{class_name}", script)
     assert spec is not None and spec.loader is not None
     module = importlib.util.module_from_spec(spec)
-    paths = [str(script.parent), str(FMU_SOURCES / "common")]
-    sys.path[:0] = paths
+    sys.path.insert(0, str(script.parent))
     try:
         spec.loader.exec_module(module)
     finally:
-        for p in paths:
-            sys.path.remove(p)
+        sys.path.remove(str(script.parent))
     units = dict(getattr(getattr(module, class_name), "UNITS", {}))
     unknown = sorted({u for u in units.values() if u not in UNITS})
     if unknown:
