@@ -18,7 +18,8 @@ import math
 import random
 from operator import mul
 
-#: Parameter defaults: name -> value. The diaphragm values k_d, c_d are provisional.
+#: Parameter defaults: name -> value. The diaphragm k_d, c_d are calibrated to the paper's passive
+#: figures (pvi_cosim/calibrate.py, docs/calibration.md).
 DEFAULTS: dict[str, float | int | bool] = {
     "m_p": 87.0,
     "A_p": 2.518e-3,
@@ -28,9 +29,10 @@ DEFAULTS: dict[str, float | int | bool] = {
     "T_gas": 288.1,
     "n_poly": 1.4,
     "nonlinear_chamber": False,
-    # Diaphragm (provisional, to be calibrated): stiffness and viscous damping.
-    "k_d": 30000.0,
-    "c_d": 200.0,
+    # Diaphragm stiffness and viscous damping, fitted to the passive figures (docs/calibration.md):
+    # optimum 26093 N/m, 88.883 N.s/m, rounded to keep clear of the settling-time jump at 88.88.
+    "k_d": 26100.0,
+    "c_d": 89.0,
     "hyst_force": 0.0,
     "hyst_stiffness": 1e5,
     "valve_tau": 0.005,
