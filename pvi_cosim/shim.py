@@ -43,6 +43,7 @@ class PythonLib:
     path: Path  # absolute path of that file
     libdir: Path  # its folder, put on the FMU binary's RUNPATH
     home: Path  # sys.base_prefix: PYTHONHOME for the embedded interpreter
+    executable: Path | None = None  # the base interpreter (not a venv's): the embedded sys.executable
 
 
 def python_lib() -> PythonLib | None:
@@ -56,7 +57,9 @@ def python_lib() -> PythonLib | None:
     path = Path(libdir) / soname
     if not path.is_file():
         return None
-    return PythonLib(soname=soname, path=path, libdir=Path(libdir), home=Path(sys.base_prefix))
+    base = Path(getattr(sys, "_base_executable", "") or sys.executable)
+    executable = base if base.is_absolute() and base.is_file() else None
+    return PythonLib(soname=soname, path=path, libdir=Path(libdir), home=Path(sys.base_prefix), executable=executable)
 
 
 def compiler() -> str | None:
@@ -98,7 +101,7 @@ def recipe() -> str:
     lib = python_lib()
     assert lib is not None
     digest = hashlib.sha256(SHIM_SOURCE.read_bytes()).hexdigest()
-    return f"c-host:{digest}:{lib.path}:{lib.home}"
+    return f"c-host:{digest}:{lib.path}:{lib.home}:{lib.executable}"
 
 
 def _c_string(text: str) -> str:
@@ -135,6 +138,7 @@ def build_shim(dest: Path, lib: PythonLib, cc: str) -> Path:
             f"#define PVI_LIBPYTHON_PATH {_c_string(str(lib.path))}\n"
             f"#define PVI_PYTHON_HOME {_c_string(str(lib.home))}\n"
             f"#define PVI_PYTHON_HOME_W {_c_wide_string(str(lib.home))}\n"
+            + (f"#define PVI_PYTHON_EXECUTABLE_W {_c_wide_string(str(lib.executable))}\n" if lib.executable else "")
         )
         cmd = [cc, "-std=c11", "-O2", "-Wall", "-fPIC", "-shared", f"-I{tmp}", "-o", str(dest),
                str(SHIM_SOURCE), "-ldl"]
@@ -196,3 +200,24 @@ def is_patched(fmu: Path) -> bool:
     """Whether `fmu` ships the shim."""
     with zipfile.ZipFile(fmu) as z:
         return LINUX_BINARIES + SHIM_NAME in z.namelist()
+
+
+def describe() -> str:
+    """What a C host needs for FMUs built by this interpreter (`python -m pvi_cosim.shim`)."""
+    reason = unavailable_reason()
+    if reason is not None:
+        return f"FMUs built here have no C-host support: {reason}"
+    lib = python_lib()
+    assert lib is not None
+    return "\n".join([
+        f"build interpreter:  {sys.executable} (Python {sys.version.split()[0]})",
+        f"libpython (NEEDED): {lib.soname}, found through RUNPATH {lib.libdir}",
+        f"pinned home:        {lib.home} (Py_SetPythonHome, unless PYTHONHOME is set)",
+        f"sys.executable:     {lib.executable} (Py_SetProgramName, with the home)",
+        f"shim compiler:      {compiler()}; patchelf: {patchelf()}",
+        "A C host needs this same Python installation at this same path; no environment variable.",
+    ])
+
+
+if __name__ == "__main__":
+    print(describe())

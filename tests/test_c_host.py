@@ -8,6 +8,7 @@ the same run through fmpy in this process: same code, same doubles.
 
 from __future__ import annotations
 
+import json
 import math
 import subprocess
 import sys
@@ -168,3 +169,45 @@ def test_shim_compiles_with_awkward_home(tmp_path: Path) -> None:
     odd = shim.PythonLib(soname=lib.soname, path=lib.path, libdir=lib.libdir, home=Path('/opt/py "é\\x"/3'))
     out = shim.build_shim(tmp_path / "libpvishim.so", odd, cc)
     assert str(odd.home).encode() in out.read_bytes()
+
+
+PROBE = '''
+import json
+import sys
+
+from pythonfmu import Fmi2Causality, Fmi2Slave, Real
+
+
+class Probe(Fmi2Slave):
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.y = 0.0
+        self.register_variable(Real("y", causality=Fmi2Causality.output))
+        with open(OUT, "w") as f:
+            json.dump({"path": sys.path, "executable": sys.executable, "prefix": sys.prefix}, f)
+
+    def do_step(self, current_time, step_size):
+        return True
+'''
+
+
+def test_c_host_runs_the_build_interpreter(host: Path, tmp_path: Path) -> None:
+    """In a C host the embedded Python is the build's: home, stdlib and sys.executable, not PATH's python3."""
+    lib = shim.python_lib()
+    if shim.unavailable_reason() is not None or lib is None:
+        pytest.skip(f"no C-host support here: {shim.unavailable_reason()}")
+    out = tmp_path / "probe.json"
+    script = tmp_path / "Probe.py"
+    script.write_text(f"OUT = {str(out)!r}\n" + PROBE)
+    fmu = build.build_script(script, tmp_path / "Probe.fmu")
+    md = read_model_description(str(fmu))
+    fmu_dir = _unzip(fmu, tmp_path / "u")
+    done = subprocess.run([str(host), str(fmu_dir), "Probe", md.guid, "1", "0.001"], env=MINIMAL_ENV,
+                          capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+    seen = json.loads(out.read_text())
+    assert seen["prefix"] == str(lib.home)
+    assert seen["path"][0] == str(fmu_dir / "resources")
+    assert all(p.startswith(str(lib.home)) for p in seen["path"][1:]), seen["path"]
+    if lib.executable is not None:
+        assert seen["executable"] == str(lib.executable)

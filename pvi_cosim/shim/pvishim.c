@@ -13,12 +13,15 @@
  *   3. pins the interpreter the FMU was built for: if that libpython is the build interpreter's
  *      file, and unless PYTHONHOME is set, it calls
  *      Py_SetPythonHome(<build interpreter's sys.base_prefix>), so that the stdlib is not looked for
- *      beside whatever `python3` is first on the host's PATH. The host's environment is not changed
- *      (setenv("PYTHONHOME", ..., 0) only if libpython has no Py_SetPythonHome).
+ *      beside whatever `python3` is first on the host's PATH, and Py_SetProgramName(<its base
+ *      executable>) so that sys.executable is that interpreter, not the PATH's `python3`. The
+ *      host's environment is not changed (setenv("PYTHONHOME", ..., 0) only if libpython has no
+ *      Py_SetPythonHome).
  * Set PVI_SHIM_DEBUG=1 to have it report what it did on stderr.
  *
  * pvishim_config.h (written by pvi_cosim/shim.py) defines PVI_LIBPYTHON_SONAME,
- * PVI_LIBPYTHON_PATH, PVI_PYTHON_HOME (narrow) and PVI_PYTHON_HOME_W (wide) string literals.
+ * PVI_LIBPYTHON_PATH, PVI_PYTHON_HOME (narrow) and PVI_PYTHON_HOME_W (wide) string literals, and
+ * PVI_PYTHON_EXECUTABLE_W (wide) if the build interpreter's executable is known.
  */
 #define _GNU_SOURCE
 #include <dlfcn.h>
@@ -73,6 +76,15 @@ __attribute__((constructor)) static void pvishim_init(void) {
         static const wchar_t home[] = PVI_PYTHON_HOME_W; /* Py_SetPythonHome keeps the pointer */
         set_home(home);
         debug("Py_SetPythonHome", PVI_PYTHON_HOME);
+#ifdef PVI_PYTHON_EXECUTABLE_W
+        void (*set_program)(const wchar_t *) =
+            (void (*)(const wchar_t *))dlsym(libpython_handle, "Py_SetProgramName");
+        if (set_program) {
+            static const wchar_t program[] = PVI_PYTHON_EXECUTABLE_W;
+            set_program(program);
+            debug("Py_SetProgramName", "the build interpreter's base executable");
+        }
+#endif
     } else {
         setenv("PYTHONHOME", PVI_PYTHON_HOME, 0);
         debug("PYTHONHOME set", PVI_PYTHON_HOME);
