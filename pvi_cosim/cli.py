@@ -39,6 +39,12 @@ def _cmd_run(args: argparse.Namespace) -> int:
     return EXIT_OK if status == "ok" else EXIT_SIMULATION_FAILED
 
 
+def _cmd_calibrate(args: argparse.Namespace) -> int:
+    from .calibrate import main as calibrate_main
+
+    return calibrate_main(args.rest)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="pvi-cosim", description="FMI co-simulation of an active pneumatic "
                                      "vibration isolator with Time Delay Control.", epilog=EPILOG)
@@ -60,12 +66,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     p.set_defaults(func=_cmd_run)
+
+    p = sub.add_parser("calibrate", help="fit the diaphragm to the paper's passive figures (docs/calibration.md)",
+                       epilog=EPILOG, add_help=False)
+    p.add_argument("rest", nargs=argparse.REMAINDER, help="options of the fit; see `pvi-cosim calibrate --help`")
+    p.set_defaults(func=_cmd_calibrate)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
     parser = build_parser()
-    args = parser.parse_args(argv)
+    if argv[:1] == ["calibrate"]:
+        # The fit has its own argparse; hand it every option unchanged (argparse.REMAINDER would not).
+        args = argparse.Namespace(func=_cmd_calibrate, rest=argv[1:])
+    else:
+        args = parser.parse_args(argv)
     try:
         return args.func(args)
     except PviCosimError as exc:
