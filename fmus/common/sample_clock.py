@@ -28,8 +28,10 @@ class SampleClock:
         warning = None
         if h > period * (1.0 + 1e-9) and not self.warned_slow:
             self.warned_slow = True
-            warning = (f"{self.owner}: communication step {h} > sample_period {period}: the controller "
-                       "samples at most once per doStep, still with L = sample_period in the law")
+            warning = (
+                f"{self.owner}: communication step {h} > sample_period {period}: the controller "
+                "samples at most once per doStep, still with L = sample_period in the law"
+            )
         t_next = self.t0 + self.n_next * period
         if t < t_next - 1e-9 * max(period, abs(t_next)):
             return False, warning

@@ -11,19 +11,14 @@ lives in `tdc_law.py` (standard library only). See docs/controller.md.
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
-from pythonfmu import Boolean, Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Integer, Real
-from pythonfmu.enums import Fmi2Status
-from sample_clock import SampleClock
+from pythonfmu import Boolean, Integer
+from sampled_controller import SampledController
 from tdc_law import TdcLaw, TdcParams
 
-_SCHED_KEY = "__tdc_schedule__"
-_LAW_KEY = "__tdc_law_state__"
 
-
-class TdcController(Fmi2Slave):
+class TdcController(SampledController):
     description = (
         "Time-delay control (TDC) of a pneumatic vibration isolator, eq. (23) with the first-order "
         "valve model, from a payload accelerometer. Timing: doStep(t, h) samples acc_sensor (its "
@@ -52,73 +47,32 @@ class TdcController(Fmi2Slave):
     }
 
     def __init__(self, **kwargs: Any) -> None:
-        super().__init__(**kwargs)
-        self.law = TdcLaw(TdcParams())
-        self.acc_sensor = 0.0
-        self.clock = SampleClock("TdcController")
-
-        p = self.law.p
-        param = Fmi2Causality.parameter
-        tunable = Fmi2Variability.tunable
-
-        def real_param(name: str, description: str) -> None:
-            self.register_variable(
-                Real(
-                    name,
-                    causality=param,
-                    variability=tunable,
-                    description=description,
-                    getter=lambda: getattr(p, name),
-                    setter=lambda value: setattr(p, name, float(value)),
-                )
-            )
-
-        real_param("Mbar_p", "M̄' = M̄/K of eq. (23), TDC gain in valve volts per jerk")
-        real_param("zeta", "damping ratio of the desired dynamics (K_D = 2 zeta w_n)")
-        real_param("f_n", "natural frequency of the desired dynamics (w_n = 2 pi f_n, K_P = w_n^2)")
-        real_param("a_leak", "corner frequency of the modified integration 1/(s+a), a = 2 pi a_leak")
-        real_param("valve_tau", "servo-valve time constant tau of eq. (22), used by the valve inversion")
-        real_param("sensor_sensitivity", "accelerometer sensitivity (10 V/g)")
-        real_param("v_limit", "saturation of V_valve (+-v_limit)")
-        real_param("sample_period", "controller sample period; 0 = every doStep is a sample with L = h")
-        self.register_variable(
-            Boolean(
-                "enabled",
-                causality=param,
-                variability=tunable,
-                description="false: passive isolator (V_valve = 0), estimators keep running, V'_c held at 0",
-                getter=lambda: p.enabled,
-                setter=lambda value: setattr(p, "enabled", bool(value)),
-            )
+        super().__init__(TdcLaw(TdcParams()), **kwargs)
+        self.param("Mbar_p", "M̄' = M̄/K of eq. (23), TDC gain in valve volts per jerk")
+        self.param("zeta", "damping ratio of the desired dynamics (K_D = 2 zeta w_n)")
+        self.param("f_n", "natural frequency of the desired dynamics (w_n = 2 pi f_n, K_P = w_n^2)")
+        self.param("a_leak", "corner frequency of the modified integration 1/(s+a), a = 2 pi a_leak")
+        self.param("valve_tau", "servo-valve time constant tau of eq. (22), used by the valve inversion")
+        self.param("sensor_sensitivity", "accelerometer sensitivity (10 V/g)")
+        self.param("v_limit", "saturation of V_valve (+-v_limit)")
+        self.param("sample_period", "controller sample period; 0 = every doStep is a sample with L = h")
+        self.param(
+            "enabled",
+            "false: passive isolator (V_valve = 0), estimators keep running, V'_c held at 0",
+            Boolean,
         )
-        self.register_variable(
-            Boolean(
-                "valve_inversion",
-                causality=param,
-                variability=tunable,
-                description="true: V_c = (tau s + 1) V'_c by backward difference; false: V_c = V'_c",
-                getter=lambda: p.valve_inversion,
-                setter=lambda value: setattr(p, "valve_inversion", bool(value)),
-            )
+        self.param(
+            "valve_inversion",
+            "true: V_c = (tau s + 1) V'_c by backward difference; false: V_c = V'_c",
+            Boolean,
         )
-        self.register_variable(
-            Integer(
-                "jerk_delay",
-                causality=param,
-                variability=tunable,
-                description=("TDE jerk: 0 = jerk over [t_{k-1}, t_k] (standard discrete TDE); 1 = one sample older"),
-                getter=lambda: p.jerk_delay,
-                setter=lambda value: setattr(p, "jerk_delay", int(value)),
-            )
-        )
-
-        self.register_variable(
-            Real("acc_sensor", causality=Fmi2Causality.input, description="payload accelerometer voltage")
+        self.param(
+            "jerk_delay",
+            ("TDE jerk: 0 = jerk over [t_{k-1}, t_k] (standard discrete TDE); 1 = one sample older"),
+            Integer,
         )
 
         law = self.law
-        out = Fmi2Causality.output
-        exact = Fmi2Initial.exact
         outputs = (
             ("V_valve", lambda: law.v_valve, "valve command, to be held by the plant over [t, t+h]"),
             ("Hhat", lambda: law.hhat, "time-delay estimate of the net uncertainty H (eq. 19/29)"),
@@ -128,44 +82,8 @@ class TdcController(Fmi2Slave):
             ("a_est", lambda: law.a, "payload acceleration from the sensor voltage"),
             ("jerk_est", lambda: law.jerk, "payload jerk estimate (backward difference)"),
         )
-        for name, getter, description in outputs:
-            self.register_variable(
-                Real(name, causality=out, initial=exact, start=0.0, description=description, getter=getter)
-            )
+        self.outputs(outputs)
 
-    def do_step(self, current_time: float, step_size: float) -> bool:
-        acc = self.acc_sensor
-        if not math.isfinite(acc):
-            self.log(f"TdcController: non-finite acc_sensor = {acc} at t = {current_time}", Fmi2Status.error)
-            return False
-        p = self.law.p
-        if p.jerk_delay not in (0, 1):
-            self.log(f"TdcController: jerk_delay must be 0 or 1, got {p.jerk_delay}", Fmi2Status.error)
-            return False
-        if not step_size > 0.0:
-            self.log(f"TdcController: step size must be > 0, got {step_size}", Fmi2Status.error)
-            return False
-        period = p.sample_period
-        if period <= 0.0:
-            self.law.sample(acc, step_size)
-            return True
-        take, warning = self.clock.due(current_time, step_size, period)
-        if warning:
-            self.log(warning, Fmi2Status.warning)
-        if take:
-            self.law.sample(acc, period)
-        return True
-
-    def _get_fmu_state(self) -> dict[str, Any]:
-        state = super()._get_fmu_state()
-        state[_LAW_KEY] = self.law.get_state()
-        state[_SCHED_KEY] = self.clock.get_state()
-        return state
-
-    def _set_fmu_state(self, state: dict[str, Any]) -> None:
-        state = dict(state)
-        law_state = state.pop(_LAW_KEY)
-        sched = state.pop(_SCHED_KEY)
-        super()._set_fmu_state(state)
-        self.law.set_state(law_state)
-        self.clock.set_state(sched)
+    def check(self) -> str | None:
+        jerk_delay = self.law.p.jerk_delay
+        return None if jerk_delay in (0, 1) else f"jerk_delay must be 0 or 1, got {jerk_delay}"
