@@ -2,15 +2,32 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 from .errors import BadInput
-from .fmu import FmuInfo
+from .fmu import FmuInfo, coerce
 from .system import System, VarRef
 from .units import compatible
+
+_INFO_CACHE: dict[tuple[str, int, int], FmuInfo] = {}
+
+
+def fmu_info(path: Path) -> FmuInfo:
+    """The model description of `path`, read once per file version (scenario checks, the runner and
+    the master all ask for it; parsing the zipped XML each time would triple the start-up work)."""
+    path = Path(path)
+    if not path.is_file():
+        return FmuInfo(path)  # raises the file-not-found BadInput
+    stat = path.stat()
+    key = (str(path.resolve()), stat.st_mtime_ns, stat.st_size)
+    if key not in _INFO_CACHE:
+        _INFO_CACHE[key] = FmuInfo(path)
+    return _INFO_CACHE[key]
 
 
 def load_infos(system: System) -> dict[str, FmuInfo]:
     """Read every component's model description."""
-    return {c.name: FmuInfo(c.fmu) for c in system.components}
+    return {c.name: fmu_info(c.fmu) for c in system.components}
 
 
 def check_system(system: System, infos: dict[str, FmuInfo], where: str = "") -> None:
@@ -64,8 +81,6 @@ def check_system(system: System, infos: dict[str, FmuInfo], where: str = "") -> 
             if v.causality not in ("parameter", "input") and v.variability != "tunable":
                 raise BadInput(f"{prefix}components.{comp.name}.parameters.{pname}: {comp.name}.{pname} is "
                                f"a {v.causality} and cannot be set")
-            from .fmu import coerce
-
             try:
                 coerce(v, value)
             except BadInput as exc:

@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from . import disturbances
-from .checks import check_system, load_infos
+from .checks import check_system, fmu_info, load_infos
 from .errors import BadInput
 from .master import RunResult, simulate
 from .metrics import case_metrics
@@ -84,7 +84,7 @@ def _param(system: System, ref: str, default: Any = None) -> Any:
         return default
     if r.variable in comp.parameters:
         return comp.parameters[r.variable]
-    info = load_infos(System([comp], []))[comp.name]
+    info = fmu_info(comp.fmu)
     var = info.variables.get(r.variable)
     if var is None or var.start is None:
         return default
