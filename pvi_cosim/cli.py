@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
 from .errors import EXIT_BAD_INPUT, EXIT_INTERRUPTED, EXIT_OK, EXIT_SIMULATION_FAILED, PviCosimError
@@ -39,10 +40,22 @@ def _cmd_run(args: argparse.Namespace) -> int:
     return EXIT_OK if status == "ok" else EXIT_SIMULATION_FAILED
 
 
-def _cmd_calibrate(args: argparse.Namespace) -> int:
-    from .calibrate import main as calibrate_main
+def _passthrough(module: str) -> Callable[[argparse.Namespace], int]:
+    def run(args: argparse.Namespace) -> int:
+        import importlib
 
-    return calibrate_main(args.rest)
+        return importlib.import_module(f"pvi_cosim.{module}").main(args.rest)
+
+    return run
+
+
+# Commands with their own argparse: every option is handed over unchanged.
+PASSTHROUGH = {
+    "calibrate": ("calibrate", "fit the diaphragm to the paper's passive figures (docs/calibration.md)"),
+    "report": ("report", "run the paper's experiments; write report.md, report.html, paper_comparison.json"),
+    "tune-pid": ("pid_tuning", "tune the PID baseline for the hammer settling time (docs/pid.md)"),
+    "tune-tdc": ("tdc_search", "grid search of TDC gains beating the paper's TDC (docs/findings.md)"),
+}
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -67,19 +80,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     p.set_defaults(func=_cmd_run)
 
-    p = sub.add_parser("calibrate", help="fit the diaphragm to the paper's passive figures (docs/calibration.md)",
-                       epilog=EPILOG, add_help=False)
-    p.add_argument("rest", nargs=argparse.REMAINDER, help="options of the fit; see `pvi-cosim calibrate --help`")
-    p.set_defaults(func=_cmd_calibrate)
+    for name, (module, text) in PASSTHROUGH.items():
+        p = sub.add_parser(name, help=text, epilog=EPILOG, add_help=False)
+        p.add_argument("rest", nargs=argparse.REMAINDER, help=f"options; see `pvi-cosim {name} --help`")
+        p.set_defaults(func=_passthrough(module))
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     parser = build_parser()
-    if argv[:1] == ["calibrate"]:
-        # The fit has its own argparse; hand it every option unchanged (argparse.REMAINDER would not).
-        args = argparse.Namespace(func=_cmd_calibrate, rest=argv[1:])
+    if argv[:1] and argv[0] in PASSTHROUGH:
+        # These have their own argparse; hand them every option unchanged (argparse.REMAINDER would not).
+        args = argparse.Namespace(func=_passthrough(PASSTHROUGH[argv[0]][0]), rest=argv[1:])
     else:
         args = parser.parse_args(argv)
     try:

@@ -58,14 +58,15 @@ def prepare(scenario: Scenario, cases: list[str] | None = None) -> dict[str, Sys
         system = scenario.system(case)
         infos = load_infos(system)
         check_system(system, infos, where=scenario.where)
-        for ref in scenario.model.record.variables:
+        key = "record.variables" if scenario.model.cases[case].record is None else f"cases.{case}.record"
+        for ref in scenario.record_variables(case):
             r = VarRef.parse(ref)
             if r.component not in infos:
-                raise BadInput(f"{scenario.where}: record.variables: no component named {r.component!r}")
+                raise BadInput(f"{scenario.where}: {key}: no component named {r.component!r}")
             try:
                 infos[r.component].variable(r.variable)
             except BadInput as exc:
-                raise BadInput(f"{scenario.where}: record.variables: {r.component}: {exc}") from None
+                raise BadInput(f"{scenario.where}: {key}: {r.component}: {exc}") from None
         systems[case] = system
     return systems
 
@@ -102,8 +103,8 @@ def run_scenario(scenario: Scenario, out_dir: Path, *, cases: list[str] | None =
     sigs = disturbances.evaluate(sources, t, scenario.where)
     out_dir.mkdir(parents=True, exist_ok=True)
     run = ScenarioRun(scenario.name, out_dir)
-    record = list(m.record.variables)
     for case, system in systems.items():
+        record = scenario.record_variables(case)
         result = simulate(system, start=m.experiment.start, stop=m.experiment.stop, step=m.experiment.step,
                           algorithm=m.experiment.algorithm, signals=sigs,
                           record=record, output_interval=m.record.interval,

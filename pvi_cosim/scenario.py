@@ -129,6 +129,9 @@ class AnalysisModel(_Strict):
 class CaseModel(_Strict):
     description: str | None = None
     components: dict[str, CaseComponentModel] = Field(default_factory=dict)
+    record: list[str] | None = Field(default=None, description="replaces record.variables for this case")
+
+    _v_record = field_validator("record")(lambda cls, v: None if v is None else [_check_ref(x) for x in v])
 
 
 class ScenarioModel(_Strict):
@@ -318,6 +321,11 @@ class Scenario:
         if not path.is_file():
             raise BadInput(f"{self.where}: {key}: FMU file {path} not found")
         return path
+
+    def record_variables(self, case: str) -> list[str]:
+        """The variables recorded in `case`: the case's own `record` list, else `record.variables`."""
+        own = self.model.cases[case].record
+        return list(self.model.record.variables if own is None else own)
 
     def system(self, case: str) -> System:
         """The system of `case`: the scenario's components with the case's replacements and parameters."""

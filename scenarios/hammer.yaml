@@ -11,7 +11,8 @@ components:
     parameters:
       Mbar_p: 0.04           # V/(m/s3), eq. (25)
       zeta: 1.0              # eq. (24)
-      f_n: 22.0              # Hz, eq. (24)
+      f_n: 3.50141           # Hz: omega_n = 22 rad/s, our reading of eq. (24) "omega_n = 22 Hz"
+                             # (docs/findings.md); case tdc_literal runs 22 Hz as printed
       a_leak: 0.1            # Hz, eq. (26)
 
 connections:
@@ -53,6 +54,21 @@ cases:
     components:
       controller: {parameters: {enabled: false}}
   tdc:
-    description: TDC with the paper's gains
+    description: TDC with the paper's gains (Mbar' = 0.04, zeta = 1, omega_n = 22 rad/s, L = 1 ms, a = 0.1 Hz)
     components:
       controller: {parameters: {enabled: true}}
+  tdc_literal:
+    description: the paper's gains with f_n = 22 Hz as printed (outside the sampled loop's stable range)
+    components:
+      controller: {parameters: {enabled: true, f_n: 22.0}}
+  pid:
+    description: PID baseline, tuned for the hammer settling time with a 6 dB gain margin (docs/pid.md)
+    components:
+      controller:
+        fmu: PidController
+        parameters: {kp: 9365.0, ki: 238.0, kd: 333.5, a_leak: 0.1}
+    record: [plant.a_p, plant.v_p, plant.x_p, plant.acc_sensor, plant.P_chamber, plant.mdot, controller.V_valve]
+  tdc_tuned:
+    description: TDC gains beating the paper's TDC on every seismic figure and passive in 10-30 Hz (pvi-cosim tune-tdc)
+    components:
+      controller: {parameters: {enabled: true, Mbar_p: 0.45, f_n: 22.0, zeta: 1.5}}
