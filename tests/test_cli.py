@@ -13,6 +13,7 @@ import pytest
 from pvi_cosim.runner import read_csv
 
 ROOT = Path(__file__).resolve().parent.parent
+SHIPPED_CASES = ("passive", "tdc", "tdc_literal", "pid", "tdc_tuned")
 
 
 def cli(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
@@ -30,8 +31,9 @@ def test_every_shipped_scenario_runs(tmp_path, name, stop, hammer_at):
     p = cli(*args)
     assert p.returncode == 0, p.stderr
     doc = json.loads((tmp_path / "metrics.json").read_text())
-    assert doc["scenario"] == name and set(doc["cases"]) == {"passive", "tdc"}
-    for case in ("passive", "tdc"):
+    assert doc["scenario"] == name and set(doc["cases"]) == set(SHIPPED_CASES)
+    assert {c: doc["cases"][c]["status"] for c in SHIPPED_CASES} == dict.fromkeys(SHIPPED_CASES, "ok")
+    for case in SHIPPED_CASES:
         data = read_csv(tmp_path / f"{case}.csv")
         assert data["time"][-1] == pytest.approx(float(stop))
         assert len(data["time"]) == round(float(stop) / 0.001) + 1
@@ -43,6 +45,12 @@ def test_every_shipped_scenario_runs(tmp_path, name, stop, hammer_at):
         assert "settling_time_2pct_s" in doc["cases"]["passive"]
         assert "tde_error_ratio" in doc["cases"]["tdc"]
         assert "tde_error_ratio" not in doc["cases"]["passive"]
+        assert "tde_error_ratio" not in doc["cases"]["pid"]
+        # The passive isolator rings for ~3 s (it has not settled within this short record); the
+        # tuned PID and both TDC designs settle within 0.1 s (docs/findings.md).
+        assert doc["cases"]["passive"]["settling_time_2pct_s"] is None
+        for case in ("tdc", "pid", "tdc_tuned"):
+            assert doc["cases"][case]["settling_time_2pct_s"] < 0.15
     assert "case" in p.stdout and "passive" in p.stdout
 
 
