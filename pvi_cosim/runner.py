@@ -58,6 +58,7 @@ def prepare(scenario: Scenario, cases: list[str] | None = None) -> dict[str, Sys
         system = scenario.system(case)
         infos = load_infos(system)
         check_system(system, infos, where=scenario.where)
+        scenario.check_roles(case, infos)
         for ref in scenario.model.record.variables:
             r = VarRef.parse(ref)
             if r.component not in infos:
@@ -114,7 +115,8 @@ def run_scenario(scenario: Scenario, out_dir: Path, *, cases: list[str] | None =
         metrics = case_metrics(
             result, m.analysis, force_time=disturbances.first_force_time(sources),
             has_base=disturbances.has_base_motion(m.disturbances),
-            controller_params={"Mbar_p": _param(system, tde_ref.mbar_p, 0.04)} if tde_ref else None,
+            controller_params={tde_ref.mbar_p.partition(".")[2]: _param(system, tde_ref.mbar_p, 0.04)}
+            if tde_ref else None,
             tde_enabled=enabled)
         if result.message:
             metrics["message"] = result.message

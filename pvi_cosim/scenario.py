@@ -18,6 +18,9 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 from .build import BUILTIN, builtin_path
 from .errors import BadInput
+from .fmu import FmuInfo
+from .native import NATIVE, native_path
+from .roles import check_role
 from .system import Component, Connection, System, VarRef
 
 #: External signal names a scenario can route to FMU inputs (see disturbances.py).
@@ -43,6 +46,8 @@ def _check_ref(value: str) -> str:
 
 class ComponentModel(_Strict):
     fmu: str = Field(min_length=1, description="built-in FMU name or path to a .fmu (relative to the file)")
+    role: Literal["plant", "controller"] | None = Field(default=None, description="checked by roles.check_role")
+    map: dict[str, str] = Field(default_factory=dict, description="role variable name -> the FMU's name")
     parameters: dict[str, Scalar] = Field(default_factory=dict)
 
     @field_validator("parameters")
@@ -56,6 +61,7 @@ class ComponentModel(_Strict):
 
 class CaseComponentModel(_Strict):
     fmu: str | None = Field(default=None, min_length=1)
+    map: dict[str, str] | None = None  # replaces the component's map (for a replacement FMU)
     parameters: dict[str, Scalar] = Field(default_factory=dict)
 
 
@@ -309,15 +315,28 @@ class Scenario:
         """A built-in name (built on first use) or a path relative to the scenario file."""
         if value in BUILTIN:
             return builtin_path(value)
+        if value in NATIVE:
+            return native_path(value)
         path = Path(value)
         if not path.is_absolute():
             path = self.path.parent / path
         if path.suffix != ".fmu":
             raise BadInput(f"{self.where}: {key}: {value!r} is neither a built-in FMU "
-                           f"({', '.join(sorted(BUILTIN))}) nor a path to an .fmu file")
+                           f"({', '.join(sorted([*BUILTIN, *NATIVE]))}) nor a path to an .fmu file")
         if not path.is_file():
             raise BadInput(f"{self.where}: {key}: FMU file {path} not found")
         return path
+
+    def check_roles(self, case: str, infos: dict[str, FmuInfo]) -> None:
+        """Check each component that declares a role against it (BadInput naming file, component, variables)."""
+        overlay = self.model.cases[case].components
+        for name, comp in self.model.components.items():
+            if comp.role is None:
+                continue
+            mapping, key = comp.map, f"components.{name}"
+            if name in overlay and overlay[name].map is not None:
+                mapping, key = overlay[name].map, f"cases.{case}.components.{name}"
+            check_role(infos[name], comp.role, mapping, f"{self.where}: {key}")
 
     def system(self, case: str) -> System:
         """The system of `case`: the scenario's components with the case's replacements and parameters."""

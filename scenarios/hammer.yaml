@@ -5,9 +5,11 @@ description: Hammer blow on the payload; passive isolator vs. TDC (paper Fig. 10
 components:
   plant:
     fmu: PviPlant            # built-in; or a path to any FMI 2.0 co-simulation .fmu
+    role: plant
     parameters: {}
   controller:
     fmu: TdcController
+    role: controller
     parameters:
       Mbar_p: 0.04           # V/(m/s3), eq. (25)
       zeta: 1.0              # eq. (24)
