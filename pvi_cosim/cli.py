@@ -17,8 +17,10 @@ EPILOG = "exit codes: 0 ok, 1 simulation failure, 2 bad input, 130 interrupted"
 
 def _cmd_build(args: argparse.Namespace) -> int:
     from .build import build_all
+    from .native import build_native
 
-    for name, path in build_all(Path(args.out) if args.out else None, force=args.force).items():
+    build = build_native if args.native else build_all
+    for name, path in build(Path(args.out) if args.out else None, force=args.force).items():
         print(f"{name}: {path}")
     return EXIT_OK
 
@@ -54,6 +56,8 @@ def build_parser() -> argparse.ArgumentParser:
                        epilog=EPILOG)
     p.add_argument("--out", metavar="DIR", help="where to write the FMUs (default: build/fmus)")
     p.add_argument("--force", action="store_true", help="rebuild even if the cache is up to date")
+    p.add_argument("--native", action="store_true",
+                   help="build the native C FMUs (NativePviPlant, NativeTdc) with gcc instead (docs/native.md)")
     p.set_defaults(func=_cmd_build)
 
     p = sub.add_parser("run", help="run a scenario's cases, write CSVs, metrics.json and figures",

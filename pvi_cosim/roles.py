@@ -89,8 +89,8 @@ def check_role(info: FmuInfo, role: str, mapping: Mapping[str, str], where: str)
                     f"add `map: {{{name}: <the FMU's name for it>}}` to the component")
             raise BadInput(f"{where}: {what}: {fmu} has no variable {fmu_name!r}; {hint}")
         if var.causality != rv.causality:
-            raise BadInput(f"{where}: {what}: FMU variable {fmu_name!r} of {fmu} is a {var.causality}, "
-                           f"not an {rv.causality}; map {name} to an {rv.causality} of the FMU")
+            raise BadInput(f"{where}: {what}: FMU variable {fmu_name!r} of {fmu} has causality {var.causality}, "
+                           f"not {rv.causality}; map {name} to an {rv.causality} of the FMU")
         if var.type != "Real":
             raise BadInput(f"{where}: {what}: FMU variable {fmu_name!r} of {fmu} is {var.type}, not Real; "
                            f"map {name} to a Real {rv.causality}")

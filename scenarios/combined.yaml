@@ -5,9 +5,11 @@ description: Jumping-person ground motion and hammer blows at once (paper Fig. 1
 components:
   plant:
     fmu: PviPlant            # built-in; or a path to any FMI 2.0 co-simulation .fmu
+    role: plant              # checked against docs/interfaces.md before the run
     parameters: {}
   controller:
     fmu: TdcController
+    role: controller
     parameters:
       Mbar_p: 0.04           # V/(m/s3), eq. (25)
       zeta: 1.0              # eq. (24)

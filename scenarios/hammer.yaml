@@ -5,7 +5,7 @@ description: Hammer blow on the payload; passive isolator vs. TDC (paper Fig. 10
 components:
   plant:
     fmu: PviPlant            # built-in; or a path to any FMI 2.0 co-simulation .fmu
-    role: plant
+    role: plant              # checked against docs/interfaces.md before the run
     parameters: {}
   controller:
     fmu: TdcController

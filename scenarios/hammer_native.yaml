@@ -53,12 +53,16 @@ record:
 
 limits:
   plant.p_chamber: [0.0, 2.0e6]   # Pa: a chamber below vacuum or far above supply means the loop diverged
-  plant.z_payload: [-0.02, 0.02]        # m: the isolator's stroke
+  plant.z_payload: [-0.02, 0.02]  # m: the isolator's stroke
 
-analysis:                       # the role names renamed: where the analysis finds its signals
+analysis:                    # hammer.yaml uses the defaults (plant.a_p, ...); here the FMUs' own names
   settling_signal: plant.acc_payload
   payload_acceleration: plant.acc_payload
-  tde: {hhat: controller.H_hat_V, vc_prime: controller.u_prime_V, acceleration: plant.acc_payload, mbar_p: controller.M_bar_prime}
+  tde:
+    hhat: controller.H_hat_V
+    vc_prime: controller.u_prime_V
+    acceleration: plant.acc_payload
+    mbar_p: controller.M_bar_prime
 
 cases:
   passive:

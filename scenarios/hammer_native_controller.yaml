@@ -6,7 +6,7 @@ description: Hammer blow; Python plant with the native C TDC (NativeTdc).
 components:
   plant:
     fmu: PviPlant            # built-in; or a path to any FMI 2.0 co-simulation .fmu
-    role: plant
+    role: plant              # checked against docs/interfaces.md before the run
     parameters: {}
   controller:
     fmu: NativeTdc           # native C FMU (docs/native.md), built on first use
@@ -52,10 +52,14 @@ limits:
   plant.P_chamber: [0.0, 2.0e6]   # Pa: a chamber below vacuum or far above supply means the loop diverged
   plant.x_p: [-0.02, 0.02]        # m: the isolator's stroke
 
-analysis:                       # the role names renamed: where the analysis finds its signals
+analysis:                    # hammer.yaml uses the defaults (plant.a_p, ...); here the FMUs' own names
   settling_signal: plant.a_p
   payload_acceleration: plant.a_p
-  tde: {hhat: controller.H_hat_V, vc_prime: controller.u_prime_V, acceleration: plant.a_p, mbar_p: controller.M_bar_prime}
+  tde:
+    hhat: controller.H_hat_V
+    vc_prime: controller.u_prime_V
+    acceleration: plant.a_p
+    mbar_p: controller.M_bar_prime
 
 cases:
   passive:
