@@ -37,7 +37,8 @@ def _table(*rows: tuple[str, str, str, bool, str, str]) -> dict[str, RoleVariabl
 
 ROLES: dict[str, dict[str, RoleVariable]] = {
     "plant": _table(
-        ("V_valve", "input", "V", True, INFLOW, "servo-valve command voltage (saturated inside the plant)"),
+        ("V_valve", "input", "V", True, INFLOW,
+         "servo-valve command voltage (saturated at ±valve_limit inside the plant)"),
         ("x_base", "input", "m", True, UP, "base (ground) displacement"),
         ("v_base", "input", "m/s", True, UP, "base velocity"),
         ("a_base", "input", "m/s2", True, UP, "base acceleration"),
