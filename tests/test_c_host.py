@@ -211,3 +211,46 @@ def test_c_host_runs_the_build_interpreter(host: Path, tmp_path: Path) -> None:
     assert all(p.startswith(str(lib.home)) for p in seen["path"][1:]), seen["path"]
     if lib.executable is not None:
         assert seen["executable"] == str(lib.executable)
+
+
+@pytest.fixture(scope="module")
+def native_fmus(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    from pvi_cosim import native
+
+    if native.compiler() is None:
+        pytest.skip("no C compiler for the native FMUs")
+    return native.build_native(tmp_path_factory.mktemp("c_host_native"))
+
+
+PLANT_NAMES = {"m_p": "mass", "V_valve": "u_valve_V", "acc_sensor": "acc_meas_V", "a_p": "acc_payload",
+               "v_p": "vel_payload", "x_p": "z_payload", "P_chamber": "p_chamber", "mdot": "mdot_in", "m_gas": "m_air"}
+TDC_NAMES = {"acc_sensor": "acc_meas_V", "V_valve": "u_valve_V", "v_est": "vel_est", "a_est": "acc_est"}
+
+
+def _native_vs_python(host: Path, native_fmu: Path, python_fmu: Path, names: dict[str, str],
+                      params: dict[str, float], inputs: list[str], values: np.ndarray, outputs: list[str],
+                      tmp_path: Path) -> np.ndarray:
+    """The native FMU in the C host against the Python FMU under fmpy: the same numbers."""
+    md_n, md_p = read_model_description(str(native_fmu)), read_model_description(str(python_fmu))
+    c_rows = _run_host(host, _unzip(native_fmu, tmp_path / "n"), md_n,
+                       dict(zip(_vrs(md_n, [names[k] for k in params]), params.values(), strict=True)),
+                       _vrs(md_n, [names[k] for k in inputs]), values, _vrs(md_n, [names[k] for k in outputs]),
+                       tmp_path)
+    py_rows = _run_fmpy(_unzip(python_fmu, tmp_path / "p"), md_p,
+                        dict(zip(_vrs(md_p, list(params)), params.values(), strict=True)),
+                        _vrs(md_p, inputs), values, _vrs(md_p, outputs))
+    np.testing.assert_allclose(c_rows, py_rows, rtol=1e-12, atol=1e-300)
+    return c_rows
+
+
+def test_native_plant_in_c_host_matches_python_plant(host: Path, native_fmus: dict[str, Path], tmp_path: Path) -> None:
+    outputs = ["acc_sensor", "a_p", "v_p", "x_p", "P_chamber", "mdot", "m_gas"]
+    rows = _native_vs_python(host, native_fmus["NativePviPlant"], build.build_fmu("PviPlant", tmp_path / "b"),
+                             PLANT_NAMES, {"m_p": 90.0}, ["V_valve"], np.ones((STEPS, 1)), outputs, tmp_path)
+    assert rows[-1, 4] > 0.0
+
+
+def test_native_tdc_in_c_host_matches_python_tdc(host: Path, native_fmus: dict[str, Path], tmp_path: Path) -> None:
+    rows = _native_vs_python(host, native_fmus["NativeTdc"], build.build_fmu("TdcController", tmp_path / "b"),
+                             TDC_NAMES, {}, ["acc_sensor"], _sensor_signal(), ["V_valve", "v_est", "a_est"], tmp_path)
+    assert np.any(rows[:, 1] != 0.0)
