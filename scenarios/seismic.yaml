@@ -5,6 +5,7 @@ description: Ground motion like a person jumping nearby (about VC-C); passive vs
 components:
   plant:
     fmu: PviPlant            # built-in; or a path to any FMI 2.0 co-simulation .fmu
+    role: plant              # checked against docs/interfaces.md before the run
     parameters:
       # Ideal converter: at VC-C ground motion the payload's acceleration under TDC is about one
       # code of a 16-bit ADC at 10 V/g (0.3 mm/s2); without the rig's (unknown) signal-conditioning
@@ -12,6 +13,7 @@ components:
       adc_bits: 0
   controller:
     fmu: TdcController
+    role: controller
     parameters:
       Mbar_p: 0.04           # V/(m/s3), eq. (25)
       zeta: 1.0              # eq. (24)
