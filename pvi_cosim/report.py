@@ -79,9 +79,9 @@ WHY: dict[tuple[str, str], str] = {
     "(un-modeled structure, valve nonlinearity and hammer contact are candidates)",
     ("tde_error_ratio_seismic", "tdc"): "no sensor noise and an ideal converter: the simulated TDE is more "
     "accurate than the rig's",
-    ("tde_error_ratio_hammer", "tdc"): "H is dominated by the 8 ms blow; a one-sample-old estimate misses a "
-    "pulse 8 samples wide (error of order L|dH/dt|), and the record holds one blow on a quiet plant",
-    ("tde_error_ratio_combined", "tdc"): "as for the hammer: the blow dominates H",
+    ("tde_error_ratio_hammer", "tdc"): "H - Ĥ = H(t) - H(t - L) up to the differentiators: the 8 ms blow "
+    "(8 samples, valve saturated) dominates the rms of a noise-free record with one blow",
+    ("tde_error_ratio_combined", "tdc"): "as for the hammer: the blow dominates H - Ĥ",
 }
 LITERAL_WHY = ("the paper's gains as printed (f_n = 22 Hz) are outside the sampled loop's stable range "
                "(docs/stability.md): the run limit-cycles or leaves its limits")
@@ -341,6 +341,27 @@ def tde_signals(rep: Report, scen: str, case: str = "tdc") -> dict[str, np.ndarr
     return {"time": c["time"], "H": H, "Hhat": c[tde.hhat], "v_base": c.get("base_velocity")}
 
 
+BLOW_WINDOW = 0.02  # s after a hammer blow in which the TDE error is concentrated
+
+
+def tde_split(rep: Report, scen: str, case: str) -> tuple[float, float] | None:
+    """TDE error ratio inside [blow, blow + BLOW_WINDOW] and over the rest (after the start-up)."""
+    s = tde_signals(rep, scen, case)
+    if s is None:
+        return None
+    t, e, H = s["time"], s["H"] - s["Hhat"], s["H"]
+    t0 = _force_time(rep, scen)
+    inside = (t >= t0) & (t < t0 + BLOW_WINDOW)
+    rest = ~inside & (t >= t[0] + 0.05)
+    if not inside.any() or not rest.any():
+        return None
+
+    def ratio(sel: np.ndarray) -> float:
+        return float(np.sqrt(np.mean(e[sel] ** 2) / np.mean(H[sel] ** 2)))
+
+    return ratio(inside), ratio(rest)
+
+
 def _tde_figure(rep: Report, scen: str, path: Path, title: str, d_seismic: bool) -> Path | None:
     s = tde_signals(rep, scen)
     if s is None:
@@ -427,7 +448,13 @@ def _note(row: dict[str, Any], rep: Report) -> str:
         return "not computable from this run"
     if abs(d) <= 10.0:
         return "agrees within 10 %"
-    return WHY.get((metric, case), LITERAL_WHY if case == "tdc_literal" else "")
+    why = WHY.get((metric, case), LITERAL_WHY if case == "tdc_literal" else "")
+    if metric in ("tde_error_ratio_hammer", "tde_error_ratio_combined") and case != "tdc_literal":
+        split = tde_split(rep, scen, case)
+        if split is not None:
+            why += (f"; measured: {split[0]:.3g} in the {1e3 * BLOW_WINDOW:g} ms from the blow, "
+                    f"{split[1]:.3g} over the rest of the record")
+    return why
 
 
 def _stability_lines(rep: Report) -> list[str]:
