@@ -10,7 +10,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from .errors import EXIT_BAD_INPUT, EXIT_INTERRUPTED, EXIT_OK, EXIT_SIMULATION_FAILED, PviCosimError
+from .errors import EXIT_BAD_INPUT, EXIT_INTERRUPTED, EXIT_OK, EXIT_SIMULATION_FAILED, BadInput, PviCosimError
 
 EPILOG = "exit codes: 0 ok, 1 simulation failure, 2 bad input, 130 interrupted"
 
@@ -28,15 +28,52 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from .scenario import Scenario
     from .summary import print_summary
 
-    scenario = Scenario.load(Path(args.scenario), args.set)
-    out_dir = Path(args.out) if args.out else Path("results") / scenario.name
-    cases = args.case or None
-    run = run_scenario(scenario, out_dir, cases=cases, progress=not args.quiet, plots=not args.no_plots)
+    if Path(args.scenario).suffix.lower() == ".ssp":
+        from .ssp_import import load_ssp
+
+        with load_ssp(Path(args.scenario), args.set, args.scenario_file) as scenario:
+            out_dir = Path(args.out) if args.out else Path("results") / scenario.name
+            run = run_scenario(scenario, out_dir, cases=args.case or None, progress=not args.quiet,
+                               plots=not args.no_plots)
+    else:
+        if args.scenario_file:
+            raise BadInput("--scenario: only for an SSP archive (run SCENARIO.ssp --scenario FILE.yaml)")
+        scenario = Scenario.load(Path(args.scenario), args.set)
+        out_dir = Path(args.out) if args.out else Path("results") / scenario.name
+        cases = args.case or None
+        run = run_scenario(scenario, out_dir, cases=cases, progress=not args.quiet, plots=not args.no_plots)
     print_summary(run)
     status = run.status
     if status == "interrupted":
         return EXIT_INTERRUPTED
     return EXIT_OK if status == "ok" else EXIT_SIMULATION_FAILED
+
+
+def _export_case(scenario, case: str | None) -> str:  # noqa: ANN001 - a Scenario
+    if case is None:
+        if len(scenario.cases) != 1:
+            raise BadInput(f"{scenario.where}: --case: the scenario has cases {', '.join(scenario.cases)}; "
+                           "pick the one to export")
+        return scenario.cases[0]
+    return case
+
+
+def _cmd_export_ssp(args: argparse.Namespace) -> int:
+    from .scenario import Scenario
+    from .ssp_export import export_ssp
+
+    scenario = Scenario.load(Path(args.scenario), args.set)
+    print(export_ssp(scenario, _export_case(scenario, args.case), Path(args.output)))
+    return EXIT_OK
+
+
+def _cmd_export_fmu(args: argparse.Namespace) -> int:
+    from .container import export_container_fmu
+    from .scenario import Scenario
+
+    scenario = Scenario.load(Path(args.scenario), args.set)
+    print(export_container_fmu(scenario, _export_case(scenario, args.case), Path(args.output)))
+    return EXIT_OK
 
 
 def _cmd_calibrate(args: argparse.Namespace) -> int:
@@ -65,7 +102,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--case", action="append", default=[], metavar="NAME", help="run only this case (repeatable)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+    p.add_argument("--scenario", dest="scenario_file", metavar="FILE",
+                   help="for an .ssp: take disturbances, experiment, record, limits, analysis from this YAML")
     p.set_defaults(func=_cmd_run)
+
+    for name, func, what, default in (
+            ("export-ssp", _cmd_export_ssp, "write one case as an SSP 1.0 archive (docs/ssp.md)", "system.ssp"),
+            ("export-fmu", _cmd_export_fmu, "pack one case's closed loop into one FMI 2.0 FMU (docs/ssp.md)",
+             "closed_loop.fmu")):
+        p = sub.add_parser(name, help=what, epilog=EPILOG)
+        p.add_argument("scenario", metavar="SCENARIO", help="scenario YAML file")
+        p.add_argument("--case", metavar="NAME", help="the case to export (needed when there are several)")
+        p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a scenario value")
+        p.add_argument("-o", "--output", default=default, metavar="FILE", help=f"output file (default: {default})")
+        p.set_defaults(func=func)
 
     p = sub.add_parser("calibrate", help="fit the diaphragm to the paper's passive figures (docs/calibration.md)",
                        epilog=EPILOG, add_help=False)

@@ -212,8 +212,8 @@ def _typed(type_: str, value: Any) -> Any:
 
 def validate_ssd(xml: bytes, where: str) -> None:
     """Validate SystemStructure.ssd against the SSP 1.0 schema bundled with fmpy."""
-    from lxml import etree
     from fmpy.ssp import ssd as fmpy_ssd
+    from lxml import etree
 
     schema = etree.XMLSchema(file=str(Path(fmpy_ssd.__file__).parent / "schema" / "SystemStructureDescription.xsd"))
     doc = etree.fromstring(xml)
