@@ -73,6 +73,10 @@ def _cmd_export_fmu(args: argparse.Namespace) -> int:
 
     scenario = Scenario.load(Path(args.scenario), args.set)
     print(export_container_fmu(scenario, _export_case(scenario, args.case), Path(args.output)))
+    if scenario.model.experiment.algorithm != "jacobi":
+        print("pvi-cosim: note: the container couples its FMUs Jacobi-style (one step of delay around the loop); "
+              "it reproduces experiment.algorithm: jacobi, not " + scenario.model.experiment.algorithm,
+              file=sys.stderr)
     return EXIT_OK
 
 

@@ -282,3 +282,19 @@ def fmpy_parameter_set(ssp: Path) -> Any:
                 p.value = _typed(p.type, p.value) if p.type in ("Real", "Integer", "Boolean") else p.value
                 out.parameters.append(p)
     return out
+
+
+def fmpy_ssp_inputs(signals: dict[str, Any], start: float, step: float) -> dict[str, Any]:
+    """`input=` functions for `fmpy.ssp.simulate_ssp` that feed a component step k with signal[k],
+    as our master does.
+
+    simulate_ssp sets the system connectors at t_k but copies them to the components only after
+    the step of t_k, so a component steps on the value given one step earlier: f(t_k) must return
+    signal[k+1]. Step 0 sees the connectors' initial 0.0 (the equality needs signal[0] == 0, true
+    for the shipped disturbances, which start at rest).
+    """
+    def hold(values: Any) -> Any:
+        n = len(values)
+        return lambda t: float(values[min(round((t - start) / step) + 1, n - 1)])
+
+    return {SIGNAL_CONNECTORS[name]: hold(values) for name, values in signals.items() if name in SIGNAL_CONNECTORS}
