@@ -187,16 +187,21 @@ def export_container_fmu(scenario: Scenario, case: str, out: Path) -> Path:
 
 
 def zoh_input(t: np.ndarray, signals: dict[str, np.ndarray]) -> np.ndarray:
-    """fmpy `input=` array that holds signals[name][k] over [t_k, t_k+1) like our master does.
+    """fmpy `input=` array that drives the container as our master drives the FMUs: the inputs keep
+    their start value 0 through initialization, and signals[name][k] is held over [t_k, t_k+1).
 
-    Every interior grid time appears twice (value before, value after): fmpy treats that as a
-    discontinuity and applies the value after it at a communication point on that time.
+    Every grid time appears twice (value before, value after): fmpy treats that as a discontinuity,
+    applies the value before it during initialization and the value after it at the communication
+    point. A first row one step before t_0 keeps fmpy from taking its "hold the first value" branch
+    at t_0, which would skip the discontinuity there.
     """
-    n = len(t)
-    times = np.repeat(t, 2)[1:-1] if n > 1 else t.copy()
+    t = np.asarray(t, dtype=float)
+    if len(t) < 2:
+        raise ValueError("zoh_input needs at least two grid points")
+    times = np.concatenate([[t[0] - (t[1] - t[0])], np.repeat(t, 2)[:-1]])
     dtype = [("time", np.float64)] + [(SIGNAL_CONNECTORS[s], np.float64) for s in signals]
     arr = np.zeros(len(times), dtype=dtype)
     arr["time"] = times
     for s, v in signals.items():
-        arr[SIGNAL_CONNECTORS[s]] = np.repeat(np.asarray(v, dtype=float), 2)[:-2] if n > 1 else v
+        arr[SIGNAL_CONNECTORS[s]] = np.concatenate([[0.0, 0.0], np.repeat(np.asarray(v, dtype=float), 2)[:-2]])
     return arr

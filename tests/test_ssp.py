@@ -211,8 +211,11 @@ def test_not_an_ssp(tmp_path):
     assert main(["run", str(tmp_path / "y.ssp")]) == 2
 
 
-def test_container_fmu_validates_and_equals_our_jacobi_master(tmp_path):
-    scenario = Scenario.load(HAMMER, SHORT_JACOBI)
+# seismic: the base is already displaced at t_0, so the inputs' values during initialization matter.
+@pytest.mark.parametrize("name, stop", [("hammer", "2"), ("seismic", "1")])
+def test_container_fmu_validates_and_equals_our_jacobi_master(tmp_path, name, stop):
+    scenario = Scenario.load(ROOT / "scenarios" / f"{name}.yaml",
+                             [f"experiment.stop={stop}", "experiment.algorithm=jacobi"])
     fmu = export_container_fmu(scenario, "tdc", tmp_path / "closed_loop.fmu")
     assert validate_fmu(str(fmu)) == []
     md = fmpy.read_model_description(str(fmu))
@@ -225,6 +228,8 @@ def test_container_fmu_validates_and_equals_our_jacobi_master(tmp_path):
     start = {v.name: v.start for v in md.modelVariables}
     assert start["controller.Mbar_p"] == "0.04" and start["controller.enabled"] == "true"
     sigs, r = our_jacobi(scenario, "tdc")
+    if name == "seismic":
+        assert sigs["base_displacement"][0] != 0.0
     exp = scenario.model.experiment
     res = fmpy.simulate_fmu(str(fmu), start_time=exp.start, stop_time=exp.stop, output_interval=exp.step,
                             input=zoh_input(signal_grid(scenario), sigs),
