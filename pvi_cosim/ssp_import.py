@@ -274,7 +274,30 @@ def load_ssp(path: Path | str, overrides: list[str] | None = None,
         shutil.rmtree(tmp, ignore_errors=True)
 
 
+_KIND_CAUSALITY = {"input": "input", "output": "output", "parameter": "parameter",
+                   "calculatedParameter": "calculatedParameter"}
+
+
+def _check_components(ssd: _Ssd, root: Path) -> None:
+    """Each component is an FMI 2.0 co-simulation FMU that has its connectors, with matching causality."""
+    for name, comp in ssd.components.items():
+        key = f"{ssd.at}: Component {name!r} ({comp['source']})"
+        fmu = root / comp["source"]
+        try:
+            info = fmu_info(fmu)
+        except BadInput as exc:
+            raise BadInput(f"{key}: {str(exc).replace(str(fmu) + ': ', '')}") from None
+        for connector, kind in comp["connectors"].items():
+            var = info.variables.get(connector)
+            if var is None:
+                raise BadInput(f"{key}: Connector {connector!r}: the FMU has no variable of that name")
+            if kind in _KIND_CAUSALITY and var.causality != _KIND_CAUSALITY[kind]:
+                raise BadInput(f"{key}: Connector {connector!r} is of kind {kind} but the FMU variable is a "
+                               f"{var.causality} (SSP 1.0: kind and causality must match)")
+
+
 def _scenario(ssd: _Ssd, root: Path, overrides: list[str], scenario_file: Path | None) -> Scenario:
+    _check_components(ssd, root)
     attrs, annotated = ssd.annotation()
     params = ssd.parameters()
     run: dict[str, Any] = {k: annotated[k] for k in RUN_SECTIONS if k in annotated}

@@ -192,6 +192,10 @@ _CONN = f"{_SYS}/{_q('ssd', 'Connections')}/{_q('ssd', 'Connection')}[@startElem
      "Connector 'wind': a system input must be one of the disturbance inputs F_d, x_base, v_base, a_base"),
     (_set(_CONN, "startConnector", "nope"), "startConnector 'nope' is not a connector of component 'plant'"),
     (_set(_q("ssd", "DefaultExperiment"), "stopTime", "soon"), "SystemStructure.ssd line"),
+    (_set(f"{_PLANT}/{_q('ssd', 'Connectors')}/{_q('ssd', 'Connector')}[@name='a_p']", "kind", "input"),
+     "Connector 'a_p' is of kind input but the FMU variable is a output"),
+    (_set(f"{_PLANT}/{_q('ssd', 'Connectors')}/{_q('ssd', 'Connector')}[@name='a_p']", "name", "a_payload"),
+     "Component 'plant' (resources/PviPlant.fmu): Connector 'a_payload': the FMU has no variable"),
 ])
 def test_unsupported_ssd_content_is_a_clear_bad_input(hammer_ssp, tmp_path, edit, message):
     bad = _rewrite(hammer_ssp[1], tmp_path / "bad.ssp", edit)
@@ -199,6 +203,19 @@ def test_unsupported_ssd_content_is_a_clear_bad_input(hammer_ssp, tmp_path, edit
         with load_ssp(bad):
             pass
     assert str(bad) in str(exc.value) and message in str(exc.value)
+
+
+def test_missing_stop_time_names_the_fix(hammer_ssp, tmp_path):
+    def edit(root: ET.Element) -> None:
+        root.remove(root.find(_q("ssd", "DefaultExperiment")))
+        root.remove(root.find(_q("ssd", "Annotations")))
+
+    bad = _rewrite(hammer_ssp[1], tmp_path / "nostop.ssp", edit)
+    with pytest.raises(BadInput, match=r"experiment.stop: required key is missing.*--set experiment.stop="):
+        with load_ssp(bad):
+            pass
+    with load_ssp(bad, ["experiment.stop=0.5"]) as s:
+        assert s.model.experiment.stop == 0.5
 
 
 def test_not_an_ssp(tmp_path):
