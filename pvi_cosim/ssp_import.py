@@ -119,6 +119,9 @@ class _Ssd:
             raise BadInput(f"{key}: source {source!r} is not in the archive")
         if name in self.components:
             raise BadInput(f"{key}: a second component with this name")
+        if "." in name:
+            raise BadInput(f"{key}: component names with a '.' are not supported (pvi-cosim names variables "
+                           "component.variable)")
         connectors = {c.get("name"): c.get("kind")
                       for c in el.findall(f"{_q('ssd', 'Connectors')}/{_q('ssd', 'Connector')}")}
         self.components[name] = {"source": source, "connectors": connectors}
