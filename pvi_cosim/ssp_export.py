@@ -210,16 +210,20 @@ def _typed(type_: str, value: Any) -> Any:
     return value
 
 
-def validate_ssd(xml: bytes, where: str) -> None:
-    """Validate SystemStructure.ssd against the SSP 1.0 schema bundled with fmpy."""
+def validate_ssd(xml: bytes, where: str, member: str = "SystemStructure.ssd",
+                 schema_file: str = "SystemStructureDescription.xsd") -> None:
+    """Validate an SSD (or, with `schema_file`, another SSP file) against the SSP 1.0 schema bundled with fmpy."""
     from fmpy.ssp import ssd as fmpy_ssd
     from lxml import etree
 
-    schema = etree.XMLSchema(file=str(Path(fmpy_ssd.__file__).parent / "schema" / "SystemStructureDescription.xsd"))
-    doc = etree.fromstring(xml)
+    schema = etree.XMLSchema(file=str(Path(fmpy_ssd.__file__).parent / "schema" / schema_file))
+    try:
+        doc = etree.fromstring(xml)
+    except etree.XMLSyntaxError as exc:
+        raise BadInput(f"{where}: {member}: not well-formed XML ({exc})") from None
     if not schema.validate(doc):
         err = schema.error_log[0]
-        raise BadInput(f"{where}: SystemStructure.ssd line {err.line}: {err.message}")
+        raise BadInput(f"{where}: {member} line {err.line}: {err.message}")
 
 
 def export_ssp(scenario: Scenario, case: str, out: Path) -> Path:

@@ -55,7 +55,10 @@ class _Ssd:
         self.path = path
         self.where = f"{path}: SystemStructure.ssd"
         self.names = names
-        root = ET.fromstring(xml)
+        try:
+            root = ET.fromstring(xml)
+        except ET.ParseError as exc:
+            raise BadInput(f"{self.where}: not well-formed XML ({exc})") from None
         if root.tag != _q("ssd", "SystemStructureDescription"):
             raise BadInput(f"{self.where}: root element is {root.tag}, not an SSP 1.0 SystemStructureDescription")
         validate_ssd(xml, str(path))
@@ -178,7 +181,9 @@ class _Ssd:
                 if source not in self.names:
                     raise BadInput(f"{key}: source {source!r} is not a parameter file in the archive")
                 with zipfile.ZipFile(self.path) as zf:
-                    sets = [ET.fromstring(zf.read(source))]
+                    data = zf.read(source)
+                validate_ssd(data, str(self.path), source, "SystemStructureParameterValues.xsd")
+                sets = [ET.fromstring(data)]
                 key = f"{key} {source}"
             else:
                 sets = b.findall(f"{_q('ssd', 'ParameterValues')}/{_q('ssv', 'ParameterSet')}")

@@ -154,6 +154,32 @@ def test_foreign_ssp_runs_with_disturbances_from_a_scenario_file(tmp_path):
         np.testing.assert_array_equal(a[k], b[k], err_msg=k)
 
 
+def test_parameter_file_in_the_archive_with_a_prefix(hammer_ssp, tmp_path):
+    """A system-level binding to resources/controller.ssv with bare names and prefix="controller."."""
+    with zipfile.ZipFile(hammer_ssp[1]) as zf:
+        root = ET.fromstring(zf.read("SystemStructure.ssd"))
+    system = root.find(_q("ssd", "System"))
+    binding = system.find(f"{_q('ssd', 'ParameterBindings')}/{_q('ssd', 'ParameterBinding')}")
+    pset = binding.find(f"{_q('ssd', 'ParameterValues')}/{_q('ssv', 'ParameterSet')}")
+    binding.remove(binding.find(_q("ssd", "ParameterValues")))
+    binding.set("source", "resources/controller.ssv")
+    binding.set("prefix", "controller.")
+    for p in pset.iter(_q("ssv", "Parameter")):
+        p.set("name", p.get("name").removeprefix("controller."))
+        if p.get("name") == "f_n":
+            p.find(_q("ssv", "Real")).set("value", "17.5")
+    moved = tmp_path / "ssv.ssp"
+    with zipfile.ZipFile(hammer_ssp[1]) as zin, zipfile.ZipFile(moved, "w") as zout:
+        for item in zin.infolist():
+            if item.filename != "SystemStructure.ssd":
+                zout.writestr(item, zin.read(item.filename))
+        zout.writestr("SystemStructure.ssd", ET.tostring(root, encoding="UTF-8", xml_declaration=True))
+        zout.writestr("resources/controller.ssv", ET.tostring(pset, encoding="UTF-8", xml_declaration=True))
+    with load_ssp(moved) as s:
+        params = s.model.components["controller"].parameters
+    assert params == {"Mbar_p": 0.04, "zeta": 1.0, "f_n": 17.5, "a_leak": 0.1, "enabled": True}
+
+
 def _insert(parent_path: str, xml: str):  # noqa: ANN202
     def edit(root: ET.Element) -> None:
         parent = root.find(parent_path) if parent_path else root
