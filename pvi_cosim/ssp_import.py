@@ -337,13 +337,15 @@ def _scenario(ssd: _Ssd, root: Path, overrides: list[str], scenario_file: Path |
         run["record"] = {"variables": [f"{n}.{c}" for n, comp in ssd.components.items()
                                        for c, kind in comp["connectors"].items() if kind == "output"]}
     case = attrs.get("case", "default")
+    # A case of our own scenario may record its own variables (e.g. a PID without TDE diagnostics).
+    own = ((annotated.get("cases") or {}).get(case) or {}).get("record") if scenario_file is None else None
     doc = {
         "name": run.pop("name", ssd.sys_name if re.fullmatch(r"[A-Za-z0-9_.-]+", ssd.sys_name) else "ssp"),
         **run,
         "components": components,
         "connections": [{"from": f"{se}.{sc}", "to": f"{ee}.{ec}"} for se, sc, ee, ec in ssd.connections],
         "inputs": {CONNECTOR_SIGNALS[k]: v for k, v in ssd.inputs.items() if v},
-        "cases": {case: {}},
+        "cases": {case: {} if own is None else {"record": own}},
     }
     doc = apply_overrides(doc, overrides, str(ssd.path))
     try:

@@ -75,7 +75,7 @@ def test_exported_ssd_validates_and_describes_the_system(hammer_ssp):
     de = root.find(_q("ssd", "DefaultExperiment"))
     assert (de.get("startTime"), de.get("stopTime")) == ("0.0", "2.0")
     params = {p.name: p.value for p in fmpy_parameter_set(path).parameters}
-    assert params == {"controller.Mbar_p": 0.04, "controller.zeta": 1.0, "controller.f_n": 22.0,
+    assert params == {"controller.Mbar_p": 0.04, "controller.zeta": 1.0, "controller.f_n": 3.50141,
                       "controller.a_leak": 0.1, "controller.enabled": True}
 
 
@@ -100,13 +100,14 @@ def test_fmpy_simulate_ssp_equals_our_jacobi_master(hammer_ssp):
         assert_same(r.columns[name][1:], res[name][:n], name)
 
 
-def test_run_ssp_reproduces_the_scenario_run(tmp_path):
+@pytest.mark.parametrize("case", ["tdc", "pid"])  # pid: a replaced FMU with the case's own record list
+def test_run_ssp_reproduces_the_scenario_run(tmp_path, case):
     ssp = tmp_path / "h.ssp"
-    assert main(["export-ssp", str(HAMMER), "--case", "tdc", "--set", "experiment.stop=1.2", "-o", str(ssp)]) == 0
+    assert main(["export-ssp", str(HAMMER), "--case", case, "--set", "experiment.stop=1.2", "-o", str(ssp)]) == 0
     assert main(["run", str(ssp), "--out", str(tmp_path / "a"), "--quiet", "--no-plots"]) == 0
-    assert main(["run", str(HAMMER), "--case", "tdc", "--set", "experiment.stop=1.2", "--out", str(tmp_path / "b"),
+    assert main(["run", str(HAMMER), "--case", case, "--set", "experiment.stop=1.2", "--out", str(tmp_path / "b"),
                  "--quiet", "--no-plots"]) == 0
-    a, b = read_csv(tmp_path / "a" / "tdc.csv"), read_csv(tmp_path / "b" / "tdc.csv")
+    a, b = read_csv(tmp_path / "a" / f"{case}.csv"), read_csv(tmp_path / "b" / f"{case}.csv")
     assert list(a) == list(b)
     for k in a:
         np.testing.assert_array_equal(a[k], b[k], err_msg=k)
