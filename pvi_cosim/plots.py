@@ -17,12 +17,14 @@ if TYPE_CHECKING:
     from .runner import ScenarioRun
     from .scenario import Scenario
 
-_STYLE = {"passive": dict(color="tab:red", ls=":"), "tdc": dict(color="tab:blue", ls="-"),
-          "pid": dict(color="tab:green", ls="--"), "tdc_tuned": dict(color="tab:purple", ls="-.")}
+#: Line style of each shipped case, shared by every figure.
+CASE_STYLE = {"passive": dict(color="tab:red", ls=":"), "tdc": dict(color="tab:blue", ls="-"),
+              "pid": dict(color="tab:green", ls="--"), "tdc_tuned": dict(color="tab:purple", ls="-."),
+              "tdc_literal": dict(color="tab:orange", ls="-", alpha=0.6)}
 
 
 def _style(case: str) -> dict:
-    return dict(_STYLE.get(case, {}))
+    return dict(CASE_STYLE.get(case, {}))
 
 
 def scenario_figures(run: ScenarioRun, scenario: Scenario, out_dir: Path) -> list[Path]:

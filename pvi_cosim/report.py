@@ -27,6 +27,7 @@ import numpy as np  # noqa: E402
 
 from . import analysis, signals, stability  # noqa: E402
 from .errors import EXIT_INTERRUPTED, EXIT_OK, EXIT_SIMULATION_FAILED, BadInput  # noqa: E402
+from .plots import CASE_STYLE  # noqa: E402
 from .runner import CaseRun, run_scenario, write_json  # noqa: E402
 from .scenario import Scenario  # noqa: E402
 
@@ -163,8 +164,7 @@ def _cases(rep: Report, scen: str) -> list[str]:
     return [c for c in CASES if c in rep.runs.get(scen, {})]
 
 
-_STYLE = {"passive": dict(color="tab:red", ls=":"), "tdc": dict(color="tab:blue", ls="-"),
-          "pid": dict(color="tab:green", ls="--"), "tdc_tuned": dict(color="tab:purple", ls="-.")}
+_STYLE = CASE_STYLE
 
 
 def _save(fig: Any, path: Path) -> Path:
