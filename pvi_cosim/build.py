@@ -23,7 +23,7 @@ import sys
 import tempfile
 import warnings
 import zipfile
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
@@ -96,15 +96,25 @@ def build_fmu(name: str, out_dir: Path | None = None, *, force: bool = False) ->
 
     Returns the path of `<out_dir>/<name>.fmu`.
     """
+    files = source_files(name)
+    return cached_build(name, source_hash(name), lambda target: build_script(files[0], target, files[1:]),
+                        out_dir, force=force)
+
+
+def cached_build(name: str, wanted: str, make: Callable[[Path], object], out_dir: Path | None = None, *,
+                 force: bool = False) -> Path:
+    """`<out_dir>/<name>.fmu`, made by `make(target)` unless its stamp already holds the hash `wanted`.
+
+    The stamp is written after a successful build only, under a lock, so concurrent processes (a
+    sweep's workers) build once and never see a half-written FMU.
+    """
     out_dir = Path(out_dir) if out_dir is not None else build_dir()
     target = out_dir / f"{name}.fmu"
     stamp = out_dir / f"{name}.fmu.sha256"
-    wanted = source_hash(name)
     with _locked(out_dir / ".build.lock"):
         if not force and target.is_file() and stamp.is_file() and stamp.read_text().strip() == wanted:
             return target
-        files = source_files(name)
-        build_script(files[0], target, files[1:])
+        make(target)
         stamp.write_text(wanted + "\n")
     return target
 

@@ -29,14 +29,11 @@ definitions and the results. Run ``python -m pvi_cosim.calibrate`` to repeat the
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import math
-import sys
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import lru_cache
-from types import ModuleType
 from typing import Any
 
 import numpy as np
@@ -44,7 +41,7 @@ from scipy import linalg, optimize
 from scipy import signal as sp_signal
 
 from . import analysis, signals
-from .build import FMU_SOURCES
+from .loops import plant_module
 
 __all__ = [
     "FIGURES",
@@ -82,19 +79,6 @@ HAMMER_STOP = 8.0  # s
 HAMMER_AMPLITUDE = -200.0  # N (downward)
 HAMMER_WIDTH = 0.008  # s
 HAMMER_TIME = 1.0  # s
-
-
-def plant_module() -> ModuleType:
-    """The stdlib plant physics ``fmus/pvi_plant/pvi_plant_model.py`` (imported once)."""
-    mod = sys.modules.get("pvi_plant_model")
-    if mod is None:
-        path = FMU_SOURCES / "pvi_plant" / "pvi_plant_model.py"
-        spec = importlib.util.spec_from_file_location("pvi_plant_model", path)
-        assert spec is not None and spec.loader is not None
-        mod = importlib.util.module_from_spec(spec)
-        sys.modules["pvi_plant_model"] = mod
-        spec.loader.exec_module(mod)
-    return mod
 
 
 # --------------------------------------------------------------------------------------------

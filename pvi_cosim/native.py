@@ -21,7 +21,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
-from .build import FMU_SOURCES, _locked, build_dir
+from .build import FMU_SOURCES, cached_build
 from .errors import BadInput
 from .units import UNITS
 
@@ -272,16 +272,8 @@ def build_native_fmu(name: str, out_dir: Path | None = None, *, force: bool = Fa
         raise BadInput(f"unknown native FMU {name!r}; native FMUs are {', '.join(sorted(NATIVE))}")
     if not sys.platform.startswith("linux"):
         raise BadInput(f"native FMU {name}: the build makes binaries/linux64 only, not {sys.platform}")
-    out_dir = Path(out_dir) if out_dir is not None else build_dir()
-    target = out_dir / f"{name}.fmu"
-    stamp = out_dir / f"{name}.fmu.sha256"
     wanted = source_hash(name)
-    with _locked(out_dir / ".build.lock"):
-        if not force and target.is_file() and stamp.is_file() and stamp.read_text().strip() == wanted:
-            return target
-        _compile(NATIVE[name], target, wanted)
-        stamp.write_text(wanted + "\n")
-    return target
+    return cached_build(name, wanted, lambda target: _compile(NATIVE[name], target, wanted), out_dir, force=force)
 
 
 def _compile(model: NativeModel, target: Path, digest: str) -> None:

@@ -20,33 +20,18 @@ Units: M̄' (``mbar_p``) in V/(m/s³); ``mbar_over_m`` = M̄/M = M̄'/M' dimensi
 
 from __future__ import annotations
 
-import importlib.util
 import math
-import sys
 from dataclasses import dataclass, replace
 from pathlib import Path
-from types import ModuleType
 from typing import Any
 
 import numpy as np
 from scipy.linalg import expm
 
-_REPO = Path(__file__).resolve().parent.parent
+from .loops import plant_module, tdc_module
 
-
-def _load(name: str, path: Path) -> ModuleType:
-    if name in sys.modules:
-        return sys.modules[name]
-    spec = importlib.util.spec_from_file_location(name, path)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[name] = module
-    spec.loader.exec_module(module)
-    return module
-
-
-_plant_mod = _load("pvi_plant_model", _REPO / "fmus" / "pvi_plant" / "pvi_plant_model.py")
-_law_mod = _load("tdc_law", _REPO / "fmus" / "tdc_controller" / "tdc_law.py")
+_plant_mod = plant_module()
+_law_mod = tdc_module()
 PlantModel = _plant_mod.PlantModel
 TdcLaw = _law_mod.TdcLaw
 TdcParams = _law_mod.TdcParams
