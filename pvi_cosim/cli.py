@@ -45,6 +45,28 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
     return calibrate_main(args.rest)
 
 
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from .errors import BadInput
+    from .sweep import FINAL_STATUSES, run_sweep
+    from .sweepfile import Sweep
+
+    if args.workers is not None and args.workers < 1:
+        raise BadInput(f"--workers: must be at least 1, got {args.workers}")
+    sweep = Sweep.load(Path(args.sweep))
+    out_dir = Path(args.out) if args.out else Path("results") / "sweeps" / sweep.name
+    run = run_sweep(sweep, out_dir, scheduler=args.scheduler, workers=args.workers, progress=not args.quiet,
+                    keep_series=args.keep_series, plots=not args.no_plots)
+    counts = ", ".join(f"{k} {v}" for k, v in sorted(run.counts().items()))
+    print(f"sweep {run.sweep}: {len(run.rows)} points ({run.ran} run now, {run.skipped} already done): {counts}")
+    for path in run.files:
+        print(f"  {path}")
+    for row in [r for r in run.rows if r["status"] not in ("ok", "pending")][:5]:
+        print(f"  point {row['index']} {row['status']}: {row['reason']}")
+    if run.interrupted:
+        return EXIT_INTERRUPTED
+    return EXIT_OK if all(r["status"] in FINAL_STATUSES for r in run.rows) else EXIT_SIMULATION_FAILED
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="pvi-cosim", description="FMI co-simulation of an active pneumatic "
                                      "vibration isolator with Time Delay Control.", epilog=EPILOG)
@@ -66,6 +88,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     p.set_defaults(func=_cmd_run)
+
+    p = sub.add_parser("sweep", help="run a parameter grid / Monte Carlo study on dask (docs/sweeps.md)",
+                       epilog=EPILOG)
+    p.add_argument("sweep", metavar="SWEEP", help="sweep YAML file")
+    p.add_argument("--scheduler", metavar="ADDRESS", help="use a running dask cluster (default: a local one)")
+    p.add_argument("--workers", type=int, metavar="N", help="local worker processes (default: one per core)")
+    p.add_argument("--out", metavar="DIR", help="output folder (default: results/sweeps/<sweep name>)")
+    p.add_argument("--keep-series", action="store_true", help="also write each run's time series CSV")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+    p.set_defaults(func=_cmd_sweep)
 
     p = sub.add_parser("calibrate", help="fit the diaphragm to the paper's passive figures (docs/calibration.md)",
                        epilog=EPILOG, add_help=False)

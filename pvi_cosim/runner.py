@@ -102,22 +102,8 @@ def run_scenario(scenario: Scenario, out_dir: Path, *, cases: list[str] | None =
     sigs = disturbances.evaluate(sources, t, scenario.where)
     out_dir.mkdir(parents=True, exist_ok=True)
     run = ScenarioRun(scenario.name, out_dir)
-    record = list(m.record.variables)
     for case, system in systems.items():
-        result = simulate(system, start=m.experiment.start, stop=m.experiment.stop, step=m.experiment.step,
-                          algorithm=m.experiment.algorithm, signals=sigs,
-                          record=record, output_interval=m.record.interval,
-                          limits=dict(m.limits), progress=progress)
-        tde_ref = m.analysis.tde
-        enabled = tde_ref is not None and bool(_param(system, "controller.enabled", False)) \
-            and tde_ref.hhat in result.columns
-        metrics = case_metrics(
-            result, m.analysis, force_time=disturbances.first_force_time(sources),
-            has_base=disturbances.has_base_motion(m.disturbances),
-            controller_params={"Mbar_p": _param(system, tde_ref.mbar_p, 0.04)} if tde_ref else None,
-            tde_enabled=enabled)
-        if result.message:
-            metrics["message"] = result.message
+        result, metrics = run_case(scenario, system, sources, sigs, progress=progress)
         cr = CaseRun(case, result, metrics, write_csv(out_dir / f"{case}.csv", result))
         run.cases.append(cr)
         write_json(out_dir / "metrics.json", run.metrics_doc())
@@ -130,6 +116,27 @@ def run_scenario(scenario: Scenario, out_dir: Path, *, cases: list[str] | None =
 
         scenario_figures(run, scenario, out_dir)
     return run
+
+
+def run_case(scenario: Scenario, system: System, sources: dict[str, object], sigs: dict[str, np.ndarray], *,
+             progress: bool | Callable[[int, int], None] = False) -> tuple[RunResult, dict[str, Any]]:
+    """Simulate one prepared case (`prepare`) on the signals `sigs` of `sources`; its result and metrics."""
+    m = scenario.model
+    result = simulate(system, start=m.experiment.start, stop=m.experiment.stop, step=m.experiment.step,
+                      algorithm=m.experiment.algorithm, signals=sigs,
+                      record=list(m.record.variables), output_interval=m.record.interval,
+                      limits=dict(m.limits), progress=progress)
+    tde_ref = m.analysis.tde
+    enabled = tde_ref is not None and bool(_param(system, "controller.enabled", False)) \
+        and tde_ref.hhat in result.columns
+    metrics = case_metrics(
+        result, m.analysis, force_time=disturbances.first_force_time(sources),
+        has_base=disturbances.has_base_motion(m.disturbances),
+        controller_params={"Mbar_p": _param(system, tde_ref.mbar_p, 0.04)} if tde_ref else None,
+        tde_enabled=enabled)
+    if result.message:
+        metrics["message"] = result.message
+    return result, metrics
 
 
 def write_csv(path: Path, result: RunResult) -> Path:
