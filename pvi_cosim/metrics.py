@@ -47,8 +47,12 @@ def case_metrics(result: RunResult, analysis_cfg: AnalysisModel, *, force_time: 
     tde = analysis_cfg.tde
     if tde_enabled and tde is not None and tde.hhat in cols and tde.vc_prime in cols and tde.acceleration in cols:
         mbar_p = float((controller_params or {}).get(tde.mbar_p.partition(".")[2], 0.04))
-        H = analysis.offline_H(cols[tde.vc_prime], cols[tde.acceleration], fs, mbar_p)
         hhat = cols[tde.hhat]
         skip = max(1, int(0.05 * fs))  # the estimator's start-up samples carry no TDE yet
-        out["tde_error_ratio"] = _finite_or_none(analysis.tde_error_ratio(H[skip:], hhat[skip:]))
+        try:
+            H = analysis.offline_H(cols[tde.vc_prime], cols[tde.acceleration], fs, mbar_p)
+            out["tde_error_ratio"] = _finite_or_none(analysis.tde_error_ratio(H[skip:], hhat[skip:]))
+        except ValueError as exc:  # e.g. a run that went unstable after a few samples
+            out["tde_error_ratio"] = None
+            out["tde_note"] = str(exc)
     return out

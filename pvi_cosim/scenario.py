@@ -268,7 +268,12 @@ class Scenario:
     @classmethod
     def load(cls, path: Path | str, overrides: list[str] | None = None) -> Scenario:
         path = Path(path)
-        doc = apply_overrides(load_yaml(path), overrides or [], str(path))
+        return cls.from_doc(load_yaml(path), path, overrides)
+
+    @classmethod
+    def from_doc(cls, doc: dict[str, Any], path: Path, overrides: list[str] | None = None) -> Scenario:
+        """Validate an already parsed scenario file `doc` (of `path`) with `overrides` applied."""
+        doc = apply_overrides(doc, overrides or [], str(path))
         try:
             model = ScenarioModel.model_validate(doc)
         except ValidationError as exc:

@@ -55,7 +55,7 @@ def run_point(scenario_path: str, overrides: list[str], case: str, stability: di
     out: dict[str, Any] = {"status": "error", "reason": None, "metrics": {}, "sim_wall_time_s": None,
                            "worker": f"{socket.gethostname()}:{os.getpid()}"}
     try:
-        scenario = Scenario.load(Path(scenario_path), overrides)
+        scenario = Scenario.from_doc(_scenario_doc(Path(scenario_path)), Path(scenario_path), overrides)
         system = prepare(scenario, [case])[case]
         sources = disturbances.build_sources(scenario.model.disturbances, scenario.where, scenario.path.parent)
         sigs = disturbances.evaluate(sources, signal_grid(scenario), scenario.where)
@@ -63,7 +63,7 @@ def run_point(scenario_path: str, overrides: list[str], case: str, stability: di
         metrics.pop("status", None)
         metrics.pop("message", None)
         metrics.update(tail_metrics(result.time, result.columns, result.status, stability))
-        out.update(status=result.status, reason=result.message, metrics=metrics,
+        out.update(status=result.status, reason=_reason(result.message, result.log), metrics=metrics,
                    sim_wall_time_s=result.wall_time_s)
         if keep_series:
             out["series"] = {"time": result.time, **result.columns}
@@ -75,6 +75,33 @@ def run_point(scenario_path: str, overrides: list[str], case: str, stability: di
         out.update(status="error", reason=f"{type(exc).__name__}: {exc}")
     out["wall_time_s"] = time.perf_counter() - t0
     return out
+
+
+def _reason(message: str | None, log: dict[str, list[str]]) -> str | None:
+    """The run's message, plus the last error an FMU logged if the message does not carry one.
+
+    pythonfmu FMUs may log through another instance's callback (seen: the plant's "invalid
+    parameters" arrived in the controller's log), so every component's log is searched.
+    """
+    if message is None or "FMU log:" in message:
+        return message
+    errors = [line for lines in log.values() for line in lines if line.startswith(("[error]", "[fatal]"))]
+    return f"{message.rstrip('.')}; FMU log: {errors[0]}" if errors else message
+
+
+_DOCS: dict[tuple[str, int, int], dict[str, Any]] = {}
+
+
+def _scenario_doc(path: Path) -> dict[str, Any]:
+    # A worker runs many points of one base scenario: parse its YAML (pure-Python, ~20 ms) once per version.
+    from .scenario import load_yaml
+
+    st = path.stat()
+    key = (str(path), st.st_mtime_ns, st.st_size)
+    if key not in _DOCS:
+        _DOCS.clear()
+        _DOCS[key] = load_yaml(path)
+    return _DOCS[key]
 
 
 def tail_metrics(t: np.ndarray, columns: dict[str, np.ndarray], status: str,

@@ -89,7 +89,20 @@ def loop_bounds(sweep: Sweep, f_values: np.ndarray) -> dict[str, Any] | None:
                            "note": None}
     try:
         for f in f_values:
-            low, high = stability.stability_range(pp, {**lp, "f_n": float(f)}, L, rel_tol=1e-4)
+            law = {**lp, "f_n": float(f)}
+            # A 60-point scan + bisection (0.2 s) instead of stability_range's 300 points (0.8 s); of
+            # several stable intervals (tiny M̄' is the passive isolator) the one with the smallest
+            # spectral radius at its geometric middle is the TDC operating range, as there.
+            intervals = stability.stable_intervals(pp, law, L, rel_tol=1e-3, points=60)
+            if not intervals:
+                continue
+
+            def middle(iv: tuple[float, float]) -> float:
+                lo = iv[0] if iv[0] > 0 else iv[1] * 1e-3
+                hi = iv[1] if math.isfinite(iv[1]) else iv[0] * 1e3
+                return math.sqrt(lo * hi)
+
+            low, high = min(intervals, key=lambda iv: stability.spectral_radius(middle(iv), pp, law, L))  # noqa: B023
             out["f"].append(float(f))
             out["low"].append(low)
             out["high"].append(high)
@@ -137,7 +150,7 @@ def stability_map(sweep: Sweep, rows: list[dict[str, Any]], path: Path, xkey: st
     bounds = None
     if xkey.endswith("Mbar_p") and ykey.endswith("f_n"):
         f_lo, f_hi = float(np.min(y)), float(np.max(y))
-        bounds = loop_bounds(sweep, np.linspace(f_lo, f_hi, 25) if f_hi > f_lo else np.array([f_lo]))
+        bounds = loop_bounds(sweep, np.linspace(f_lo, f_hi, 13) if f_hi > f_lo else np.array([f_lo]))
     for ax in axes:
         if bounds is not None:
             ax.axvline(bounds["paper_high"], color="tab:blue", ls="--", lw=1.2,

@@ -282,6 +282,7 @@ class Sweep:
         self.scenario_path = base.path
         self.scenario_digest = hashlib.sha256(base.path.read_bytes()).hexdigest()
         self._fmus: dict[str, str] | None = None
+        self._doc: dict[str, Any] = {}
 
     @classmethod
     def load(cls, path: Path | str) -> Sweep:
@@ -297,14 +298,16 @@ class Sweep:
             spath = path.parent / spath
         if not spath.is_file():
             raise BadInput(f"{where}: scenario: base scenario {spath} not found")
-        base = Scenario.load(spath)
+        doc = load_yaml(spath)
+        base = Scenario.from_doc(doc, spath)
         if model.case not in base.cases:
             raise BadInput(f"{where}: case: {spath} has no case {model.case!r} (cases: {', '.join(base.cases)})")
         sweep = cls(model, path, base)
+        sweep._doc = doc
         fixed = [f"{sweep.scenario_key(k, 'set')}={yaml_value(v)}" for k, v in model.set.items()]
         if fixed:
             try:
-                base = Scenario.load(spath, fixed)
+                base = Scenario.from_doc(doc, spath, fixed)
             except BadInput as exc:
                 raise BadInput(f"{where}: set: {exc}") from None
             sweep.base = base
@@ -352,9 +355,19 @@ class Sweep:
         path = self.scenario_key(key, "monte_carlo.vary")
         parts = key.split(".")
         if path.startswith("cases."):
-            from .runner import _param
+            from .checks import fmu_info
+            from .fmu import coerce
 
-            return _param(self.base.system(self.case), key, None)
+            comp = self.base.system(self.case).component(parts[0])
+            if parts[1] in comp.parameters:
+                return comp.parameters[parts[1]]
+            var = fmu_info(comp.fmu).variables.get(parts[1])
+            if var is None or var.start is None:
+                return None
+            try:
+                return coerce(var, {"true": True, "false": False}.get(str(var.start), var.start))
+            except BadInput:
+                return var.start
         node: Any = self.base.model.model_dump(by_alias=True)
         for p in parts:
             if isinstance(node, dict) and p in node:
@@ -437,14 +450,15 @@ class Sweep:
         for key, value in first.items():
             group = "grid" if key in m.grid else "monte_carlo.vary"
             try:
-                prepare(Scenario.load(self.scenario_path, [*fixed, f"{self.scenario_key(key, group)}="
-                                                           f"{yaml_value(value)}"]), [self.case])
+                item = f"{self.scenario_key(key, group)}={yaml_value(value)}"
+                prepare(Scenario.from_doc(self._doc, self.scenario_path, [*fixed, item]), [self.case])
             except BadInput as exc:
                 raise BadInput(f"{self.where}: {group}.{key}: {exc}") from None
         systems = {}
         for p in points:
             try:
-                systems[p.index] = prepare(Scenario.load(self.scenario_path, list(p.overrides)), [self.case])[self.case]
+                scenario = Scenario.from_doc(self._doc, self.scenario_path, list(p.overrides))
+                systems[p.index] = prepare(scenario, [self.case])[self.case]
             except BadInput as exc:
                 shown = ", ".join(f"{k}={v!r}" for k, v in p.values.items())
                 raise BadInput(f"{self.where}: point {p.index} ({shown}): {exc}") from None

@@ -1,0 +1,19 @@
+# Robustness of TDC (at a stable M̄' = 0.1) to the plant differing from nominal (docs/sweeps.md).
+# 50 seeded draws of 3 s; well under a minute on 2 cores: `pvi-cosim sweep scenarios/sweep_robustness.yaml`.
+name: robustness
+description: Hammer blow with TDC; payload mass, valve lag and gain, and accelerometer noise drawn at random.
+scenario: hammer.yaml          # relative to this file
+case: tdc
+set:
+  experiment.stop: 3.0
+  disturbances.blow.times: [0.5]
+  controller.Mbar_p: 0.1       # inside the sampled loop's stable range (docs/stability.md)
+monte_carlo:
+  seed: 20261214               # the same seed gives the same 50 points
+  draws: 50
+  vary:
+    plant.m_p: {uniform: [60.0, 120.0]}        # kg; the controller keeps its nominal M̄'
+    plant.valve_tau: {relative: 50}            # ±50 % around 5 ms; the controller still inverts 5 ms
+    plant.valve_K: {relative: 50}              # ±50 % around 1e-4 kg/(s V)
+    plant.sensor_noise_rms: {uniform: [0.0, 0.005]}   # V (the ADC's LSB is 0.3 mV)
+    plant.noise_seed: {integers: [0, 1000000]}
