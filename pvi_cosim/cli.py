@@ -46,12 +46,9 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
-    from .errors import BadInput
     from .sweep import FINAL_STATUSES, run_sweep
     from .sweepfile import Sweep
 
-    if args.workers is not None and args.workers < 1:
-        raise BadInput(f"--workers: must be at least 1, got {args.workers}")
     sweep = Sweep.load(Path(args.sweep))
     out_dir = Path(args.out) if args.out else Path("results") / "sweeps" / sweep.name
     run = run_sweep(sweep, out_dir, scheduler=args.scheduler, workers=args.workers, progress=not args.quiet,

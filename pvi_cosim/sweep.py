@@ -212,7 +212,7 @@ def dask_client(scheduler: str | None = None, workers: int | None = None) -> Ite
     n = workers if workers is not None else (os.cpu_count() or 1)
     if n < 1:
         raise BadInput(f"--workers: must be at least 1, got {n}")
-    with LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
+    with LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
                       silence_logs=logging.ERROR) as cluster, Client(cluster) as client:
         yield client
 
@@ -228,6 +228,10 @@ def run_sweep(sweep: Sweep, out_dir: Path, *, scheduler: str | None = None, work
     interrupted = True.
     """
     t0 = time.perf_counter()
+    if scheduler is not None and workers is not None:
+        raise BadInput("--workers: sizes the local cluster; an existing cluster (--scheduler) has its own")
+    if workers is not None and workers < 1:
+        raise BadInput(f"--workers: must be at least 1, got {workers}")
     points = sweep.points()
     sweep.check_points(points)  # also builds the FMUs here, once, before any worker needs them
     out_dir.mkdir(parents=True, exist_ok=True)

@@ -150,7 +150,8 @@ def stability_map(sweep: Sweep, rows: list[dict[str, Any]], path: Path, xkey: st
     bounds = None
     if xkey.endswith("Mbar_p") and ykey.endswith("f_n"):
         f_lo, f_hi = float(np.min(y)), float(np.max(y))
-        bounds = loop_bounds(sweep, np.linspace(f_lo, f_hi, 13) if f_hi > f_lo else np.array([f_lo]))
+        n_f = min(13, 3 * len(set(y.tolist())))  # ~0.2 s each
+        bounds = loop_bounds(sweep, np.linspace(f_lo, f_hi, n_f) if f_hi > f_lo else np.array([f_lo]))
     for ax in axes:
         if bounds is not None:
             ax.axvline(bounds["paper_high"], color="tab:blue", ls="--", lw=1.2,
@@ -203,11 +204,20 @@ def robustness_histograms(sweep: Sweep, rows: list[dict[str, Any]], path: Path) 
     nrows = math.ceil(n / ncols)
     fig, axes = plt.subplots(nrows, ncols, figsize=(4.4 * ncols, 3.4 * nrows), squeeze=False)
     flat = axes.ravel()
+    def finite(r: dict[str, Any], name: str) -> bool:
+        v = r.get(name)
+        return r["status"] == "ok" and isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+
     for ax, name in zip(flat, metrics, strict=False):
-        vals = np.array([r[name] for r in done if r["status"] == "ok" and isinstance(r.get(name), int | float)
-                         and not isinstance(r.get(name), bool) and math.isfinite(r[name])], dtype=float)
+        steady = [float(r[name]) for r in done if finite(r, name) and not r.get("limit_cycle")]
+        cycling = [float(r[name]) for r in done if finite(r, name) and r.get("limit_cycle")]
+        vals = np.array(steady + cycling)
         if len(vals):
-            ax.hist(vals, bins=min(30, max(5, len(vals) // 3)), color="tab:blue", alpha=0.8)
+            edges = np.histogram_bin_edges(vals, bins=min(30, max(5, len(vals) // 3)))
+            ax.hist([steady, cycling], bins=edges, stacked=True, color=["tab:blue", "tab:orange"],
+                    label=["ok", "limit cycle"])
+            if cycling:
+                ax.legend(fontsize=7, loc="center right")
             p5, p50, p95 = np.percentile(vals, [5, 50, 95])
             ax.axvline(p50, color="k", lw=1)
             ax.set_title(f"{name}\nmedian {p50:.4g}, 5-95 % [{p5:.4g}, {p95:.4g}]", fontsize=8)
