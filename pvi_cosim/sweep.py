@@ -421,8 +421,9 @@ def measure_speedup(n_runs: int = 40, workers: int = 2, stop: float = 8.0) -> di
               f"cases.tdc.components.controller.parameters.Mbar_p={m!r}"]
              for m in np.geomspace(0.07, 1.0, n_runs).tolist()]
     run_point(path, tasks[0], "tdc", stability)
+    load_before = os.getloadavg()[0]
     t0 = time.perf_counter()
-    serial = [run_point(path, t, "tdc", stability)["status"] for t in tasks]
+    serial_res = [run_point(path, t, "tdc", stability) for t in tasks]
     serial_s = time.perf_counter() - t0
 
     t0 = time.perf_counter()
@@ -433,11 +434,17 @@ def measure_speedup(n_runs: int = 40, workers: int = 2, stop: float = 8.0) -> di
         t0 = time.perf_counter()
         futs = [client.submit(run_point, path, t, "tdc", stability, key=f"bench-{i}") for i, t in enumerate(tasks)]
         wait(futs)
-        parallel = [f.result()["status"] for f in futs]
         parallel_s = time.perf_counter() - t0
+        parallel_res = [f.result() for f in futs]
+    serial = [r["status"] for r in serial_res]
+    parallel = [r["status"] for r in parallel_res]
     if serial != parallel or any(s != "ok" for s in serial):
         raise PviCosimError(f"measure_speedup: runs did not all succeed (serial {Counter(serial)}, "
                             f"parallel {Counter(parallel)})")
+    # Task sums: if the parallel tasks took much longer each than the serial ones, other processes
+    # were competing for the cores (the 1-minute load average before the serial loop says the same).
     return {"serial_s": serial_s, "parallel_s": parallel_s, "speedup": serial_s / parallel_s, "n_runs": n_runs,
             "workers": workers, "startup_s": startup_s, "startup_included": False, "run_stop_s": stop,
-            "cpu_count": os.cpu_count()}
+            "serial_task_sum_s": sum(r["wall_time_s"] for r in serial_res),
+            "parallel_task_sum_s": sum(r["wall_time_s"] for r in parallel_res),
+            "load_avg_1min_before": load_before, "cpu_count": os.cpu_count()}
