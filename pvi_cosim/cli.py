@@ -60,6 +60,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     for row in [r for r in run.rows if r["status"] not in ("ok", "pending")][:5]:
         print(f"  point {row['index']} {row['status']}: {row['reason']}")
     if run.interrupted:
+        print("pvi-cosim: interrupted; the same command continues with the points not yet run", file=sys.stderr)
         return EXIT_INTERRUPTED
     return EXIT_OK if all(r["status"] in FINAL_STATUSES for r in run.rows) else EXIT_SIMULATION_FAILED
 
