@@ -40,6 +40,7 @@ def sweep_figures(sweep: Sweep, rows: list[dict[str, Any]], out_dir: Path) -> li
         out.append(stability_map(sweep, rows, out_dir / "map.png", *axes))
     if sweep.model.monte_carlo is not None and any(r["status"] != "pending" for r in rows):
         out.append(robustness_histograms(sweep, rows, out_dir / "robustness.png"))
+        out.append(robustness_scatter(sweep, rows, out_dir / "robustness_scatter.png"))
     return out
 
 
@@ -240,6 +241,51 @@ def robustness_histograms(sweep: Sweep, rows: list[dict[str, Any]], path: Path) 
     mc = sweep.model.monte_carlo
     varied = ", ".join(mc.vary) if mc else ""
     fig.suptitle(f"{sweep.name}: Monte Carlo (seed {mc.seed if mc else '-'}) over {varied}", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def robustness_scatter(sweep: Sweep, rows: list[dict[str, Any]], path: Path) -> Path:
+    """The first histogram metric against each Monte Carlo variable, coloured by outcome: which
+    deviation from nominal drives a run into a limit cycle or a failure."""
+    plt = _pyplot()
+    mc = sweep.model.monte_carlo
+    keys = [k for k in (mc.vary if mc else {}) if any(isinstance(r.get(k), int | float) for r in rows)]
+    metrics = sweep.model.plots.histograms or numeric_metrics(rows, sweep)
+    metric = "settling_time_2pct_s" if "settling_time_2pct_s" in metrics else (metrics[0] if metrics else None)
+    done = [r for r in rows if r["status"] != "pending"]
+    ncols = min(3, max(1, len(keys)))
+    nrows = max(1, math.ceil(len(keys) / ncols))
+    fig, axes = plt.subplots(nrows, ncols, figsize=(4.4 * ncols, 3.4 * nrows), squeeze=False)
+    flat = axes.ravel()
+    colours = {c: col for c, _, col in _CLASSES}
+
+    def value(r: dict[str, Any]) -> float:
+        v = r.get(metric) if metric else None
+        return float(v) if isinstance(v, int | float) and not isinstance(v, bool) else math.nan
+
+    finite = [v for v in map(value, done) if math.isfinite(v)]
+    floor = min(finite) if finite else 0.0
+    for ax, key in zip(flat, keys, strict=False):
+        for name, marker, _ in _CLASSES:
+            sel = [r for r in done if classify(r, metric or "__none__") == name]
+            if not sel:
+                continue
+            x = [float(r[key]) for r in sel]
+            # Runs without a value (not settled, failed) sit at the lowest value of any run.
+            y = [v if math.isfinite(v) else floor for v in map(value, sel)]
+            ax.scatter(x, y, marker=marker, c=colours[name], s=24, label=f"{name} ({len(sel)})")
+        ax.set_xlabel(key, fontsize=8)
+        ax.set_ylabel(metric or "", fontsize=8)
+        ax.grid(True, lw=0.3)
+    if keys:
+        flat[0].legend(fontsize=7, loc="best")
+    for extra in flat[len(keys):]:
+        extra.axis("off")
+    fig.suptitle(f"{sweep.name}: {metric} against each drawn parameter ({len(done)} runs; "
+                 f"runs without a value at the lowest one)", fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
