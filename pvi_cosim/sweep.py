@@ -412,20 +412,47 @@ def _warm() -> int:
     return os.getpid()
 
 
-def measure_speedup(n_runs: int = 40, workers: int = 2, stop: float = 8.0) -> dict[str, Any]:
+def _spin(n: int) -> float:
+    x = 0.0
+    for i in range(n):
+        x += (i % 7) * 0.5
+    return x
+
+
+def reference_speedup(workers: int = 2, n: int = 10_000_000) -> float:
+    """Speed-up of `workers` processes over one on a fixed pure-Python loop (no dask, no FMU): what
+    the machine offers at the moment (below `workers` when other processes share the cores)."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(workers) as pool:
+        list(pool.map(_spin, [1000] * workers))  # start the processes before timing
+        t0 = time.perf_counter()
+        for _ in range(workers):
+            _spin(n)
+        serial = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        list(pool.map(_spin, [n] * workers))
+        parallel = time.perf_counter() - t0
+    return serial / parallel
+
+
+def measure_speedup(n_runs: int = 40, workers: int = 2, stop: float = 8.0, repeats: int = 1) -> dict[str, Any]:
     """Wall time of `n_runs` hammer-scenario TDC runs (`stop` s simulated each, M̄' spread over the
     stable range) serially in this process vs. on a LocalCluster of `workers` processes.
 
     Cluster start-up (processes, imports, one warm-up run per worker) is reported as startup_s and
     excluded from parallel_s; the serial loop likewise gets one untimed warm-up run. Both sides run
-    the same `run_point` and return metrics only.
+    the same `run_point` and return metrics only. With repeats > 1 the serial and parallel batches
+    alternate and serial_s / parallel_s are the fastest of each (the least disturbed on a shared
+    machine; every time is in serial_runs_s / parallel_runs_s). `reference_speedup` (a plain CPU
+    loop, measured just before) says how much parallelism the machine gave at the time.
     """
     from distributed import wait
 
     from .build import REPO_ROOT, build_all
 
-    if n_runs < 1 or workers < 1:
-        raise BadInput("measure_speedup: n_runs and workers must be at least 1")
+    if n_runs < 1 or workers < 1 or repeats < 1:
+        raise BadInput("measure_speedup: n_runs, workers and repeats must be at least 1")
     build_all()
     path = str(REPO_ROOT / "scenarios" / "hammer.yaml")
     stability = {"signal": "controller.V_valve", "limit": 10.0, "tail": 0.25, "max_saturation": 0.15}
@@ -433,30 +460,37 @@ def measure_speedup(n_runs: int = 40, workers: int = 2, stop: float = 8.0) -> di
               f"cases.tdc.components.controller.parameters.Mbar_p={m!r}"]
              for m in np.geomspace(0.07, 1.0, n_runs).tolist()]
     run_point(path, tasks[0], "tdc", stability)
+    reference = reference_speedup(workers)
     load_before = os.getloadavg()[0]
-    t0 = time.perf_counter()
-    serial_res = [run_point(path, t, "tdc", stability) for t in tasks]
-    serial_s = time.perf_counter() - t0
-
+    serial_times: list[float] = []
+    parallel_times: list[float] = []
+    task_sums: dict[str, list[float]] = {"serial": [], "parallel": []}
+    statuses: set[str] = set()
     t0 = time.perf_counter()
     with dask_client(None, workers) as client:
         client.run(_warm)
         client.run(run_point, path, tasks[0], "tdc", stability)
         startup_s = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        futs = [client.submit(run_point, path, t, "tdc", stability, key=f"bench-{i}") for i, t in enumerate(tasks)]
-        wait(futs)
-        parallel_s = time.perf_counter() - t0
-        parallel_res = [f.result() for f in futs]
-    serial = [r["status"] for r in serial_res]
-    parallel = [r["status"] for r in parallel_res]
-    if serial != parallel or any(s != "ok" for s in serial):
-        raise PviCosimError(f"measure_speedup: runs did not all succeed (serial {Counter(serial)}, "
-                            f"parallel {Counter(parallel)})")
+        for rep in range(repeats):
+            t0 = time.perf_counter()
+            serial_res = [run_point(path, t, "tdc", stability) for t in tasks]
+            serial_times.append(time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            futs = [client.submit(run_point, path, t, "tdc", stability, key=f"bench-{rep}-{i}")
+                    for i, t in enumerate(tasks)]
+            wait(futs)
+            parallel_times.append(time.perf_counter() - t0)
+            parallel_res = [f.result() for f in futs]
+            for name, res in (("serial", serial_res), ("parallel", parallel_res)):
+                task_sums[name].append(sum(r["wall_time_s"] for r in res))
+                statuses.update(r["status"] for r in res)
+    if statuses != {"ok"}:
+        raise PviCosimError(f"measure_speedup: not every run succeeded ({', '.join(sorted(statuses))})")
+    serial_s, parallel_s = min(serial_times), min(parallel_times)
     # Task sums: if the parallel tasks took much longer each than the serial ones, other processes
-    # were competing for the cores (the 1-minute load average before the serial loop says the same).
+    # were competing for the cores (reference_speedup and the load average say the same).
     return {"serial_s": serial_s, "parallel_s": parallel_s, "speedup": serial_s / parallel_s, "n_runs": n_runs,
             "workers": workers, "startup_s": startup_s, "startup_included": False, "run_stop_s": stop,
-            "serial_task_sum_s": sum(r["wall_time_s"] for r in serial_res),
-            "parallel_task_sum_s": sum(r["wall_time_s"] for r in parallel_res),
-            "load_avg_1min_before": load_before, "cpu_count": os.cpu_count()}
+            "repeats": repeats, "serial_runs_s": serial_times, "parallel_runs_s": parallel_times,
+            "serial_task_sum_s": task_sums["serial"], "parallel_task_sum_s": task_sums["parallel"],
+            "reference_speedup": reference, "load_avg_1min_before": load_before, "cpu_count": os.cpu_count()}
