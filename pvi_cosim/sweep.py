@@ -262,19 +262,18 @@ def run_sweep(sweep: Sweep, out_dir: Path, *, scheduler: str | None = None, work
         if not finished(p) and p.key not in todo:
             todo[p.key] = p
     skipped = len({p.key for p in points}) - len(todo)
-    interrupted = False
+    interrupted, ran = False, 0
     if todo:
         if client is not None:
-            interrupted = _run_points(client, sweep, todo, store, done, series_dir, keep_series, progress,
-                                      skipped, len(todo) + skipped)
+            interrupted, ran = _run_points(client, sweep, todo, store, done, series_dir, keep_series, progress,
+                                           skipped, len(todo) + skipped)
         else:
             n = None if scheduler is not None else min(workers or (os.cpu_count() or 1), len(todo))
             with dask_client(scheduler, n) as c:
-                interrupted = _run_points(c, sweep, todo, store, done, series_dir, keep_series, progress,
-                                          skipped, len(todo) + skipped)
+                interrupted, ran = _run_points(c, sweep, todo, store, done, series_dir, keep_series, progress,
+                                               skipped, len(todo) + skipped)
     rows = [table_row(sweep, p, done.get(p.key)) for p in points]
-    run = SweepRun(sweep.name, out_dir, rows, ran=sum(1 for k in todo if k in done), skipped=skipped,
-                   interrupted=interrupted)
+    run = SweepRun(sweep.name, out_dir, rows, ran=ran, skipped=skipped, interrupted=interrupted)
     run.files += write_table(rows, sweep, out_dir)
     if plots:
         from .sweep_plots import sweep_figures
@@ -286,7 +285,8 @@ def run_sweep(sweep: Sweep, out_dir: Path, *, scheduler: str | None = None, work
 
 def _run_points(client: Any, sweep: Sweep, todo: dict[str, Point], store: PointStore,
                 done: dict[str, dict[str, Any]], series_dir: Path, keep_series: bool, progress: bool,
-                initial: int, total: int) -> bool:
+                initial: int, total: int) -> tuple[bool, int]:
+    """Submit `todo`, store each result as it arrives; (interrupted, number of points stored)."""
     from distributed import as_completed
     from tqdm import tqdm
 
@@ -294,8 +294,9 @@ def _run_points(client: Any, sweep: Sweep, todo: dict[str, Point], store: PointS
     path = str(sweep.scenario_path.resolve())
     futures = {}
     for key, p in todo.items():
+        # The dask key is the point's: two clients asking the same cluster for one point share its run.
         fut = client.submit(run_point, path, list(p.overrides), sweep.case, stability, keep_series,
-                            key=f"pvi-point-{key}")
+                            key=f"pvi-point-{key}{'-series' if keep_series else ''}")
         futures[fut.key] = (fut, p)
     counts: Counter[str] = Counter()
     bar = tqdm(total=total, initial=initial, unit="run", desc=sweep.name, disable=not progress,
@@ -322,10 +323,10 @@ def _run_points(client: Any, sweep: Sweep, todo: dict[str, Point], store: PointS
             bar.set_postfix_str(" ".join(f"{k}={v}" for k, v in sorted(counts.items())), refresh=False)
     except KeyboardInterrupt:
         client.cancel([f for f, _ in futures.values()])
-        return True
+        return True, sum(counts.values())
     finally:
         bar.close()
-    return False
+    return False, sum(counts.values())
 
 
 def _write_series(path: Path, series: dict[str, np.ndarray]) -> None:
