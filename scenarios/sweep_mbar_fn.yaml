@@ -1,5 +1,5 @@
 # Stability and performance map of TDC over M̄' x f_n on the hammer scenario (docs/sweeps.md).
-# 14 x 8 = 112 runs of 3 s; about a minute on 2 cores: `pvi-cosim sweep scenarios/sweep_mbar_fn.yaml`.
+# 14 x 8 = 112 runs of 3 s; about 20 s on 2 cores (docs/sweeps.md): `pvi-cosim sweep scenarios/sweep_mbar_fn.yaml`.
 name: mbar_fn
 description: Hammer blow with TDC; 2 % settling time and loop stability over Mbar' and f_n.
 scenario: hammer.yaml          # relative to this file

@@ -1,5 +1,5 @@
 # Robustness of TDC (at a stable M̄' = 0.1) to the plant differing from nominal (docs/sweeps.md).
-# 50 seeded draws of 3 s; well under a minute on 2 cores: `pvi-cosim sweep scenarios/sweep_robustness.yaml`.
+# 50 seeded draws of 3 s; 10-12 s on 2 cores (docs/sweeps.md): `pvi-cosim sweep scenarios/sweep_robustness.yaml`.
 name: robustness
 description: Hammer blow with TDC; payload mass, valve lag and gain, and accelerometer noise drawn at random.
 scenario: hammer.yaml          # relative to this file
