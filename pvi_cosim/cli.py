@@ -10,7 +10,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from .errors import EXIT_BAD_INPUT, EXIT_INTERRUPTED, EXIT_OK, EXIT_SIMULATION_FAILED, PviCosimError
+from .errors import EXIT_BAD_INPUT, EXIT_INTERRUPTED, EXIT_OK, EXIT_SIMULATION_FAILED, BadInput, PviCosimError
 
 EPILOG = "exit codes: 0 ok, 1 simulation failure, 2 bad input, 130 interrupted"
 
@@ -31,7 +31,10 @@ def _cmd_run(args: argparse.Namespace) -> int:
     scenario = Scenario.load(Path(args.scenario), args.set)
     out_dir = Path(args.out) if args.out else Path("results") / scenario.name
     cases = args.case or None
-    run = run_scenario(scenario, out_dir, cases=cases, progress=not args.quiet, plots=not args.no_plots)
+    if args.step_timeout is not None and not (0 < args.step_timeout <= 86400):
+        raise BadInput(f"--step-timeout: {args.step_timeout:g} is not a number of seconds in (0, 86400]")
+    run = run_scenario(scenario, out_dir, cases=cases, progress=not args.quiet, plots=not args.no_plots,
+                       step_timeout=args.step_timeout)
     print_summary(run)
     status = run.status
     if status == "interrupted":
@@ -65,6 +68,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--case", action="append", default=[], metavar="NAME", help="run only this case (repeatable)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+    p.add_argument("--step-timeout", type=float, default=None, metavar="SECONDS",
+                   help="abort (exit 1, partial results written) when one step takes longer; "
+                        "overrides experiment.step_timeout")
     p.set_defaults(func=_cmd_run)
 
     p = sub.add_parser("calibrate", help="fit the diaphragm to the paper's passive figures (docs/calibration.md)",

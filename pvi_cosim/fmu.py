@@ -90,6 +90,24 @@ class FmuInfo:
         return [v.name for v in self.variables.values() if v.causality == causality]
 
 
+_LOG_ROUTES: dict[int, deque[str]] = {}
+_ROUTE_COUNTER = 0
+
+
+def _route_log(env: Any, _instance: bytes, status: int, _category: bytes, message: bytes) -> None:
+    log = _LOG_ROUTES.get(env or 0)
+    if log is None:
+        return
+    label = _STATUS[status] if 0 <= status < len(_STATUS) else str(status)
+    text = message.decode("utf-8", "replace") if message else ""
+    log.append(f"[{label}] {text}")
+
+
+_SHARED_LOGGER = fmi2CallbackLoggerTYPE(_route_log)  # module-level: C holds only the pointer
+_ALLOCATE = fmi2CallbackAllocateMemoryTYPE(fmpy.calloc)
+_FREE = fmi2CallbackFreeMemoryTYPE(fmpy.free)
+
+
 class RealPort:
     """A preallocated batch of Real value references for fast repeated get/set."""
 
@@ -114,6 +132,10 @@ class FmuInstance:
         self._fmu: FMU2Slave | None = None
         self._instantiated = False
         self._initialized = False
+        self._failed = False  # after fmi2Error/Fatal the FMU may only be freed (FMI 2.0.4, 4.2.4)
+        self._route: int | None = None
+        #: True while a doStep call is in progress (read by the master's step watchdog).
+        self.in_step = False
         try:
             fmpy.extract(str(info.path), self._unzipdir)
             md = info.model_description
@@ -139,16 +161,18 @@ class FmuInstance:
     # -- logging -------------------------------------------------------------------------------
 
     def _make_callbacks(self) -> fmi2CallbackFunctions:
-        def logger(_env: Any, instance: bytes, status: int, category: bytes, message: bytes) -> None:
-            label = _STATUS[status] if 0 <= status < len(_STATUS) else str(status)
-            text = message.decode("utf-8", "replace") if message else ""
-            self.log.append(f"[{label}] {text}")
-
+        # fmpy's native logger proxy keeps ONE target logger for the whole process (the last one
+        # registered), so a per-instance Python logger would receive every instance's messages.
+        # One shared logger routes each message by the componentEnvironment we give each instance.
+        global _ROUTE_COUNTER
+        _ROUTE_COUNTER += 1
+        self._route = _ROUTE_COUNTER
+        _LOG_ROUTES[self._route] = self.log
         callbacks = fmi2CallbackFunctions()
-        self._logger_ref = fmi2CallbackLoggerTYPE(logger)  # keep alive: C holds only the pointer
-        callbacks.logger = self._logger_ref
-        callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(fmpy.calloc)
-        callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(fmpy.free)
+        callbacks.logger = _SHARED_LOGGER
+        callbacks.allocateMemory = _ALLOCATE
+        callbacks.freeMemory = _FREE
+        callbacks.componentEnvironment = ctypes.c_void_p(self._route)
         try:
             from fmpy.logging import addLoggerProxy
 
@@ -158,13 +182,18 @@ class FmuInstance:
         return callbacks
 
     def _fail(self, what: str, status: int | None = None, detail: str | None = None) -> SimulationError:
+        self._failed = True
         label = f" returned {_STATUS[status] if status is not None and 0 <= status < 6 else status}"
         msg = f"{self.name}: {what}{label if status is not None else ''} at t = {self.time:.6g} s"
         if detail:
-            msg += f": {detail}"
+            msg += f": {' '.join(detail.split())}"
         if self.log:
-            msg += f"; FMU log: {self.log[-1]}"
+            msg += f"; FMU log: {self.log_tail()}"
         return SimulationError(msg, component=self.name, time=self.time, log=list(self.log))
+
+    def log_tail(self, n: int = 3) -> str:
+        """The last `n` logged messages on one line (messages may hold newlines, e.g. tracebacks)."""
+        return " | ".join(" ".join(m.split()) for m in list(self.log)[-n:])
 
     def _check(self, what: str, status: int) -> None:
         if status > _WARNING:
@@ -219,7 +248,9 @@ class FmuInstance:
 
     def do_step(self, t: float, h: float) -> None:
         self.time = t
+        self.in_step = True
         status = self._do_step(self._c, t, h, 1)
+        self.in_step = False
         if status > _WARNING:
             raise self._fail(f"fmi2DoStep({t:.6g}, {h:.6g})", status)
         self.time = t + h
@@ -246,7 +277,7 @@ class FmuInstance:
         """Terminate, free the instance and remove the extracted files; safe to call twice."""
         fmu, self._fmu = self._fmu, None
         if fmu is not None:
-            if self._initialized:
+            if self._initialized and not self._failed:
                 try:
                     fmu.terminate()
                 except Exception:  # noqa: BLE001 - a failing FMU must still be freed
@@ -261,6 +292,9 @@ class FmuInstance:
                     fmu.freeLibrary()
                 except Exception:  # noqa: BLE001
                     pass
+        if self._route is not None:
+            _LOG_ROUTES.pop(self._route, None)
+            self._route = None
         if self._unzipdir is not None:
             shutil.rmtree(self._unzipdir, ignore_errors=True)
             self._unzipdir = None

@@ -32,6 +32,7 @@ from .checks import check_system, load_infos
 from .errors import BadInput, PviCosimError, SimulationError
 from .fmu import FmuInstance, RealPort
 from .system import System, VarRef
+from .watchdog import SigintFlag, StepWatchdog, deferred_sigint
 
 ALGORITHMS = ("sampled", "jacobi")
 
@@ -175,6 +176,8 @@ def simulate(
     progress: bool | Callable[[int, int], None] = False,
     logging_on: bool = True,
     observers: Iterable[Observer] = (),
+    step_timeout: float | None = None,
+    on_timeout: Callable[[RunResult], None] | None = None,
 ) -> RunResult:
     """Run `system` from `start` to `stop` with fixed communication step `step` [s].
 
@@ -183,10 +186,16 @@ def simulate(
     `output_interval` must be a whole multiple of `step` (default: `step`). `limits` maps an output
     to its physical range; leaving it ends the run as "unstable". `progress` shows a tqdm bar on
     runs longer than two seconds (or is called as progress(done, total)).
+    `step_timeout` [s] arms a watchdog (pvi_cosim.watchdog): when no macro step completes within it,
+    `on_timeout` receives the rows recorded so far and the process then EXITS with code 1, because a
+    call stuck inside an FMU cannot be abandoned. The first Ctrl-C ends the run as "interrupted"
+    after the step in progress.
 
     Raises BadInput for a bad system or arguments before anything is instantiated; every later
     problem ends the run and is reported in the returned `RunResult`.
     """
+    if step_timeout is not None and not (math.isfinite(step_timeout) and step_timeout > 0):
+        raise BadInput(f"experiment.step_timeout: must be a positive number of seconds, got {step_timeout!r}")
     if algorithm not in ALGORITHMS:
         raise BadInput(f"experiment.algorithm: {algorithm!r} is not one of {', '.join(ALGORITHMS)}")
     n_steps = step_count(start, stop, step)
@@ -265,10 +274,14 @@ def simulate(
         if limit_refs:
             guards.append(RangeGuard([(str(r), *slot(out_port, r), lo, hi)
                                       for r, (lo, hi) in limit_refs.items()]))
-        all_observers: list[Observer] = [recorder, *guards, *observers]
+        sigint = stack.enter_context(deferred_sigint())
+        all_observers: list[Observer] = [recorder, *guards, *observers, _InterruptCheck(sigint)]
+        if step_timeout is not None:
+            all_observers.append(stack.enter_context(
+                _watchdog(step_timeout, on_timeout, recorder, inst, order, start, step)))
 
         status, message, error, failed_at = "ok", None, None, None
-        k = 0
+        k = done = 0
         bar = _progress_bar(progress, n_steps)
         try:
             params = {c.name: c.parameters for c in system.components}
@@ -282,24 +295,64 @@ def simulate(
             for k in range(n_steps):
                 t = start + k * step
                 run_step(order, inst, in_port, out_port, copies, feeds, k, t, step)
+                done = k + 1
                 for obs in all_observers:
                     obs.observe(k, t + step)
                 if bar is not None and (k + 1) % chunk == 0:
                     bar(k + 1, n_steps)
-            k = n_steps
         except Unstable as exc:
             status, message, error, failed_at = "unstable", str(exc), exc, exc.time
         except SimulationError as exc:
             status, message, error, failed_at = "failed", str(exc), exc, exc.time
         except KeyboardInterrupt:
-            status, message, failed_at = "interrupted", f"interrupted at t = {start + k * step:.6g} s", start + k * step
+            failed_at = start + done * step
+            status, message = "interrupted", f"interrupted at t = {failed_at:.6g} s"
         finally:
             if bar is not None:
                 bar(-1, n_steps)
         times, columns = recorder.result_columns()
         return RunResult(time=times, columns=columns, status=status, message=message, error=error,
-                         failed_at=failed_at, wall_time_s=_time.perf_counter() - wall0, steps=k,
+                         failed_at=failed_at, wall_time_s=_time.perf_counter() - wall0, steps=done,
                          log={c: list(i.log) for c, i in inst.items()})
+
+
+class _InterruptCheck:
+    """Ends the run between steps after a (deferred) Ctrl-C."""
+
+    def __init__(self, flag: SigintFlag) -> None:
+        self.flag = flag
+
+    def observe(self, k: int, t: float) -> None:
+        if self.flag.set:
+            raise KeyboardInterrupt
+
+
+def _watchdog(timeout: float, on_timeout: Callable[[RunResult], None] | None, recorder: Recorder,
+              inst: dict[str, FmuInstance], order: list[str], start: float, step: float) -> StepWatchdog:
+    def where() -> tuple[str | None, float]:
+        stuck = [c for c in order if inst[c].in_step]
+        return (stuck[0] if stuck else None), start + (wd.beat + 1) * step
+
+    def describe() -> str:
+        comp, t = where()
+        if comp is None:
+            what = "initialization" if wd.beat < 0 else f"the step from t = {t:.6g} s"
+            return f"{what} did not complete within the step timeout of {timeout:g} s"
+        log = inst[comp].log_tail()
+        return (f"{comp}: fmi2DoStep({t:.6g}, {step:.6g}) did not return within the step timeout of "
+                f"{timeout:g} s at t = {t:.6g} s{'; FMU log: ' + log if log else ' (the FMU logged nothing yet)'}")
+
+    def hook(message: str) -> None:
+        if on_timeout is None:
+            return
+        comp, t = where()
+        times, columns = recorder.result_columns()
+        on_timeout(RunResult(time=times, columns=columns, status="failed", message=message,
+                             error=SimulationError(message, component=comp, time=t), failed_at=t,
+                             steps=wd.beat + 1, log={c: list(i.log) for c, i in inst.items()}))
+
+    wd = StepWatchdog(timeout, describe, hook)
+    return wd
 
 
 def _add(names: list[str], name: str) -> None:

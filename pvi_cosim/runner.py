@@ -93,8 +93,13 @@ def _param(system: System, ref: str, default: Any = None) -> Any:
 
 def run_scenario(scenario: Scenario, out_dir: Path, *, cases: list[str] | None = None,
                  progress: bool = True, plots: bool = True,
-                 on_case: Callable[[CaseRun], None] | None = None) -> ScenarioRun:
-    """Run the scenario's cases in order, writing results into `out_dir` as each case ends."""
+                 on_case: Callable[[CaseRun], None] | None = None,
+                 step_timeout: float | None = None) -> ScenarioRun:
+    """Run the scenario's cases in order, writing results into `out_dir` as each case ends.
+
+    `step_timeout` [s] (default: the scenario's `experiment.step_timeout`) arms the master's step
+    watchdog: a step that does not complete in time writes this case's rows as a partial result and
+    ends the process with exit code 1 (see pvi_cosim.watchdog)."""
     systems = prepare(scenario, cases)
     m = scenario.model
     t = signal_grid(scenario)
@@ -103,11 +108,9 @@ def run_scenario(scenario: Scenario, out_dir: Path, *, cases: list[str] | None =
     out_dir.mkdir(parents=True, exist_ok=True)
     run = ScenarioRun(scenario.name, out_dir)
     record = list(m.record.variables)
-    for case, system in systems.items():
-        result = simulate(system, start=m.experiment.start, stop=m.experiment.stop, step=m.experiment.step,
-                          algorithm=m.experiment.algorithm, signals=sigs,
-                          record=record, output_interval=m.record.interval,
-                          limits=dict(m.limits), progress=progress)
+    timeout = step_timeout if step_timeout is not None else m.experiment.step_timeout
+
+    def finish(case: str, system: System, result: RunResult) -> CaseRun:
         tde_ref = m.analysis.tde
         enabled = tde_ref is not None and bool(_param(system, "controller.enabled", False)) \
             and tde_ref.hhat in result.columns
@@ -116,11 +119,23 @@ def run_scenario(scenario: Scenario, out_dir: Path, *, cases: list[str] | None =
             has_base=disturbances.has_base_motion(m.disturbances),
             controller_params={"Mbar_p": _param(system, tde_ref.mbar_p, 0.04)} if tde_ref else None,
             tde_enabled=enabled)
-        if result.message:
-            metrics["message"] = result.message
+        metrics.update(_completion(result, m.experiment.stop))
         cr = CaseRun(case, result, metrics, write_csv(out_dir / f"{case}.csv", result))
         run.cases.append(cr)
         write_json(out_dir / "metrics.json", run.metrics_doc())
+        return cr
+
+    for case, system in systems.items():
+        def timed_out(partial: RunResult, case: str = case, system: System = system) -> None:
+            # Runs on the watchdog thread just before the process exits: keep it to writing files.
+            finish(case, system, partial)
+
+        result = simulate(system, start=m.experiment.start, stop=m.experiment.stop, step=m.experiment.step,
+                          algorithm=m.experiment.algorithm, signals=sigs,
+                          record=record, output_interval=m.record.interval,
+                          limits=dict(m.limits), progress=progress,
+                          step_timeout=timeout, on_timeout=timed_out)
+        cr = finish(case, system, result)
         if on_case:
             on_case(cr)
         if result.status == "interrupted":
@@ -130,6 +145,22 @@ def run_scenario(scenario: Scenario, out_dir: Path, *, cases: list[str] | None =
 
         scenario_figures(run, scenario, out_dir)
     return run
+
+
+def _completion(result: RunResult, stop: float) -> dict[str, Any]:
+    """How far a case got: `partial` is true when the rows end before `stop` (failed, unstable or
+    interrupted runs), so a reader of metrics.json never mistakes a cut-off record for a full one."""
+    out: dict[str, Any] = {"partial": not result.ok, "rows": int(len(result.time))}
+    if len(result.time):
+        out["last_time"] = float(result.time[-1])
+    if result.message:
+        out["message"] = result.message
+    if not result.ok:
+        if result.failed_at is not None:
+            out["stopped_at"] = float(result.failed_at)
+        if result.error is not None and getattr(result.error, "component", None):
+            out["component"] = result.error.component
+    return out
 
 
 def write_csv(path: Path, result: RunResult) -> Path:

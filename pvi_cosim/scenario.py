@@ -90,6 +90,8 @@ class ExperimentModel(_Strict):
     step: Finite = Field(default=1e-3, gt=0)
     algorithm: Literal["sampled", "jacobi"] = "sampled"
     order: list[str] | None = None
+    step_timeout: Finite | None = Field(default=None, gt=0, le=86400,
+                                        description="seconds a macro step may take before the run is aborted")
 
     @model_validator(mode="after")
     def _span(self) -> ExperimentModel:
