@@ -319,6 +319,8 @@ def coerce(var: Variable, value: Any) -> Any:
         if var.type == "Integer":
             if isinstance(value, bool) or float(value) != int(value):
                 raise TypeError
+            if not -2**31 <= int(value) < 2**31:  # fmi2Integer is a C int; ctypes would wrap it silently
+                raise ValueError
             return int(value)
         if var.type == "Boolean":
             if not isinstance(value, bool):

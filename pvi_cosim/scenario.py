@@ -24,6 +24,16 @@ from .system import Component, Connection, System, VarRef
 SIGNALS = ("force", "base_displacement", "base_velocity", "base_acceleration")
 
 MAX_FILE_BYTES = 5_000_000
+#: Nodes a scenario may hold once every YAML alias is expanded: anchors let a 1 kB file stand for
+#: 10^9 nodes ("billion laughs"), which any code walking the document would then visit.
+MAX_EXPANDED_NODES = 1_000_000
+#: Deepest nesting accepted (a scenario needs 6); deeper documents would exhaust Python's recursion
+#: limit in the code that copies and validates them.
+MAX_DEPTH = 64
+#: Largest magnitude of any number in a scenario. Nothing in a PVI scenario comes near it (the
+#: largest shipped value is the chamber-pressure limit, 2e6 Pa); beyond it a value is a typo or a
+#: unit slip, and it could overflow inside an FMU instead of failing here with its key.
+MAX_MAGNITUDE = 1e15
 
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 Scalar = bool | int | float | str
@@ -175,14 +185,68 @@ def _construct_mapping(loader: _UniqueKeyLoader, node: yaml.MappingNode, deep: b
     seen: set[Any] = set()
     for key_node, _ in node.value:
         key = loader.construct_object(key_node, deep=deep)
+        try:
+            hash(key)
+        except TypeError:
+            raise yaml.constructor.ConstructorError(
+                None, None, f"a mapping key must be a plain value, not a {type(key).__name__} "
+                "", key_node.start_mark) from None
         if key in seen:
             raise yaml.constructor.ConstructorError(
-                None, None, f"duplicate key {key!r} (line {key_node.start_mark.line + 1})", key_node.start_mark)
+                None, None, f"duplicate key {key!r}", key_node.start_mark)
         seen.add(key)
     return yaml.SafeLoader.construct_mapping(loader, node, deep=deep)
 
 
 _UniqueKeyLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
+
+
+def _check_expansion(root: yaml.Node, limit: int = MAX_EXPANDED_NODES) -> None:
+    """Refuse a node graph whose alias expansion exceeds `limit` nodes or refers to itself.
+
+    Counts on the composed graph (aliases are shared node objects), once per distinct node, so the
+    check itself is linear in the file however large the expansion would be."""
+    size: dict[int, int] = {}
+    active: set[int] = set()
+
+    def count(node: yaml.Node, depth: int) -> int:
+        if depth > MAX_DEPTH:
+            raise yaml.composer.ComposerError(None, None, f"nests deeper than {MAX_DEPTH} levels", node.start_mark)
+        key = id(node)
+        if key in size:
+            return size[key]
+        if key in active:
+            mark = node.start_mark
+            raise yaml.composer.ComposerError(None, None, "an alias refers to the node that contains it", mark)
+        active.add(key)
+        total = 1
+        if isinstance(node, yaml.SequenceNode):
+            for child in node.value:
+                total += count(child, depth + 1)
+        elif isinstance(node, yaml.MappingNode):
+            for k, v in node.value:
+                total += count(k, depth + 1) + count(v, depth + 1)
+        if total > limit:
+            mark = node.start_mark
+            raise yaml.composer.ComposerError(None, None, f"aliases expand to more than {limit} values; "
+                                              "write the values out instead", mark)
+        active.discard(key)
+        size[key] = total
+        return total
+
+    count(root, 0)
+
+
+def _parse(text: str) -> Any:
+    loader = _UniqueKeyLoader(text)
+    try:
+        node = loader.get_single_node()
+        if node is None:
+            return None
+        _check_expansion(node)
+        return loader.construct_document(node)
+    finally:
+        loader.dispose()
 
 
 def load_yaml(path: Path) -> dict[str, Any]:
@@ -197,9 +261,10 @@ def load_yaml(path: Path) -> dict[str, Any]:
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as exc:
-        raise BadInput(f"{path}: not UTF-8 text (byte {exc.start})") from None
+        line = raw[:exc.start].count(b"\n") + 1
+        raise BadInput(f"{path}: not UTF-8 text (line {line}, byte {exc.start}); save the file as UTF-8") from None
     try:
-        doc = yaml.load(text, Loader=_UniqueKeyLoader)  # noqa: S506 - a SafeLoader subclass
+        doc = _parse(text)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" (line {mark.line + 1}, column {mark.column + 1})" if mark else ""
@@ -207,9 +272,27 @@ def load_yaml(path: Path) -> dict[str, Any]:
         raise BadInput(f"{path}: invalid YAML{where}: {problem}") from None
     except RecursionError:
         raise BadInput(f"{path}: YAML nests too deeply") from None
+    if doc is None:
+        raise BadInput(f"{path}: the file is empty; a scenario needs at least name, components and experiment")
     if not isinstance(doc, dict):
         raise BadInput(f"{path}: a scenario is a YAML mapping, got {type(doc).__name__}")
     return doc
+
+
+def check_numbers(node: Any, where: str, path: str = "") -> None:
+    """BadInput naming the key of the first NaN, infinity or absurdly large number in `node`."""
+    if isinstance(node, dict):
+        for k, v in node.items():
+            check_numbers(v, where, f"{path}.{k}" if path else str(k))
+    elif isinstance(node, list | tuple):
+        for i, v in enumerate(node):
+            check_numbers(v, where, f"{path}[{i}]")
+    elif isinstance(node, int | float) and not isinstance(node, bool):
+        key = path or "top level"
+        if isinstance(node, float) and not math.isfinite(node):
+            raise BadInput(f"{where}: {key}: must be a finite number, got {node}")
+        if abs(node) > MAX_MAGNITUDE:
+            raise BadInput(f"{where}: {key}: {node:.6g} is beyond +-{MAX_MAGNITUDE:g}; check the value and its unit")
 
 
 def apply_overrides(doc: dict[str, Any], overrides: list[str], where: str) -> dict[str, Any]:
@@ -271,6 +354,7 @@ class Scenario:
     def load(cls, path: Path | str, overrides: list[str] | None = None) -> Scenario:
         path = Path(path)
         doc = apply_overrides(load_yaml(path), overrides or [], str(path))
+        check_numbers(doc, str(path))
         try:
             model = ScenarioModel.model_validate(doc)
         except ValidationError as exc:
@@ -302,6 +386,12 @@ class Scenario:
             low, high = m.limits[key]
             if low >= high:
                 raise BadInput(f"{self.where}: limits.{key}: low {low:g} must be below high {high:g}")
+        interval, step = m.record.interval, m.experiment.step
+        if interval is not None:
+            stride = round(interval / step)
+            if stride < 1 or abs(stride * step - interval) > 1e-9 * interval:
+                raise BadInput(f"{self.where}: record.interval: {interval:g} s is not a whole multiple of "
+                               f"experiment.step ({step:g} s)")
         for signal in SIGNALS:
             for ref in getattr(m.inputs, signal):
                 if VarRef.parse(ref).component not in names:
