@@ -30,7 +30,7 @@ def build_sources(spec: dict[str, dict[str, Any]], where: str, base_dir: Path) -
         params = dict(params)
         kind = params.pop("kind")
         key = f"{where}: disturbances.{name}"
-        if kind not in KINDS:
+        if not isinstance(kind, str) or kind not in KINDS:
             raise BadInput(f"{key}.kind: {kind!r} is not one of {', '.join(KINDS)}")
         cls = KINDS[kind]
         fields = {f.name for f in dataclasses.fields(cls)}
@@ -43,10 +43,14 @@ def build_sources(spec: dict[str, dict[str, Any]], where: str, base_dir: Path) -
             params["path"] = str(p if p.is_absolute() else base_dir / p)
             if not Path(params["path"]).is_file():
                 raise BadInput(f"{key}.path: CSV file {params['path']} not found")
+        types = {f.name: str(f.type) for f in dataclasses.fields(cls)}
         try:
             for p, v in params.items():
                 if isinstance(v, float) and not math.isfinite(v):
                     raise BadInput(f"{key}.{p}: must be finite, got {v}")
+                items = v if isinstance(v, list | tuple) else [v]
+                if "bool" not in types[p] and any(isinstance(x, bool) for x in items):
+                    raise BadInput(f"{key}.{p}: expected a {types[p]}, got a boolean")
             sources[name] = TypeAdapter(cls).validate_python(params)
         except ValidationError as exc:
             err = exc.errors()[0]

@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from .build import BUILTIN, builtin_path
 from .errors import BadInput
@@ -35,7 +35,15 @@ MAX_DEPTH = 64
 #: unit slip, and it could overflow inside an FMU instead of failing here with its key.
 MAX_MAGNITUDE = 1e15
 
-Finite = Annotated[float, Field(allow_inf_nan=False)]
+def _not_bool(value: Any) -> Any:
+    # YAML 1.1 reads yes/no/on/off as booleans, and pydantic would take True as 1.0: refuse it.
+    if isinstance(value, bool):
+        raise ValueError(f"expected a number, got the boolean {value}")
+    return value
+
+
+Finite = Annotated[float, BeforeValidator(_not_bool), Field(allow_inf_nan=False)]
+Count = Annotated[int, BeforeValidator(_not_bool)]
 Scalar = bool | int | float | str
 
 
@@ -134,7 +142,7 @@ class AnalysisModel(_Strict):
     settling_signal: str = "plant.a_p"
     transient: Finite = Field(default=10.0, ge=0, description="seconds discarded before spectra")
     resolution: Finite = Field(default=0.2, gt=0)
-    averages: int | None = Field(default=50, gt=0)
+    averages: Count | None = Field(default=50, gt=0)
     tde: TdeModel | None = Field(default_factory=TdeModel)
 
 
@@ -184,6 +192,8 @@ class _UniqueKeyLoader(yaml.SafeLoader):
 def _construct_mapping(loader: _UniqueKeyLoader, node: yaml.MappingNode, deep: bool = False) -> dict:
     seen: set[Any] = set()
     for key_node, _ in node.value:
+        if key_node.tag == "tag:yaml.org,2002:merge":
+            continue  # `<<: *anchor` is merged by SafeLoader.construct_mapping; it has no constructor
         key = loader.construct_object(key_node, deep=deep)
         try:
             hash(key)
