@@ -304,6 +304,9 @@ def simulate(
             status, message, error, failed_at = "unstable", str(exc), exc, exc.time
         except SimulationError as exc:
             status, message, error, failed_at = "failed", str(exc), exc, exc.time
+            if sigint.set:
+                # A second Ctrl-C raised inside an FMU's own Python code comes back as an FMI error.
+                status, message = "interrupted", f"interrupted at t = {start + done * step:.6g} s ({exc})"
         except KeyboardInterrupt:
             failed_at = start + done * step
             status, message = "interrupted", f"interrupted at t = {failed_at:.6g} s"
