@@ -32,7 +32,11 @@ from fmpy.model_description import ModelDescription, read_model_description
 from .errors import BadInput, SimulationError
 
 _STATUS = ["ok", "warning", "discard", "error", "fatal", "pending"]
-_OK, _WARNING = 0, 1
+_OK, _WARNING, _FATAL = 0, 1, 4
+#: FMUs that reported fmi2Fatal: never freed (the standard forbids any further call, and
+#: pythonfmu's fmi2FreeInstance after a fatal doStep crashed the process in about one run in
+#: ten); kept referenced so their library is not unloaded under them.
+_ABANDONED: list[Any] = []
 
 
 @dataclass(frozen=True)
@@ -132,7 +136,8 @@ class FmuInstance:
         self._fmu: FMU2Slave | None = None
         self._instantiated = False
         self._initialized = False
-        self._failed = False  # after fmi2Error/Fatal the FMU may only be freed (FMI 2.0.4, 4.2.4)
+        self._failed = False  # after fmi2Error the FMU may only be freed or reset (FMI 2.0, 2.1.3)
+        self._fatal = False  # after fmi2Fatal no function may be called at all, not even fmi2FreeInstance
         self._route: int | None = None
         #: True while a doStep call is in progress (read by the master's step watchdog).
         self.in_step = False
@@ -183,6 +188,7 @@ class FmuInstance:
 
     def _fail(self, what: str, status: int | None = None, detail: str | None = None) -> SimulationError:
         self._failed = True
+        self._fatal = self._fatal or status == _FATAL
         label = f" returned {_STATUS[status] if status is not None and 0 <= status < 6 else status}"
         msg = f"{self.name}: {what}{label if status is not None else ''} at t = {self.time:.6g} s"
         if detail:
@@ -276,7 +282,9 @@ class FmuInstance:
     def close(self) -> None:
         """Terminate, free the instance and remove the extracted files; safe to call twice."""
         fmu, self._fmu = self._fmu, None
-        if fmu is not None:
+        if fmu is not None and self._fatal:
+            _ABANDONED.append(fmu)
+        elif fmu is not None:
             if self._initialized and not self._failed:
                 try:
                     fmu.terminate()
