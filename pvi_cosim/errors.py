@@ -35,3 +35,9 @@ class SimulationError(PviCosimError):
         self.component = component
         self.time = time
         self.log = list(log or [])
+
+
+class OutputError(PviCosimError):
+    """Results could not be written (output folder missing or not writable, disk full); exit code 1."""
+
+    exit_code = EXIT_SIMULATION_FAILED

@@ -7,8 +7,10 @@ atomically: a failed or interrupted case still leaves its rows (and the cases be
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
+import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -18,7 +20,7 @@ import numpy as np
 
 from . import disturbances
 from .checks import check_system, fmu_info, load_infos
-from .errors import BadInput
+from .errors import BadInput, OutputError
 from .master import RunResult, simulate
 from .metrics import case_metrics
 from .scenario import Scenario
@@ -105,7 +107,7 @@ def run_scenario(scenario: Scenario, out_dir: Path, *, cases: list[str] | None =
     t = signal_grid(scenario)
     sources = disturbances.build_sources(m.disturbances, scenario.where, scenario.path.parent)
     sigs = disturbances.evaluate(sources, t, scenario.where)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    check_output_dir(out_dir)
     run = ScenarioRun(scenario.name, out_dir)
     record = list(m.record.variables)
     timeout = step_timeout if step_timeout is not None else m.experiment.step_timeout
@@ -163,22 +165,58 @@ def _completion(result: RunResult, stop: float) -> dict[str, Any]:
     return out
 
 
+def check_output_dir(out_dir: Path) -> None:
+    """Create `out_dir` and prove it writable before any case runs (not after minutes of work)."""
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=out_dir):
+            pass
+    except OSError as exc:
+        raise BadInput(f"--out {out_dir}: cannot write results there ({exc.strerror or exc})") from None
+
+
+def _umask() -> int:
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+def _atomic_write(path: Path, write: Callable[[Any], None]) -> Path:
+    """Write through a unique temporary file in the same folder, fsync it, then rename it over
+    `path`: a reader (or a crash, Ctrl-C or power loss) never sees a half-written file under the
+    final name, and two runs writing the same folder do not share a temporary file."""
+    try:
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".partial")
+    except OSError as exc:
+        raise OutputError(f"{path}: cannot write results ({exc.strerror or exc})") from None
+    try:
+        os.fchmod(fd, 0o666 & ~_umask())  # mkstemp makes 0600 files; results are ordinary files
+        with os.fdopen(fd, "w", newline="") as fh:
+            write(fh)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException as exc:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        if isinstance(exc, OSError):
+            raise OutputError(f"{path}: cannot write results ({exc.strerror or exc})") from None
+        raise
+    return path
+
+
 def write_csv(path: Path, result: RunResult) -> Path:
     """Write time + columns atomically (a reader never sees a half-written file)."""
     names = ["time", *result.columns]
     data = np.column_stack([result.time, *result.columns.values()]) if len(result.time) else \
         np.zeros((0, len(names)))
-    tmp = path.with_name(f".{path.name}.partial")
-    np.savetxt(tmp, data, delimiter=",", header=",".join(names), comments="", fmt="%.17g")
-    os.replace(tmp, path)
-    return path
+    return _atomic_write(path, lambda fh: np.savetxt(fh, data, delimiter=",", header=",".join(names),
+                                                     comments="", fmt="%.17g"))
 
 
 def write_json(path: Path, doc: dict[str, Any]) -> Path:
-    tmp = path.with_name(f".{path.name}.partial")
-    tmp.write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n")
-    os.replace(tmp, path)
-    return path
+    text = json.dumps(doc, indent=2, allow_nan=False) + "\n"
+    return _atomic_write(path, lambda fh: fh.write(text))
 
 
 def read_csv(path: Path) -> dict[str, np.ndarray]:

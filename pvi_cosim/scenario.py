@@ -313,8 +313,10 @@ def apply_overrides(doc: dict[str, Any], overrides: list[str], where: str) -> di
         if not sep or not key:
             raise BadInput(f"--set {item!r}: expected key.path=value")
         try:
-            value = yaml.safe_load(text) if text.strip() else ""
-        except yaml.YAMLError:
+            value = _parse(text) if text.strip() else ""
+        except yaml.composer.ComposerError as exc:  # expansion, recursion or depth: refuse, do not guess
+            raise BadInput(f"{where}: --set {key}: {exc.problem}") from None
+        except (yaml.YAMLError, RecursionError):
             value = text
         parts = key.split(".")
         node: Any = doc
@@ -418,7 +420,14 @@ class Scenario:
             raise BadInput(f"{self.where}: {key}: {value!r} is neither a built-in FMU "
                            f"({', '.join(sorted(BUILTIN))}) nor a path to an .fmu file")
         if not path.is_file():
-            raise BadInput(f"{self.where}: {key}: FMU file {path} not found")
+            what = "is a folder, not an FMU file" if path.is_dir() else "not found"
+            raise BadInput(f"{self.where}: {key}: FMU file {path} {what}")
+        from .checks import fmu_info
+
+        try:
+            fmu_info(path)  # read (and cache) the model description now, so its errors name the key
+        except BadInput as exc:
+            raise BadInput(f"{self.where}: {key}: {exc}") from None
         return path
 
     def system(self, case: str) -> System:

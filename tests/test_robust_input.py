@@ -24,6 +24,7 @@ import yaml
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
+from pvi_cosim.build import builtin_path
 from pvi_cosim.cli import main
 from pvi_cosim.scenario import MAX_EXPANDED_NODES, load_yaml
 
@@ -344,3 +345,57 @@ def test_subprocess_bad_input(tmp_path, content, pattern):
     lines = p.stderr.strip().splitlines()
     assert len(lines) == 1 and "Traceback" not in p.stderr, p.stderr
     assert lines[0].startswith(f"pvi-cosim: error: {path}: ") and pattern in lines[0]
+
+
+# -- options and referenced files ------------------------------------------------------------
+
+
+def _cli_one_line(capsys: pytest.CaptureFixture, *args: str) -> tuple[int, str]:
+    capsys.readouterr()
+    rc = main(["run", *args, "--quiet", "--no-plots"])
+    err = capsys.readouterr().err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in err, err
+    return rc, lines[0]
+
+
+LAUGHS_9 = laughs(10, 9)
+
+
+@pytest.mark.parametrize("override, pattern", [
+    (f"description={LAUGHS_9}", "--set description: aliases expand"),
+    ("description=&r [1, *r]", "--set description: an alias refers to"),
+    ("experiment.stop=.nan", "experiment.stop: must be a finite number"),
+    ("experiment.step=yes", "experiment.step"),
+    ("components.plant.parameters.m_p=1.0e400", "components.plant.parameters.m_p: must be a finite number"),
+    ("components.plant.parameters.m_p=1e400", "components.plant.parameters.m_p"),  # YAML 1.1: a string
+])
+def test_bad_overrides(capsys, tmp_path, override, pattern):
+    rc, line = _cli_one_line(capsys, str(ROOT / "scenarios" / "hammer.yaml"), "--out", str(tmp_path),
+                             "--set", override)
+    assert rc == 2 and pattern in line, line
+
+
+@pytest.mark.parametrize("kind", ["text", "empty", "folder", "truncated"])
+def test_unreadable_fmu_files_name_the_scenario_key(capsys, tmp_path, kind):
+    fmu = tmp_path / "Vendor.fmu"
+    if kind == "folder":
+        fmu.mkdir()
+    else:
+        built = builtin_path("PviPlant")
+        fmu.write_bytes({"text": b"not a zip\n", "empty": b"", "truncated": built.read_bytes()[:300]}[kind])
+    scenario = tmp_path / "s.yaml"
+    scenario.write_text(TEXT.replace("fmu: PviPlant", f"fmu: {fmu}"))
+    rc, line = _cli_one_line(capsys, str(scenario), "--out", str(tmp_path / "o"))
+    assert rc == 2 and line.startswith(f"pvi-cosim: error: {scenario}: components.plant.fmu: "), line
+
+
+@pytest.mark.parametrize("where", ["/proc/no/such/dir", "a_file"])
+def test_unwritable_output_folder_is_bad_input(capsys, tmp_path, where):
+    out = tmp_path / where if where == "a_file" else Path(where)
+    if where == "a_file":
+        out.write_text("x")
+    scenario = tmp_path / "s.yaml"
+    scenario.write_text(TEXT)
+    rc, line = _cli_one_line(capsys, str(scenario), "--out", str(out))
+    assert rc == 2 and line.startswith(f"pvi-cosim: error: --out {out}: cannot write results there"), line

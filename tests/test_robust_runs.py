@@ -247,3 +247,32 @@ def test_same_seeds_give_byte_identical_csvs_and_other_seeds_differ(tmp_path, ca
     assert not np.array_equal(a["base_acceleration"], c["base_acceleration"])
     np.testing.assert_array_equal(a["base_acceleration"], d["base_acceleration"])  # only the sensor noise moved
     assert not np.array_equal(a["plant.acc_sensor"], d["plant.acc_sensor"])
+
+
+# -- atomic writes ---------------------------------------------------------------------------
+
+
+def test_interrupted_write_leaves_the_old_file_and_no_temporary(tmp_path, monkeypatch):
+    from pvi_cosim import runner
+    from pvi_cosim.master import RunResult
+
+    result = RunResult(time=np.array([0.0, 0.1]), columns={"a": np.array([1.0, 2.0])})
+    target = runner.write_csv(tmp_path / "case.csv", result)
+    before = target.read_bytes()
+
+    def half_then_ctrl_c(fh, *args, **kwargs):  # noqa: ANN001
+        fh.write("time,a\n0,1\n")
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(runner.np, "savetxt", half_then_ctrl_c)
+    with pytest.raises(KeyboardInterrupt):
+        runner.write_csv(target, RunResult(time=np.array([0.0, 0.1, 0.2]), columns={"a": np.zeros(3)}))
+    assert target.read_bytes() == before
+    assert [p.name for p in tmp_path.iterdir()] == ["case.csv"]
+    assert oct(target.stat().st_mode & 0o777) == oct(0o666 & ~_umask())
+
+
+def _umask() -> int:
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
