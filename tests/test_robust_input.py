@@ -367,7 +367,7 @@ LAUGHS_9 = laughs(10, 9)
     ("description=&r [1, *r]", "--set description: an alias refers to"),
     ("experiment.stop=.nan", "experiment.stop: must be a finite number"),
     ("experiment.step=yes", "experiment.step"),
-    ("components.plant.parameters.m_p=1.0e400", "components.plant.parameters.m_p: must be a finite number"),
+    ("components.plant.parameters.m_p=1.0e+400", "components.plant.parameters.m_p: must be a finite number"),
     ("components.plant.parameters.m_p=1e400", "components.plant.parameters.m_p"),  # YAML 1.1: a string
 ])
 def test_bad_overrides(capsys, tmp_path, override, pattern):
