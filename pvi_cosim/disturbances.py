@@ -52,6 +52,8 @@ def build_sources(spec: dict[str, dict[str, Any]], where: str, base_dir: Path) -
                 if "bool" not in types[p] and any(isinstance(x, bool) for x in items):
                     raise BadInput(f"{key}.{p}: expected a {types[p]}, got a boolean")
             sources[name] = TypeAdapter(cls).validate_python(params)
+            if isinstance(sources[name], signals.CsvRecord):
+                _check_record(sources[name], f"{key}.path")
         except ValidationError as exc:
             err = exc.errors()[0]
             loc = ".".join(str(x) for x in err["loc"])
@@ -59,6 +61,22 @@ def build_sources(spec: dict[str, dict[str, Any]], where: str, base_dir: Path) -
         except (TypeError, ValueError) as exc:
             raise BadInput(f"{key}: {exc}") from None
     return sources
+
+
+def _check_record(record: signals.CsvRecord, key: str) -> None:
+    """Read a CSV record once up front so every way it can be malformed is named by its key."""
+    try:
+        _, acc = record.read()
+    except StopIteration:
+        raise BadInput(f"{key}: {record.path} is empty; it needs a header row and at least 4 samples") from None
+    except UnicodeDecodeError as exc:
+        raise BadInput(f"{key}: {record.path} is not UTF-8 text (byte {exc.start})") from None
+    except IndexError:
+        raise BadInput(f"{key}: {record.path}: a row has fewer columns than time_column/accel_column need") from None
+    except (OSError, ValueError) as exc:
+        raise BadInput(f"{key}: {' '.join(str(exc).split())}") from None
+    if not np.all(np.isfinite(acc)):
+        raise BadInput(f"{key}: {record.path}: the acceleration column holds non-finite values")
 
 
 def has_force(spec: dict[str, dict[str, Any]]) -> bool:

@@ -399,3 +399,39 @@ def test_unwritable_output_folder_is_bad_input(capsys, tmp_path, where):
     scenario.write_text(TEXT)
     rc, line = _cli_one_line(capsys, str(scenario), "--out", str(out))
     assert rc == 2 and line.startswith(f"pvi-cosim: error: --out {out}: cannot write results there"), line
+
+
+def _csv_scenario(tmp: Path, content: bytes, **extra: object) -> Path:
+    (tmp / "ground.csv").write_bytes(content)
+    doc = yaml.safe_load((ROOT / "scenarios" / "seismic.yaml").read_text())
+    doc["experiment"]["stop"] = 0.05
+    doc["disturbances"] = {"quake": {"kind": "csv", "path": "ground.csv", **extra}}
+    path = tmp / "s.yaml"
+    path.write_text(yaml.safe_dump(doc))
+    return path
+
+
+GOOD_ROWS = "".join(f"{i * 0.01:.2f},{(-1) ** i * 0.1}\n" for i in range(20))
+
+
+@FUZZ
+@given(content=st.one_of(
+    st.sampled_from([b"", b"t,a\n", b"t,a\n0,1\n0.1,2\n", ("t,a\n" + GOOD_ROWS).replace("0.05,", "x,").encode(),
+                     ("t,a\n" + GOOD_ROWS[::-1]).encode(), ("t,a\n" + GOOD_ROWS + "0.3,nan\n").encode(),
+                     ("t,a\n" + GOOD_ROWS + "0.4\n").encode(), ("t,a\n" + GOOD_ROWS).encode() + b"0.5,\xff\n"]),
+    st.binary(min_size=1, max_size=200)))
+def test_malformed_csv_records(capsys, content):
+    with tempfile.TemporaryDirectory() as tmp:
+        path = _csv_scenario(Path(tmp), content)
+        capsys.readouterr()
+        rc = main(["run", str(path), "--out", str(Path(tmp) / "o"), "--quiet", "--no-plots"])
+        err = capsys.readouterr().err
+        assert_bad_input(rc, err, path, "disturbances.quake")
+
+
+@pytest.mark.parametrize("extra, pattern", [({"accel_column": 5}, "fewer columns"),
+                                            ({"accel_column": "acc"}, "no column 'acc'")])
+def test_csv_record_columns(capsys, tmp_path, extra, pattern):
+    path = _csv_scenario(tmp_path, ("t,a\n" + GOOD_ROWS).encode(), **extra)
+    rc = main(["run", str(path), "--out", str(tmp_path / "o"), "--quiet", "--no-plots"])
+    assert_bad_input(rc, capsys.readouterr().err, path, "disturbances.quake.path", pattern)
