@@ -228,8 +228,12 @@ def simulate(
     with contextlib.ExitStack() as stack:
         inst: dict[str, FmuInstance] = {}
         result_stub = RunResult(time=np.zeros(0), columns={})
+        phase = _Phase()
+        if step_timeout is not None:  # armed first: fmi2Instantiate runs the FMU's own code too
+            stack.enter_context(_watchdog(step_timeout, on_timeout, phase, inst, order, start, step))
         try:
             for comp in system.components:
+                phase.what, phase.component = "fmi2Instantiate", comp.name
                 inst[comp.name] = stack.enter_context(
                     FmuInstance(infos[comp.name], comp.name, logging_on=logging_on))
         except SimulationError as exc:
@@ -274,11 +278,11 @@ def simulate(
         if limit_refs:
             guards.append(RangeGuard([(str(r), *slot(out_port, r), lo, hi)
                                       for r, (lo, hi) in limit_refs.items()]))
+        phase.recorder = recorder
         sigint = stack.enter_context(deferred_sigint())
         all_observers: list[Observer] = [recorder, *guards, *observers, _InterruptCheck(sigint)]
-        if step_timeout is not None:
-            all_observers.append(stack.enter_context(
-                _watchdog(step_timeout, on_timeout, recorder, inst, order, start, step)))
+        if phase.watchdog is not None:
+            all_observers.append(phase.watchdog)
 
         status, message, error, failed_at = "ok", None, None, None
         k = done = 0
@@ -286,7 +290,9 @@ def simulate(
         try:
             params = {c.name: c.parameters for c in system.components}
             for c in order:
+                phase.what, phase.component = "initialization", c
                 inst[c].initialize(start, stop, params[c])
+            phase.what, phase.component = "stepping", None
             for c in order:
                 inst[c].get_real(out_port[c])
             recorder.record(0)
@@ -330,31 +336,46 @@ class _InterruptCheck:
             raise KeyboardInterrupt
 
 
-def _watchdog(timeout: float, on_timeout: Callable[[RunResult], None] | None, recorder: Recorder,
+class _Phase:
+    """What the run is doing, for the watchdog's message: instantiating or initializing a component,
+    or stepping (then `FmuInstance.in_step` tells which FMU is inside doStep)."""
+
+    def __init__(self) -> None:
+        self.what = "set-up"
+        self.component: str | None = None
+        self.recorder: Recorder | None = None
+        self.watchdog: StepWatchdog | None = None
+
+
+def _watchdog(timeout: float, on_timeout: Callable[[RunResult], None] | None, phase: _Phase,
               inst: dict[str, FmuInstance], order: list[str], start: float, step: float) -> StepWatchdog:
     def where() -> tuple[str | None, float]:
-        stuck = [c for c in order if inst[c].in_step]
+        if phase.what != "stepping":
+            return phase.component, start
+        stuck = [c for c in order if c in inst and inst[c].in_step]
         return (stuck[0] if stuck else None), start + (wd.beat + 1) * step
 
     def describe() -> str:
         comp, t = where()
+        limit = f"within the step timeout of {timeout:g} s"
         if comp is None:
-            what = "initialization" if wd.beat < 0 else f"the step from t = {t:.6g} s"
-            return f"{what} did not complete within the step timeout of {timeout:g} s"
-        log = inst[comp].log_tail()
-        return (f"{comp}: fmi2DoStep({t:.6g}, {step:.6g}) did not return within the step timeout of "
-                f"{timeout:g} s at t = {t:.6g} s{'; FMU log: ' + log if log else ' (the FMU logged nothing yet)'}")
+            return f"the step from t = {t:.6g} s did not complete {limit}"
+        call = f"fmi2DoStep({t:.6g}, {step:.6g})" if phase.what == "stepping" else phase.what
+        log = inst[comp].log_tail() if comp in inst else ""
+        return (f"{comp}: {call} did not return {limit} at t = {t:.6g} s"
+                f"{'; FMU log: ' + log if log else ' (the FMU logged nothing yet)'}")
 
     def hook(message: str) -> None:
         if on_timeout is None:
             return
         comp, t = where()
-        times, columns = recorder.result_columns()
+        times, columns = phase.recorder.result_columns() if phase.recorder else (np.zeros(0), {})
         on_timeout(RunResult(time=times, columns=columns, status="failed", message=message,
                              error=SimulationError(message, component=comp, time=t), failed_at=t,
                              steps=wd.beat + 1, log={c: list(i.log) for c, i in inst.items()}))
 
     wd = StepWatchdog(timeout, describe, hook)
+    phase.watchdog = wd
     return wd
 
 

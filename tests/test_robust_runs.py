@@ -116,6 +116,20 @@ def test_hanging_fmu_is_stopped_by_the_step_watchdog(tmp_path, test_fmus, mode, 
     assert not list(out.glob(".*.partial"))
 
 
+def test_hang_during_initialization_is_stopped_too(tmp_path, test_fmus):
+    out = tmp_path / "out"
+    p = run_process(["run", str(faulty_scenario(tmp_path, test_fmus, 6)), "--out", str(out), "--quiet",
+                     "--no-plots", "--step-timeout", "1"], timeout=60)
+    assert p.returncode == 1, p.stderr
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and "bad: initialization did not return within the step timeout of 1 s at t = 0" \
+        in lines[0], p.stderr
+    case = metrics(out)["cases"]["default"]
+    assert case["status"] == "failed" and case["partial"] is True and case["rows"] == 0
+    assert (out / "default.csv").read_text().splitlines() == ["time,bad.y,plant.x,force,base_displacement,"
+                                                               "base_velocity,base_acceleration"]
+
+
 def test_step_timeout_does_not_fire_on_a_healthy_run(tmp_path, test_fmus, capsys):
     out = tmp_path / "out"
     rc = main(["run", str(faulty_scenario(tmp_path, test_fmus, 0)), "--out", str(out), "--quiet", "--no-plots",
@@ -247,6 +261,13 @@ def test_same_seeds_give_byte_identical_csvs_and_other_seeds_differ(tmp_path, ca
     assert not np.array_equal(a["base_acceleration"], c["base_acceleration"])
     np.testing.assert_array_equal(a["base_acceleration"], d["base_acceleration"])  # only the sensor noise moved
     assert not np.array_equal(a["plant.acc_sensor"], d["plant.acc_sensor"])
+    # Another process with another string-hash seed gives the same bytes (no set or hash order leaks in).
+    p = run_process(["run", "scenarios/seismic.yaml", "--out", str(tmp_path / "e"), "--quiet", "--no-plots",
+                     "--case", "tdc", "--set", "experiment.stop=1.5",
+                     "--set", "components.plant.parameters.sensor_noise_rms=0.002"],
+                    env={**os.environ, "PYTHONHASHSEED": "12345"})
+    assert p.returncode == 0, p.stderr
+    assert (tmp_path / "e" / "tdc.csv").read_bytes() == first
 
 
 # -- atomic writes ---------------------------------------------------------------------------

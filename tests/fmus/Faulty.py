@@ -1,7 +1,8 @@
 """Test FMU that misbehaves on purpose: y = u + t, until t reaches `fault_at`, then `mode` decides.
 
 mode 0: never fails; 1: do_step returns False (pythonfmu reports it as a failed step); 2: raises
-inside do_step; 3: y becomes NaN; 4: do_step never returns (sleeps); 5: busy-loops forever in Python.
+inside do_step; 3: y becomes NaN; 4: do_step never returns (sleeps); 5: busy-loops forever in Python;
+6: exit_initialization_mode never returns.
 """
 
 import time
@@ -25,6 +26,10 @@ class Faulty(Fmi2Slave):
                                     variability=Fmi2Variability.fixed))
         self.register_variable(Real("u", causality=Fmi2Causality.input))
         self.register_variable(Real("y", causality=Fmi2Causality.output, initial=Fmi2Initial.exact))
+
+    def exit_initialization_mode(self):
+        while self.mode == 6:
+            time.sleep(3600)
 
     def do_step(self, current_time, step_size):
         if self.mode and current_time >= self.fault_at - 1e-12:
