@@ -37,6 +37,12 @@ def _cmd_run(args: argparse.Namespace) -> int:
                        step_timeout=args.step_timeout)
     print_summary(run)
     status = run.status
+    bad = next((c for c in run.cases if not c.result.ok), None)
+    if bad is not None:
+        # One line on stderr as for every other error (the summary on stdout has the details too).
+        label = "interrupted" if status == "interrupted" else "error"
+        print(f"pvi-cosim: {label}: {scenario.where}: case {bad.name}: {bad.result.message} "
+              f"(partial results in {out_dir})", file=sys.stderr)
     if status == "interrupted":
         return EXIT_INTERRUPTED
     return EXIT_OK if status == "ok" else EXIT_SIMULATION_FAILED

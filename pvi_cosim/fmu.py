@@ -192,7 +192,7 @@ class FmuInstance:
         label = f" returned {_STATUS[status] if status is not None and 0 <= status < 6 else status}"
         msg = f"{self.name}: {what}{label if status is not None else ''} at t = {self.time:.6g} s"
         if detail:
-            msg += f": {' '.join(detail.split())}"
+            msg += f": {' '.join(detail.split()).rstrip('.')}"
         if self.log:
             msg += f"; FMU log: {self.log_tail()}"
         return SimulationError(msg, component=self.name, time=self.time, log=list(self.log))
@@ -212,6 +212,9 @@ class FmuInstance:
         except SimulationError:
             raise
         except Exception as exc:
+            status = getattr(exc, "status", None)  # fmpy's FMICallException carries the FMI status
+            if isinstance(status, int) and status >= _FATAL:
+                self._fatal = True
             raise self._fail(what, detail=str(exc)) from None
 
     # -- set-up ----------------------------------------------------------------------------------

@@ -73,6 +73,7 @@ def test_200_runs_leak_no_descriptors_folders_threads_or_libraries(tmp_path, tes
         (["run", str(_scenario(tmp_path, "discard", fmus["Faulty"], fmus["Accumulator"], mode=1))], 1),
         (["run", str(_scenario(tmp_path, "fatal", fmus["Faulty"], fmus["Accumulator"], mode=2))], 1),
         (["run", str(_scenario(tmp_path, "nan", fmus["Faulty"], fmus["Accumulator"], mode=3))], 1),
+        (["run", str(_scenario(tmp_path, "initfatal", fmus["Faulty"], fmus["Accumulator"], mode=7))], 1),
         (["run", str(ROOT / "scenarios" / "hammer.yaml"), "--case", "tdc", "--set", "experiment.stop=0.05"], 0),
         (["run", str(_scenario(tmp_path, "broken", fmus["Faulty"], broken))], 1),
         (["run", str(_scenario(tmp_path, "badinput", fmus["Faulty"], fmus["Accumulator"], nope=1))], 2),
@@ -114,7 +115,8 @@ def test_200_runs_leak_no_descriptors_folders_threads_or_libraries(tmp_path, tes
     assert threads1 <= threads0, "watchdog threads left running"
     # Every instance's library is unloaded except those of FMUs that reported fmi2Fatal, which the
     # standard forbids freeing (one library copy each).
-    assert abandoned1 - abandoned0 == 200 // len(runs)
+    fatal = sum(1 for i in range(200) if any(x in str(runs[i % len(runs)][0]) for x in ("fatal.yaml", "initfatal")))
+    assert abandoned1 - abandoned0 == fatal
     assert len(libs1 - libs0) <= abandoned1 - abandoned0
     assert not any("Accumulator" in lib or "PviPlant" in lib for lib in libs1)
     # pythonfmu keeps some of each instance's Python objects (measured ~30 KB per run); bound it.

@@ -2,7 +2,7 @@
 
 mode 0: never fails; 1: do_step returns False (pythonfmu reports it as a failed step); 2: raises
 inside do_step; 3: y becomes NaN; 4: do_step never returns (sleeps); 5: busy-loops forever in Python;
-6: exit_initialization_mode never returns.
+6: exit_initialization_mode never returns; 7: exit_initialization_mode raises.
 """
 
 import time
@@ -30,6 +30,9 @@ class Faulty(Fmi2Slave):
     def exit_initialization_mode(self):
         while self.mode == 6:
             time.sleep(3600)
+        if self.mode == 7:
+            self.log("refusing to initialize", Fmi2Status.error)
+            raise ValueError("deliberate exception in exit_initialization_mode")
 
     def do_step(self, current_time, step_size):
         if self.mode and current_time >= self.fault_at - 1e-12:
