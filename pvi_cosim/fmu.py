@@ -310,6 +310,12 @@ class FmuInstance:
             shutil.rmtree(self._unzipdir, ignore_errors=True)
             self._unzipdir = None
 
+    def remove_files(self) -> None:
+        """Remove the extracted folder only (for a process about to exit with this FMU stuck in a call:
+        the loaded library stays mapped, Linux lets its files go)."""
+        if self._unzipdir is not None:
+            shutil.rmtree(self._unzipdir, ignore_errors=True)
+
     def __enter__(self) -> FmuInstance:
         return self
 

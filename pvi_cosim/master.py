@@ -366,6 +366,9 @@ def _watchdog(timeout: float, on_timeout: Callable[[RunResult], None] | None, ph
                 f"{'; FMU log: ' + log if log else ' (the FMU logged nothing yet)'}")
 
     def hook(message: str) -> None:
+        # The process exits next without unwinding the stuck call: remove the extracted FMUs here.
+        for i in list(inst.values()):
+            i.remove_files()
         if on_timeout is None:
             return
         comp, t = where()

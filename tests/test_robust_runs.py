@@ -102,8 +102,10 @@ def test_hanging_fmu_is_stopped_by_the_step_watchdog(tmp_path, test_fmus, mode, 
     args = ["run", str(scenario), "--out", str(out), "--quiet", "--no-plots"]
     if how == "option":
         args += ["--step-timeout", "1"]
+    private_tmp = tmp_path / "tmp"
+    private_tmp.mkdir()
     t0 = time.monotonic()
-    p = run_process(args, timeout=60)
+    p = run_process(args, timeout=60, env={**os.environ, "TMPDIR": str(private_tmp)})
     assert time.monotonic() - t0 < 45
     assert p.returncode == 1, p.stderr
     lines = p.stderr.strip().splitlines()
@@ -114,6 +116,7 @@ def test_hanging_fmu_is_stopped_by_the_step_watchdog(tmp_path, test_fmus, mode, 
     data = read_csv(out / "default.csv")
     np.testing.assert_allclose(data["time"], [0, 0.01, 0.02])
     assert not list(out.glob(".*.partial"))
+    assert not list(private_tmp.iterdir()), "extracted FMU folders left behind by the watchdog's exit"
 
 
 def test_hang_during_initialization_is_stopped_too(tmp_path, test_fmus):
