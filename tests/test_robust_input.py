@@ -16,6 +16,7 @@ import tempfile
 import time
 import tracemalloc
 from collections.abc import Iterator
+from datetime import timedelta
 from pathlib import Path
 from typing import Any
 
@@ -33,8 +34,17 @@ BASE: dict = yaml.safe_load((ROOT / "scenarios" / "hammer.yaml").read_text())
 BASE["experiment"]["stop"] = 0.05
 BASE["disturbances"]["blow"]["times"] = [0.01]
 
-FUZZ = settings(max_examples=25, deadline=None, derandomize=True,
+# Bounded and reproducible in CI: 25 examples per property, each allowed 10 s (a malformed file takes
+# milliseconds; the deadline turns a hang or a slow path into a failure, not a stuck suite).
+FUZZ = settings(max_examples=25, deadline=timedelta(seconds=10), derandomize=True,
                 suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _built_ins() -> None:
+    # Build (or find cached) the built-in FMUs once, so no example pays for a build inside its deadline.
+    for name in ("PviPlant", "TdcController"):
+        builtin_path(name)
 
 
 # -- helpers ---------------------------------------------------------------------------------
