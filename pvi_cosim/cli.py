@@ -1,7 +1,7 @@
 """`pvi-cosim` command line.
 
 Exit codes: 0 ok; 1 simulation failure (an FMU error, an unstable run); 2 bad input (scenario,
-option, missing file); 130 interrupted (Ctrl-C; results computed so far are written).
+option, missing file); 130 interrupted (Ctrl-C or SIGTERM; results computed so far are written).
 """
 
 from __future__ import annotations

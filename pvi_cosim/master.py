@@ -315,7 +315,8 @@ def simulate(
                 status, message = "interrupted", f"interrupted at t = {start + done * step:.6g} s ({exc})"
         except KeyboardInterrupt:
             failed_at = start + done * step
-            status, message = "interrupted", f"interrupted at t = {failed_at:.6g} s"
+            by = "" if sigint.name == "Ctrl-C" else f" by {sigint.name}"
+            status, message = "interrupted", f"interrupted{by} at t = {failed_at:.6g} s"
         finally:
             if bar is not None:
                 bar(-1, n_steps)

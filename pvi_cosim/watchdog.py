@@ -100,23 +100,23 @@ class StepWatchdog:
 
 
 class SigintFlag:
-    """Set by the first Ctrl-C while `deferred_sigint` is active."""
+    """Set by the first Ctrl-C (or SIGTERM) while `deferred_sigint` is active."""
 
     def __init__(self) -> None:
         self.set = False
+        self.name = "Ctrl-C"
 
 
 @contextlib.contextmanager
 def deferred_sigint() -> Iterator[SigintFlag]:
-    """First SIGINT sets the flag; the next one raises KeyboardInterrupt. Outside the main thread
-    (signal handlers can only be installed there) the flag is never set and Ctrl-C acts as usual."""
+    """First SIGINT or SIGTERM sets the flag; the next one raises KeyboardInterrupt.
+
+    SIGTERM (`kill`, `timeout`, a batch scheduler) is treated like Ctrl-C, so it too leaves the
+    partial results and no extracted FMU folders behind. A signal whose handler someone else has
+    installed (a test runner, an embedding application) is left alone, and outside the main thread
+    (where handlers cannot be installed) the flag is never set and signals act as usual."""
     flag = SigintFlag()
     if threading.current_thread() is not threading.main_thread():
-        yield flag
-        return
-    previous = signal.getsignal(signal.SIGINT)
-    if previous is not signal.default_int_handler:
-        # Someone else (a test runner, an embedding application) handles SIGINT: leave it alone.
         yield flag
         return
 
@@ -124,9 +124,15 @@ def deferred_sigint() -> Iterator[SigintFlag]:
         if flag.set:
             raise KeyboardInterrupt
         flag.set = True
+        flag.name = "Ctrl-C" if signum == signal.SIGINT else signal.Signals(signum).name
 
-    signal.signal(signal.SIGINT, handler)
+    defaults = {signal.SIGINT: signal.default_int_handler, signal.SIGTERM: signal.SIG_DFL}
+    previous = {sig: signal.getsignal(sig) for sig in defaults}
+    mine = [sig for sig, default in defaults.items() if previous[sig] is default]
+    for sig in mine:
+        signal.signal(sig, handler)
     try:
         yield flag
     finally:
-        signal.signal(signal.SIGINT, previous)
+        for sig in mine:
+            signal.signal(sig, previous[sig])

@@ -210,8 +210,10 @@ def _wait_for(cond, timeout: float) -> None:  # noqa: ANN001
     raise AssertionError("timed out waiting")
 
 
-def test_ctrl_c_during_a_long_run_writes_what_was_computed_and_exits_130(tmp_path):
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["ctrl-c", "sigterm"])
+def test_ctrl_c_during_a_long_run_writes_what_was_computed_and_exits_130(tmp_path, sig):
     # The full 260 s seismic scenario (minutes of work): interrupt it once the FMUs are running.
+    # SIGTERM (kill, timeout, a scheduler) is handled like Ctrl-C.
     private_tmp = tmp_path / "tmp"
     private_tmp.mkdir()
     env = {**os.environ, "TMPDIR": str(private_tmp)}
@@ -222,7 +224,7 @@ def test_ctrl_c_during_a_long_run_writes_what_was_computed_and_exits_130(tmp_pat
     try:
         _wait_for(lambda: _fmu_dirs(private_tmp) or time.sleep(0.05), 60)
         time.sleep(1.0)
-        p.send_signal(signal.SIGINT)
+        p.send_signal(sig)
         stdout, stderr = p.communicate(timeout=60)
     finally:
         p.kill()
@@ -238,7 +240,8 @@ def test_ctrl_c_during_a_long_run_writes_what_was_computed_and_exits_130(tmp_pat
     assert np.all(np.isfinite(data["plant.a_p"]))
     assert not (out / "tdc.csv").exists()
     assert not list(out.glob(".*.partial"))  # no temporary file left behind
-    assert "interrupted at t =" in stdout
+    assert ("interrupted at t =" if sig == signal.SIGINT else "interrupted by SIGTERM at t =") in stdout
+    assert stderr.strip().splitlines()[-1].startswith("pvi-cosim: interrupted: scenarios/seismic.yaml: case passive")
     assert not list(private_tmp.glob("pvi-*")), "extracted FMU folders left behind"
 
 
