@@ -9,6 +9,7 @@ preallocated ctypes buffers: fmpy's Python wrappers allocate on every call.
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import math
 import shutil
@@ -283,32 +284,31 @@ class FmuInstance:
     # -- tear-down -----------------------------------------------------------------------------
 
     def close(self) -> None:
-        """Terminate, free the instance and remove the extracted files; safe to call twice."""
+        """Terminate, free the instance and remove the extracted files; safe to call twice.
+
+        The folder and the log route are released in `finally`, so even a Ctrl-C arriving inside
+        fmi2FreeInstance leaves nothing behind."""
         fmu, self._fmu = self._fmu, None
-        if fmu is not None and self._fatal:
-            _ABANDONED.append(fmu)
-        elif fmu is not None:
-            if self._initialized and not self._failed:
-                try:
-                    fmu.terminate()
-                except Exception:  # noqa: BLE001 - a failing FMU must still be freed
-                    pass
-            if self._instantiated:
-                try:
-                    fmu.freeInstance()
-                except Exception:  # noqa: BLE001
-                    pass
-            else:
-                try:
-                    fmu.freeLibrary()
-                except Exception:  # noqa: BLE001
-                    pass
-        if self._route is not None:
-            _LOG_ROUTES.pop(self._route, None)
-            self._route = None
-        if self._unzipdir is not None:
-            shutil.rmtree(self._unzipdir, ignore_errors=True)
-            self._unzipdir = None
+        try:
+            if fmu is not None and self._fatal:
+                _ABANDONED.append(fmu)
+            elif fmu is not None:
+                if self._initialized and not self._failed:
+                    with contextlib.suppress(Exception):  # a failing FMU must still be freed
+                        fmu.terminate()
+                if self._instantiated:
+                    with contextlib.suppress(Exception):
+                        fmu.freeInstance()
+                else:
+                    with contextlib.suppress(Exception):
+                        fmu.freeLibrary()
+        finally:
+            if self._route is not None:
+                _LOG_ROUTES.pop(self._route, None)
+                self._route = None
+            if self._unzipdir is not None:
+                shutil.rmtree(self._unzipdir, ignore_errors=True)
+                self._unzipdir = None
 
     def remove_files(self) -> None:
         """Remove the extracted folder only (for a process about to exit with this FMU stuck in a call:

@@ -312,7 +312,8 @@ def simulate(
             status, message, error, failed_at = "failed", str(exc), exc, exc.time
             if sigint.set:
                 # A second Ctrl-C raised inside an FMU's own Python code comes back as an FMI error.
-                status, message = "interrupted", f"interrupted at t = {start + done * step:.6g} s ({exc})"
+                by = "" if sigint.name == "Ctrl-C" else f" by {sigint.name}"
+                status, message = "interrupted", f"interrupted{by} at t = {start + done * step:.6g} s ({exc})"
         except KeyboardInterrupt:
             failed_at = start + done * step
             by = "" if sigint.name == "Ctrl-C" else f" by {sigint.name}"

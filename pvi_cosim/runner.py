@@ -121,7 +121,7 @@ def run_scenario(scenario: Scenario, out_dir: Path, *, cases: list[str] | None =
             has_base=disturbances.has_base_motion(m.disturbances),
             controller_params={"Mbar_p": _param(system, tde_ref.mbar_p, 0.04)} if tde_ref else None,
             tde_enabled=enabled)
-        metrics.update(_completion(result, m.experiment.stop))
+        metrics.update(_completion(result))
         cr = CaseRun(case, result, metrics, write_csv(out_dir / f"{case}.csv", result))
         run.cases.append(cr)
         write_json(out_dir / "metrics.json", run.metrics_doc())
@@ -149,8 +149,8 @@ def run_scenario(scenario: Scenario, out_dir: Path, *, cases: list[str] | None =
     return run
 
 
-def _completion(result: RunResult, stop: float) -> dict[str, Any]:
-    """How far a case got: `partial` is true when the rows end before `stop` (failed, unstable or
+def _completion(result: RunResult) -> dict[str, Any]:
+    """How far a case got: `partial` is true when the rows end before the stop time (failed, unstable or
     interrupted runs), so a reader of metrics.json never mistakes a cut-off record for a full one."""
     out: dict[str, Any] = {"partial": not result.ok, "rows": int(len(result.time))}
     if len(result.time):
@@ -175,10 +175,13 @@ def check_output_dir(out_dir: Path) -> None:
         raise BadInput(f"--out {out_dir}: cannot write results there ({exc.strerror or exc})") from None
 
 
-def _umask() -> int:
+def _read_umask() -> int:
     mask = os.umask(0o022)
     os.umask(mask)
     return mask
+
+
+_UMASK = _read_umask()  # read once: os.umask can only be read by setting it, which races with threads
 
 
 def _atomic_write(path: Path, write: Callable[[Any], None]) -> Path:
@@ -190,7 +193,7 @@ def _atomic_write(path: Path, write: Callable[[Any], None]) -> Path:
     except OSError as exc:
         raise OutputError(f"{path}: cannot write results ({exc.strerror or exc})") from None
     try:
-        os.fchmod(fd, 0o666 & ~_umask())  # mkstemp makes 0600 files; results are ordinary files
+        os.fchmod(fd, 0o666 & ~_UMASK)  # mkstemp makes 0600 files; results are ordinary files
         with os.fdopen(fd, "w", newline="") as fh:
             write(fh)
             fh.flush()
