@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import copy
 import math
+import re
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -211,40 +212,53 @@ def _construct_mapping(loader: _UniqueKeyLoader, node: yaml.MappingNode, deep: b
 _UniqueKeyLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
 
 
+class RefusedYaml(yaml.YAMLError):
+    """Well-formed YAML that pvi-cosim will not expand or walk (too large, recursive, too deep)."""
+
+    def __init__(self, key: str, problem: str, mark: yaml.Mark) -> None:
+        super().__init__(f"{key or 'top level'}: {problem}")
+        self.key = key  # where in the document, e.g. "disturbances.blow.times[3]"
+        self.problem = problem
+        self.problem_mark = mark
+
+
 def _check_expansion(root: yaml.Node, limit: int = MAX_EXPANDED_NODES) -> None:
-    """Refuse a node graph whose alias expansion exceeds `limit` nodes or refers to itself.
+    """Refuse a node graph whose alias expansion exceeds `limit` nodes, refers to itself or nests
+    deeper than MAX_DEPTH; the message starts with the key path where it happens.
 
     Counts on the composed graph (aliases are shared node objects), once per distinct node, so the
     check itself is linear in the file however large the expansion would be."""
     size: dict[int, int] = {}
     active: set[int] = set()
 
-    def count(node: yaml.Node, depth: int) -> int:
+    def refuse(path: str, problem: str, node: yaml.Node) -> None:
+        path = re.sub(r"(\[\d+\]){4,}$", "[...]", path)  # a deep index chain says nothing more
+        raise RefusedYaml(path, problem, node.start_mark)
+
+    def count(node: yaml.Node, depth: int, path: str) -> int:
         if depth > MAX_DEPTH:
-            raise yaml.composer.ComposerError(None, None, f"nests deeper than {MAX_DEPTH} levels", node.start_mark)
+            refuse(path, f"nests deeper than {MAX_DEPTH} levels", node)
         key = id(node)
         if key in size:
             return size[key]
         if key in active:
-            mark = node.start_mark
-            raise yaml.composer.ComposerError(None, None, "an alias refers to the node that contains it", mark)
+            refuse(path, "an alias refers to the node that contains it", node)
         active.add(key)
         total = 1
         if isinstance(node, yaml.SequenceNode):
-            for child in node.value:
-                total += count(child, depth + 1)
+            for i, child in enumerate(node.value):
+                total += count(child, depth + 1, f"{path}[{i}]")
         elif isinstance(node, yaml.MappingNode):
             for k, v in node.value:
-                total += count(k, depth + 1) + count(v, depth + 1)
+                name = k.value if isinstance(k, yaml.ScalarNode) else "?"
+                total += count(k, depth + 1, path) + count(v, depth + 1, f"{path}.{name}" if path else name)
         if total > limit:
-            mark = node.start_mark
-            raise yaml.composer.ComposerError(None, None, f"aliases expand to more than {limit} values; "
-                                              "write the values out instead", mark)
+            refuse(path, f"aliases expand to more than {limit} values; write the values out instead", node)
         active.discard(key)
         size[key] = total
         return total
 
-    count(root, 0)
+    count(root, 0, "")
 
 
 def _parse(text: str) -> Any:
@@ -275,6 +289,9 @@ def load_yaml(path: Path) -> dict[str, Any]:
         raise BadInput(f"{path}: not UTF-8 text (line {line}, byte {exc.start}); save the file as UTF-8") from None
     try:
         doc = _parse(text)
+    except RefusedYaml as exc:
+        mark = exc.problem_mark
+        raise BadInput(f"{path}: {exc} (line {mark.line + 1}, column {mark.column + 1})") from None
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" (line {mark.line + 1}, column {mark.column + 1})" if mark else ""
@@ -314,8 +331,9 @@ def apply_overrides(doc: dict[str, Any], overrides: list[str], where: str) -> di
             raise BadInput(f"--set {item!r}: expected key.path=value")
         try:
             value = _parse(text) if text.strip() else ""
-        except yaml.composer.ComposerError as exc:  # expansion, recursion or depth: refuse, do not guess
-            raise BadInput(f"{where}: --set {key}: {exc.problem}") from None
+        except RefusedYaml as exc:  # expansion, recursion or depth: refuse, do not guess
+            inner = exc.key if exc.key.startswith("[") or not exc.key else f".{exc.key}"
+            raise BadInput(f"{where}: --set {key}{inner}: {exc.problem}") from None
         except (yaml.YAMLError, RecursionError):
             value = text
         parts = key.split(".")

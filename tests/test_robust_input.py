@@ -306,10 +306,10 @@ def test_billion_laughs_is_refused_quickly(capsys, width, depth, where, merge):
         doc += "\n# payload\n" + "".join(f"{'  ' * i}{p}:\n" for i, p in enumerate(parts[:-1])) + \
             f"{'  ' * (len(parts) - 1)}{parts[-1]}: {payload}\n"
     rc, err, file = run_cli(capsys, doc)
-    # The expansion check comes first whatever key the payload sits under (or a duplicate key, if the
-    # payload's parent mapping is repeated): refused in either case, quickly.
+    # The expansion check runs on the composed document, before duplicate keys or the schema are
+    # looked at, whatever key the payload sits under.
     assert_bad_input(rc, err, file)
-    assert "aliases expand" in err or "duplicate key" in err or "refers to" in err, err
+    assert "aliases expand" in err and f"{where}[" in err, err  # names the key that holds the payload
 
 
 def test_billion_laughs_memory_and_time(tmp_path):
@@ -373,8 +373,8 @@ LAUGHS_9 = laughs(10, 9)
 
 
 @pytest.mark.parametrize("override, pattern", [
-    (f"description={LAUGHS_9}", "--set description: aliases expand"),
-    ("description=&r [1, *r]", "--set description: an alias refers to"),
+    (f"description={LAUGHS_9}", "--set description[5]: aliases expand"),
+    ("description=&r [1, *r]", "--set description[1]: an alias refers to"),
     ("experiment.stop=.nan", "experiment.stop: must be a finite number"),
     ("experiment.step=yes", "experiment.step"),
     ("components.plant.parameters.m_p=1.0e+400", "components.plant.parameters.m_p: must be a finite number"),
