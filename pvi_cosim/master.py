@@ -188,8 +188,8 @@ def simulate(
     runs longer than two seconds (or is called as progress(done, total)).
     `step_timeout` [s] arms a watchdog (pvi_cosim.watchdog): when no macro step completes within it,
     `on_timeout` receives the rows recorded so far and the process then EXITS with code 1, because a
-    call stuck inside an FMU cannot be abandoned. The first Ctrl-C ends the run as "interrupted"
-    after the step in progress.
+    call stuck inside an FMU cannot be abandoned. The first Ctrl-C (or SIGTERM) ends the run as
+    "interrupted" after the step in progress.
 
     Raises BadInput for a bad system or arguments before anything is instantiated; every later
     problem ends the run and is reported in the returned `RunResult`.
