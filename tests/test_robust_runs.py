@@ -303,3 +303,31 @@ def _umask() -> int:
     mask = os.umask(0o022)
     os.umask(mask)
     return mask
+
+
+def test_fmi2_error_status_from_do_step(test_fmus, monkeypatch):
+    # pythonfmu 0.7 cannot return fmi2Error from do_step (False -> discard, exception -> fatal), so the
+    # C doStep of one instance is wrapped to return fmi2Error (3) from t = 0.02 on.
+    from pvi_cosim import fmu as fmu_module
+
+    original_init = fmu_module.FmuInstance.__init__
+    calls: list[str] = []
+
+    def init(self, *args, **kwargs):  # noqa: ANN001, ANN002, ANN003
+        original_init(self, *args, **kwargs)
+        if self.name == "bad":
+            real = self._do_step
+            self._do_step = lambda c, t, h, flag: 3 if t >= 0.02 - 1e-12 else real(c, t, h, flag)
+            fmu = self._fmu
+            for name in ("terminate", "freeInstance"):
+                method = getattr(fmu, name)
+                setattr(fmu, name, lambda m=method, n=name: (calls.append(n), m())[1])
+
+    monkeypatch.setattr(fmu_module.FmuInstance, "__init__", init)
+    s = System([Component("bad", test_fmus["Faulty"], {"mode": 0}), Component("plant", test_fmus["Accumulator"], {})],
+               [Connection(VarRef("plant", "x"), VarRef("bad", "u"))], {}, order=["bad", "plant"])
+    r = simulate(s, stop=0.05, step=0.01, record=["bad.y"])
+    assert r.status == "failed" and r.failed_at == pytest.approx(0.02)
+    assert r.message.startswith("bad: fmi2DoStep(0.02, 0.01) returned error at t = 0.02 s")
+    np.testing.assert_allclose(r.time, [0, 0.01, 0.02])
+    assert calls == ["freeInstance"]  # after fmi2Error: freed, but not terminated (FMI 2.0 state machine)
