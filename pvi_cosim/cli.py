@@ -1,7 +1,7 @@
 """`pvi-cosim` command line.
 
 Exit codes: 0 ok; 1 simulation failure (an FMU error, an unstable run); 2 bad input (scenario,
-option, missing file); 130 interrupted (Ctrl-C; results computed so far are written).
+option, missing file); 130 interrupted (Ctrl-C or SIGTERM; results computed so far are written).
 """
 
 from __future__ import annotations
@@ -31,22 +31,30 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from .scenario import Scenario
     from .summary import print_summary
 
+    if args.step_timeout is not None and not (0 < args.step_timeout <= 86400):
+        raise BadInput(f"--step-timeout: {args.step_timeout:g} is not a number of seconds in (0, 86400]")
     if Path(args.scenario).suffix.lower() == ".ssp":
         from .ssp_import import load_ssp
 
         with load_ssp(Path(args.scenario), args.set, args.scenario_file) as scenario:
             out_dir = Path(args.out) if args.out else Path("results") / scenario.name
             run = run_scenario(scenario, out_dir, cases=args.case or None, progress=not args.quiet,
-                               plots=not args.no_plots)
+                               plots=not args.no_plots, step_timeout=args.step_timeout)
     else:
         if args.scenario_file:
             raise BadInput("--scenario: only for an SSP archive (run SCENARIO.ssp --scenario FILE.yaml)")
         scenario = Scenario.load(Path(args.scenario), args.set)
         out_dir = Path(args.out) if args.out else Path("results") / scenario.name
-        cases = args.case or None
-        run = run_scenario(scenario, out_dir, cases=cases, progress=not args.quiet, plots=not args.no_plots)
+        run = run_scenario(scenario, out_dir, cases=args.case or None, progress=not args.quiet,
+                           plots=not args.no_plots, step_timeout=args.step_timeout)
     print_summary(run)
     status = run.status
+    bad = next((c for c in run.cases if not c.result.ok), None)
+    if bad is not None:
+        # One line on stderr as for every other error (the summary on stdout has the details too).
+        label = "interrupted" if status == "interrupted" else "error"
+        print(f"pvi-cosim: {label}: {scenario.where}: case {bad.name}: {bad.result.message} "
+              f"(partial results in {out_dir})", file=sys.stderr)
     if status == "interrupted":
         return EXIT_INTERRUPTED
     return EXIT_OK if status == "ok" else EXIT_SIMULATION_FAILED
@@ -145,6 +153,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     p.add_argument("--scenario", dest="scenario_file", metavar="FILE",
                    help="for an .ssp: take disturbances, experiment, record, limits, analysis from this YAML")
+    p.add_argument("--step-timeout", type=float, default=None, metavar="SECONDS",
+                   help="abort (exit 1, partial results written) when one step takes longer; "
+                        "overrides experiment.step_timeout")
     p.set_defaults(func=_cmd_run)
 
     for name, func, what, default in (

@@ -9,6 +9,7 @@ preallocated ctypes buffers: fmpy's Python wrappers allocate on every call.
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import math
 import shutil
@@ -32,7 +33,11 @@ from fmpy.model_description import ModelDescription, read_model_description
 from .errors import BadInput, SimulationError
 
 _STATUS = ["ok", "warning", "discard", "error", "fatal", "pending"]
-_OK, _WARNING = 0, 1
+_OK, _WARNING, _FATAL = 0, 1, 4
+#: FMUs that reported fmi2Fatal: never freed (the standard forbids any further call, and
+#: pythonfmu's fmi2FreeInstance after a fatal doStep crashed the process in about one run in
+#: ten); kept referenced so their library is not unloaded under them.
+_ABANDONED: list[Any] = []
 
 
 @dataclass(frozen=True)
@@ -90,6 +95,24 @@ class FmuInfo:
         return [v.name for v in self.variables.values() if v.causality == causality]
 
 
+_LOG_ROUTES: dict[int, deque[str]] = {}
+_ROUTE_COUNTER = 0
+
+
+def _route_log(env: Any, _instance: bytes, status: int, _category: bytes, message: bytes) -> None:
+    log = _LOG_ROUTES.get(env or 0)
+    if log is None:
+        return
+    label = _STATUS[status] if 0 <= status < len(_STATUS) else str(status)
+    text = message.decode("utf-8", "replace") if message else ""
+    log.append(f"[{label}] {text}")
+
+
+_SHARED_LOGGER = fmi2CallbackLoggerTYPE(_route_log)  # module-level: C holds only the pointer
+_ALLOCATE = fmi2CallbackAllocateMemoryTYPE(fmpy.calloc)
+_FREE = fmi2CallbackFreeMemoryTYPE(fmpy.free)
+
+
 class RealPort:
     """A preallocated batch of Real value references for fast repeated get/set."""
 
@@ -114,6 +137,11 @@ class FmuInstance:
         self._fmu: FMU2Slave | None = None
         self._instantiated = False
         self._initialized = False
+        self._failed = False  # after fmi2Error the FMU may only be freed or reset (FMI 2.0, 2.1.3)
+        self._fatal = False  # after fmi2Fatal no function may be called at all, not even fmi2FreeInstance
+        self._route: int | None = None
+        #: True while a doStep call is in progress (read by the master's step watchdog).
+        self.in_step = False
         try:
             fmpy.extract(str(info.path), self._unzipdir)
             md = info.model_description
@@ -139,16 +167,18 @@ class FmuInstance:
     # -- logging -------------------------------------------------------------------------------
 
     def _make_callbacks(self) -> fmi2CallbackFunctions:
-        def logger(_env: Any, instance: bytes, status: int, category: bytes, message: bytes) -> None:
-            label = _STATUS[status] if 0 <= status < len(_STATUS) else str(status)
-            text = message.decode("utf-8", "replace") if message else ""
-            self.log.append(f"[{label}] {text}")
-
+        # fmpy's native logger proxy keeps ONE target logger for the whole process (the last one
+        # registered), so a per-instance Python logger would receive every instance's messages.
+        # One shared logger routes each message by the componentEnvironment we give each instance.
+        global _ROUTE_COUNTER
+        _ROUTE_COUNTER += 1
+        self._route = _ROUTE_COUNTER
+        _LOG_ROUTES[self._route] = self.log
         callbacks = fmi2CallbackFunctions()
-        self._logger_ref = fmi2CallbackLoggerTYPE(logger)  # keep alive: C holds only the pointer
-        callbacks.logger = self._logger_ref
-        callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(fmpy.calloc)
-        callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(fmpy.free)
+        callbacks.logger = _SHARED_LOGGER
+        callbacks.allocateMemory = _ALLOCATE
+        callbacks.freeMemory = _FREE
+        callbacks.componentEnvironment = ctypes.c_void_p(self._route)
         try:
             from fmpy.logging import addLoggerProxy
 
@@ -158,13 +188,19 @@ class FmuInstance:
         return callbacks
 
     def _fail(self, what: str, status: int | None = None, detail: str | None = None) -> SimulationError:
+        self._failed = True
+        self._fatal = self._fatal or status == _FATAL
         label = f" returned {_STATUS[status] if status is not None and 0 <= status < 6 else status}"
         msg = f"{self.name}: {what}{label if status is not None else ''} at t = {self.time:.6g} s"
         if detail:
-            msg += f": {detail}"
+            msg += f": {' '.join(detail.split()).rstrip('.')}"
         if self.log:
-            msg += f"; FMU log: {self.log[-1]}"
+            msg += f"; FMU log: {self.log_tail()}"
         return SimulationError(msg, component=self.name, time=self.time, log=list(self.log))
+
+    def log_tail(self, n: int = 3) -> str:
+        """The last `n` logged messages on one line (messages may hold newlines, e.g. tracebacks)."""
+        return " | ".join(" ".join(m.split()) for m in list(self.log)[-n:])
 
     def _check(self, what: str, status: int) -> None:
         if status > _WARNING:
@@ -177,6 +213,9 @@ class FmuInstance:
         except SimulationError:
             raise
         except Exception as exc:
+            status = getattr(exc, "status", None)  # fmpy's FMICallException carries the FMI status
+            if isinstance(status, int) and status >= _FATAL:
+                self._fatal = True
             raise self._fail(what, detail=str(exc)) from None
 
     # -- set-up ----------------------------------------------------------------------------------
@@ -219,7 +258,9 @@ class FmuInstance:
 
     def do_step(self, t: float, h: float) -> None:
         self.time = t
+        self.in_step = True
         status = self._do_step(self._c, t, h, 1)
+        self.in_step = False
         if status > _WARNING:
             raise self._fail(f"fmi2DoStep({t:.6g}, {h:.6g})", status)
         self.time = t + h
@@ -243,27 +284,37 @@ class FmuInstance:
     # -- tear-down -----------------------------------------------------------------------------
 
     def close(self) -> None:
-        """Terminate, free the instance and remove the extracted files; safe to call twice."""
+        """Terminate, free the instance and remove the extracted files; safe to call twice.
+
+        The folder and the log route are released in `finally`, so even a Ctrl-C arriving inside
+        fmi2FreeInstance leaves nothing behind."""
         fmu, self._fmu = self._fmu, None
-        if fmu is not None:
-            if self._initialized:
-                try:
-                    fmu.terminate()
-                except Exception:  # noqa: BLE001 - a failing FMU must still be freed
-                    pass
-            if self._instantiated:
-                try:
-                    fmu.freeInstance()
-                except Exception:  # noqa: BLE001
-                    pass
-            else:
-                try:
-                    fmu.freeLibrary()
-                except Exception:  # noqa: BLE001
-                    pass
+        try:
+            if fmu is not None and self._fatal:
+                _ABANDONED.append(fmu)
+            elif fmu is not None:
+                if self._initialized and not self._failed:
+                    with contextlib.suppress(Exception):  # a failing FMU must still be freed
+                        fmu.terminate()
+                if self._instantiated:
+                    with contextlib.suppress(Exception):
+                        fmu.freeInstance()
+                else:
+                    with contextlib.suppress(Exception):
+                        fmu.freeLibrary()
+        finally:
+            if self._route is not None:
+                _LOG_ROUTES.pop(self._route, None)
+                self._route = None
+            if self._unzipdir is not None:
+                shutil.rmtree(self._unzipdir, ignore_errors=True)
+                self._unzipdir = None
+
+    def remove_files(self) -> None:
+        """Remove the extracted folder only (for a process about to exit with this FMU stuck in a call:
+        the loaded library stays mapped, Linux lets its files go)."""
         if self._unzipdir is not None:
             shutil.rmtree(self._unzipdir, ignore_errors=True)
-            self._unzipdir = None
 
     def __enter__(self) -> FmuInstance:
         return self
@@ -285,6 +336,8 @@ def coerce(var: Variable, value: Any) -> Any:
         if var.type == "Integer":
             if isinstance(value, bool) or float(value) != int(value):
                 raise TypeError
+            if not -2**31 <= int(value) < 2**31:  # fmi2Integer is a C int; ctypes would wrap it silently
+                raise ValueError
             return int(value)
         if var.type == "Boolean":
             if not isinstance(value, bool):

@@ -32,6 +32,7 @@ from .checks import check_system, load_infos
 from .errors import BadInput, PviCosimError, SimulationError
 from .fmu import FmuInstance, RealPort
 from .system import System, VarRef
+from .watchdog import SigintFlag, StepWatchdog, deferred_sigint
 
 ALGORITHMS = ("sampled", "jacobi")
 
@@ -175,6 +176,8 @@ def simulate(
     progress: bool | Callable[[int, int], None] = False,
     logging_on: bool = True,
     observers: Iterable[Observer] = (),
+    step_timeout: float | None = None,
+    on_timeout: Callable[[RunResult], None] | None = None,
 ) -> RunResult:
     """Run `system` from `start` to `stop` with fixed communication step `step` [s].
 
@@ -183,10 +186,16 @@ def simulate(
     `output_interval` must be a whole multiple of `step` (default: `step`). `limits` maps an output
     to its physical range; leaving it ends the run as "unstable". `progress` shows a tqdm bar on
     runs longer than two seconds (or is called as progress(done, total)).
+    `step_timeout` [s] arms a watchdog (pvi_cosim.watchdog): when no macro step completes within it,
+    `on_timeout` receives the rows recorded so far and the process then EXITS with code 1, because a
+    call stuck inside an FMU cannot be abandoned. The first Ctrl-C (or SIGTERM) ends the run as
+    "interrupted" after the step in progress.
 
     Raises BadInput for a bad system or arguments before anything is instantiated; every later
     problem ends the run and is reported in the returned `RunResult`.
     """
+    if step_timeout is not None and not (math.isfinite(step_timeout) and step_timeout > 0):
+        raise BadInput(f"experiment.step_timeout: must be a positive number of seconds, got {step_timeout!r}")
     if algorithm not in ALGORITHMS:
         raise BadInput(f"experiment.algorithm: {algorithm!r} is not one of {', '.join(ALGORITHMS)}")
     n_steps = step_count(start, stop, step)
@@ -219,8 +228,12 @@ def simulate(
     with contextlib.ExitStack() as stack:
         inst: dict[str, FmuInstance] = {}
         result_stub = RunResult(time=np.zeros(0), columns={})
+        phase = _Phase()
+        if step_timeout is not None:  # armed first: fmi2Instantiate runs the FMU's own code too
+            stack.enter_context(_watchdog(step_timeout, on_timeout, phase, inst, order, start, step))
         try:
             for comp in system.components:
+                phase.what, phase.component = "fmi2Instantiate", comp.name
                 inst[comp.name] = stack.enter_context(
                     FmuInstance(infos[comp.name], comp.name, logging_on=logging_on))
         except SimulationError as exc:
@@ -265,15 +278,21 @@ def simulate(
         if limit_refs:
             guards.append(RangeGuard([(str(r), *slot(out_port, r), lo, hi)
                                       for r, (lo, hi) in limit_refs.items()]))
-        all_observers: list[Observer] = [recorder, *guards, *observers]
+        phase.recorder = recorder
+        sigint = stack.enter_context(deferred_sigint())
+        all_observers: list[Observer] = [recorder, *guards, *observers, _InterruptCheck(sigint)]
+        if phase.watchdog is not None:
+            all_observers.append(phase.watchdog)
 
         status, message, error, failed_at = "ok", None, None, None
-        k = 0
+        k = done = 0
         bar = _progress_bar(progress, n_steps)
         try:
             params = {c.name: c.parameters for c in system.components}
             for c in order:
+                phase.what, phase.component = "initialization", c
                 inst[c].initialize(start, stop, params[c])
+            phase.what, phase.component = "stepping", None
             for c in order:
                 inst[c].get_real(out_port[c])
             recorder.record(0)
@@ -282,24 +301,87 @@ def simulate(
             for k in range(n_steps):
                 t = start + k * step
                 run_step(order, inst, in_port, out_port, copies, feeds, k, t, step)
+                done = k + 1
                 for obs in all_observers:
                     obs.observe(k, t + step)
                 if bar is not None and (k + 1) % chunk == 0:
                     bar(k + 1, n_steps)
-            k = n_steps
         except Unstable as exc:
             status, message, error, failed_at = "unstable", str(exc), exc, exc.time
         except SimulationError as exc:
             status, message, error, failed_at = "failed", str(exc), exc, exc.time
+            if sigint.set:
+                # A second Ctrl-C raised inside an FMU's own Python code comes back as an FMI error.
+                by = "" if sigint.name == "Ctrl-C" else f" by {sigint.name}"
+                status, message = "interrupted", f"interrupted{by} at t = {start + done * step:.6g} s ({exc})"
         except KeyboardInterrupt:
-            status, message, failed_at = "interrupted", f"interrupted at t = {start + k * step:.6g} s", start + k * step
+            failed_at = start + done * step
+            by = "" if sigint.name == "Ctrl-C" else f" by {sigint.name}"
+            status, message = "interrupted", f"interrupted{by} at t = {failed_at:.6g} s"
         finally:
             if bar is not None:
                 bar(-1, n_steps)
         times, columns = recorder.result_columns()
         return RunResult(time=times, columns=columns, status=status, message=message, error=error,
-                         failed_at=failed_at, wall_time_s=_time.perf_counter() - wall0, steps=k,
+                         failed_at=failed_at, wall_time_s=_time.perf_counter() - wall0, steps=done,
                          log={c: list(i.log) for c, i in inst.items()})
+
+
+class _InterruptCheck:
+    """Ends the run between steps after a (deferred) Ctrl-C."""
+
+    def __init__(self, flag: SigintFlag) -> None:
+        self.flag = flag
+
+    def observe(self, k: int, t: float) -> None:
+        if self.flag.set:
+            raise KeyboardInterrupt
+
+
+class _Phase:
+    """What the run is doing, for the watchdog's message: instantiating or initializing a component,
+    or stepping (then `FmuInstance.in_step` tells which FMU is inside doStep)."""
+
+    def __init__(self) -> None:
+        self.what = "set-up"
+        self.component: str | None = None
+        self.recorder: Recorder | None = None
+        self.watchdog: StepWatchdog | None = None
+
+
+def _watchdog(timeout: float, on_timeout: Callable[[RunResult], None] | None, phase: _Phase,
+              inst: dict[str, FmuInstance], order: list[str], start: float, step: float) -> StepWatchdog:
+    def where() -> tuple[str | None, float]:
+        if phase.what != "stepping":
+            return phase.component, start
+        stuck = [c for c in order if c in inst and inst[c].in_step]
+        return (stuck[0] if stuck else None), start + (wd.beat + 1) * step
+
+    def describe() -> str:
+        comp, t = where()
+        limit = f"within the step timeout of {timeout:g} s"
+        if comp is None:
+            return f"the step from t = {t:.6g} s did not complete {limit}"
+        call = f"fmi2DoStep({t:.6g}, {step:.6g})" if phase.what == "stepping" else phase.what
+        log = inst[comp].log_tail() if comp in inst else ""
+        return (f"{comp}: {call} did not return {limit} at t = {t:.6g} s"
+                f"{'; FMU log: ' + log if log else ' (the FMU logged nothing yet)'}")
+
+    def hook(message: str) -> None:
+        # The process exits next without unwinding the stuck call: remove the extracted FMUs here.
+        for i in list(inst.values()):
+            i.remove_files()
+        if on_timeout is None:
+            return
+        comp, t = where()
+        times, columns = phase.recorder.result_columns() if phase.recorder else (np.zeros(0), {})
+        on_timeout(RunResult(time=times, columns=columns, status="failed", message=message,
+                             error=SimulationError(message, component=comp, time=t), failed_at=t,
+                             steps=wd.beat + 1, log={c: list(i.log) for c, i in inst.items()}))
+
+    wd = StepWatchdog(timeout, describe, hook)
+    phase.watchdog = wd
+    return wd
 
 
 def _add(names: list[str], name: str) -> None:

@@ -7,8 +7,10 @@ atomically: a failed or interrupted case still leaves its rows (and the cases be
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
+import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -18,7 +20,7 @@ import numpy as np
 
 from . import disturbances
 from .checks import check_system, fmu_info, load_infos
-from .errors import BadInput
+from .errors import BadInput, OutputError
 from .master import RunResult, simulate
 from .metrics import case_metrics
 from .scenario import Scenario
@@ -95,21 +97,37 @@ def _param(system: System, ref: str, default: Any = None) -> Any:
 
 def run_scenario(scenario: Scenario, out_dir: Path, *, cases: list[str] | None = None,
                  progress: bool = True, plots: bool = True,
-                 on_case: Callable[[CaseRun], None] | None = None) -> ScenarioRun:
-    """Run the scenario's cases in order, writing results into `out_dir` as each case ends."""
+                 on_case: Callable[[CaseRun], None] | None = None,
+                 step_timeout: float | None = None) -> ScenarioRun:
+    """Run the scenario's cases in order, writing results into `out_dir` as each case ends.
+
+    `step_timeout` [s] (default: the scenario's `experiment.step_timeout`) arms the master's step
+    watchdog: a step that does not complete in time writes this case's rows as a partial result and
+    ends the process with exit code 1 (see pvi_cosim.watchdog)."""
     systems = prepare(scenario, cases)
     m = scenario.model
     t = signal_grid(scenario)
     sources = disturbances.build_sources(m.disturbances, scenario.where, scenario.path.parent)
     sigs = disturbances.evaluate(sources, t, scenario.where)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    check_output_dir(out_dir)
     run = ScenarioRun(scenario.name, out_dir)
-    for case, system in systems.items():
-        result, metrics = run_case(scenario, system, sources, sigs, progress=progress,
-                                   record=scenario.record_variables(case))
+    timeout = step_timeout if step_timeout is not None else m.experiment.step_timeout
+
+    def finish(case: str, result: RunResult, metrics: dict[str, Any]) -> CaseRun:
         cr = CaseRun(case, result, metrics, write_csv(out_dir / f"{case}.csv", result))
         run.cases.append(cr)
         write_json(out_dir / "metrics.json", run.metrics_doc())
+        return cr
+
+    for case, system in systems.items():
+        def timed_out(partial: RunResult, case: str = case, system: System = system) -> None:
+            # Runs on the watchdog thread just before the process exits: keep it to writing files.
+            finish(case, partial, result_metrics(scenario, system, sources, partial))
+
+        result, metrics = run_case(scenario, system, sources, sigs, progress=progress,
+                                   record=scenario.record_variables(case), step_timeout=timeout,
+                                   on_timeout=timed_out)
+        cr = finish(case, result, metrics)
         if on_case:
             on_case(cr)
         if result.status == "interrupted":
@@ -122,18 +140,27 @@ def run_scenario(scenario: Scenario, out_dir: Path, *, cases: list[str] | None =
 
 
 def run_case(scenario: Scenario, system: System, sources: dict[str, object], sigs: dict[str, np.ndarray], *,
-             progress: bool | Callable[[int, int], None] = False,
-             record: list[str] | None = None) -> tuple[RunResult, dict[str, Any]]:
+             progress: bool | Callable[[int, int], None] = False, record: list[str] | None = None,
+             step_timeout: float | None = None,
+             on_timeout: Callable[[RunResult], None] | None = None) -> tuple[RunResult, dict[str, Any]]:
     """Simulate one prepared case (`prepare`) on the signals `sigs` of `sources`; its result and metrics.
 
     `record`: the variables to record (`Scenario.record_variables(case)`; default `record.variables`).
+    `step_timeout`, `on_timeout`: the master's step watchdog (see `pvi_cosim.watchdog`).
     """
     m = scenario.model
     result = simulate(system, start=m.experiment.start, stop=m.experiment.stop, step=m.experiment.step,
                       algorithm=m.experiment.algorithm, signals=sigs,
                       record=list(m.record.variables) if record is None else record,
-                      output_interval=m.record.interval,
-                      limits=dict(m.limits), progress=progress)
+                      output_interval=m.record.interval, limits=dict(m.limits), progress=progress,
+                      step_timeout=step_timeout, on_timeout=on_timeout)
+    return result, result_metrics(scenario, system, sources, result)
+
+
+def result_metrics(scenario: Scenario, system: System, sources: dict[str, object],
+                   result: RunResult) -> dict[str, Any]:
+    """metrics.json entry of one case's (possibly partial) result."""
+    m = scenario.model
     tde_ref = m.analysis.tde
     enabled = tde_ref is not None and bool(_param(system, "controller.enabled", False)) \
         and tde_ref.hhat in result.columns
@@ -143,9 +170,67 @@ def run_case(scenario: Scenario, system: System, sources: dict[str, object], sig
         controller_params={tde_ref.mbar_p.partition(".")[2]: _param(system, tde_ref.mbar_p, 0.04)}
         if tde_ref else None,
         tde_enabled=enabled)
+    metrics.update(_completion(result))
+    return metrics
+
+
+def _completion(result: RunResult) -> dict[str, Any]:
+    """How far a case got: `partial` is true when the rows end before the stop time (failed, unstable or
+    interrupted runs), so a reader of metrics.json never mistakes a cut-off record for a full one."""
+    out: dict[str, Any] = {"partial": not result.ok, "rows": int(len(result.time))}
+    if len(result.time):
+        out["last_time"] = float(result.time[-1])
     if result.message:
-        metrics["message"] = result.message
-    return result, metrics
+        out["message"] = result.message
+    if not result.ok:
+        if result.failed_at is not None:
+            out["stopped_at"] = float(result.failed_at)
+        if result.error is not None and getattr(result.error, "component", None):
+            out["component"] = result.error.component
+    return out
+
+
+def check_output_dir(out_dir: Path) -> None:
+    """Create `out_dir` and prove it writable before any case runs (not after minutes of work)."""
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=out_dir):
+            pass
+    except OSError as exc:
+        raise BadInput(f"--out {out_dir}: cannot write results there ({exc.strerror or exc})") from None
+
+
+def _read_umask() -> int:
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+_UMASK = _read_umask()  # read once: os.umask can only be read by setting it, which races with threads
+
+
+def _atomic_write(path: Path, write: Callable[[Any], None]) -> Path:
+    """Write through a unique temporary file in the same folder, fsync it, then rename it over
+    `path`: a reader (or a crash, Ctrl-C or power loss) never sees a half-written file under the
+    final name, and two runs writing the same folder do not share a temporary file."""
+    try:
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".partial")
+    except OSError as exc:
+        raise OutputError(f"{path}: cannot write results ({exc.strerror or exc})") from None
+    try:
+        os.fchmod(fd, 0o666 & ~_UMASK)  # mkstemp makes 0600 files; results are ordinary files
+        with os.fdopen(fd, "w", newline="") as fh:
+            write(fh)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException as exc:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        if isinstance(exc, OSError):
+            raise OutputError(f"{path}: cannot write results ({exc.strerror or exc})") from None
+        raise
+    return path
 
 
 def write_csv(path: Path, result: RunResult) -> Path:
@@ -153,17 +238,13 @@ def write_csv(path: Path, result: RunResult) -> Path:
     names = ["time", *result.columns]
     data = np.column_stack([result.time, *result.columns.values()]) if len(result.time) else \
         np.zeros((0, len(names)))
-    tmp = path.with_name(f".{path.name}.partial")
-    np.savetxt(tmp, data, delimiter=",", header=",".join(names), comments="", fmt="%.17g")
-    os.replace(tmp, path)
-    return path
+    return _atomic_write(path, lambda fh: np.savetxt(fh, data, delimiter=",", header=",".join(names),
+                                                     comments="", fmt="%.17g"))
 
 
 def write_json(path: Path, doc: dict[str, Any]) -> Path:
-    tmp = path.with_name(f".{path.name}.partial")
-    tmp.write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n")
-    os.replace(tmp, path)
-    return path
+    text = json.dumps(doc, indent=2, allow_nan=False) + "\n"
+    return _atomic_write(path, lambda fh: fh.write(text))
 
 
 def read_csv(path: Path) -> dict[str, np.ndarray]:

@@ -10,11 +10,12 @@ from __future__ import annotations
 
 import copy
 import math
+import re
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from .build import BUILTIN, builtin_path
 from .errors import BadInput
@@ -27,8 +28,26 @@ from .system import Component, Connection, System, VarRef
 SIGNALS = ("force", "base_displacement", "base_velocity", "base_acceleration")
 
 MAX_FILE_BYTES = 5_000_000
+#: Nodes a scenario may hold once every YAML alias is expanded: anchors let a 1 kB file stand for
+#: 10^9 nodes ("billion laughs"), which any code walking the document would then visit.
+MAX_EXPANDED_NODES = 1_000_000
+#: Deepest nesting accepted (a scenario needs 6); deeper documents would exhaust Python's recursion
+#: limit in the code that copies and validates them.
+MAX_DEPTH = 64
+#: Largest magnitude of any number in a scenario. Nothing in a PVI scenario comes near it (the
+#: largest shipped value is the chamber-pressure limit, 2e6 Pa); beyond it a value is a typo or a
+#: unit slip, and it could overflow inside an FMU instead of failing here with its key.
+MAX_MAGNITUDE = 1e15
 
-Finite = Annotated[float, Field(allow_inf_nan=False)]
+def _not_bool(value: Any) -> Any:
+    # YAML 1.1 reads yes/no/on/off as booleans, and pydantic would take True as 1.0: refuse it.
+    if isinstance(value, bool):
+        raise ValueError(f"expected a number, got the boolean {value}")
+    return value
+
+
+Finite = Annotated[float, BeforeValidator(_not_bool), Field(allow_inf_nan=False)]
+Count = Annotated[int, BeforeValidator(_not_bool)]
 Scalar = bool | int | float | str
 
 
@@ -96,6 +115,8 @@ class ExperimentModel(_Strict):
     step: Finite = Field(default=1e-3, gt=0)
     algorithm: Literal["sampled", "jacobi"] = "sampled"
     order: list[str] | None = None
+    step_timeout: Finite | None = Field(default=None, gt=0, le=86400,
+                                        description="seconds a macro step may take before the run is aborted")
 
     @model_validator(mode="after")
     def _span(self) -> ExperimentModel:
@@ -128,7 +149,7 @@ class AnalysisModel(_Strict):
     settling_signal: str = "plant.a_p"
     transient: Finite = Field(default=10.0, ge=0, description="seconds discarded before spectra")
     resolution: Finite = Field(default=0.2, gt=0)
-    averages: int | None = Field(default=50, gt=0)
+    averages: Count | None = Field(default=50, gt=0)
     tde: TdeModel | None = Field(default_factory=TdeModel)
 
 
@@ -181,15 +202,84 @@ class _UniqueKeyLoader(yaml.SafeLoader):
 def _construct_mapping(loader: _UniqueKeyLoader, node: yaml.MappingNode, deep: bool = False) -> dict:
     seen: set[Any] = set()
     for key_node, _ in node.value:
+        if key_node.tag == "tag:yaml.org,2002:merge":
+            continue  # `<<: *anchor` is merged by SafeLoader.construct_mapping; it has no constructor
         key = loader.construct_object(key_node, deep=deep)
+        try:
+            hash(key)
+        except TypeError:
+            raise yaml.constructor.ConstructorError(
+                None, None, f"a mapping key must be a plain value, not a {type(key).__name__} "
+                "", key_node.start_mark) from None
         if key in seen:
             raise yaml.constructor.ConstructorError(
-                None, None, f"duplicate key {key!r} (line {key_node.start_mark.line + 1})", key_node.start_mark)
+                None, None, f"duplicate key {key!r}", key_node.start_mark)
         seen.add(key)
     return yaml.SafeLoader.construct_mapping(loader, node, deep=deep)
 
 
 _UniqueKeyLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
+
+
+class RefusedYaml(yaml.YAMLError):
+    """Well-formed YAML that pvi-cosim will not expand or walk (too large, recursive, too deep)."""
+
+    def __init__(self, key: str, problem: str, mark: yaml.Mark) -> None:
+        super().__init__(f"{key or 'top level'}: {problem}")
+        self.key = key  # where in the document, e.g. "disturbances.blow.times[3]"
+        self.problem = problem
+        self.problem_mark = mark
+
+
+def _check_expansion(root: yaml.Node, limit: int = MAX_EXPANDED_NODES) -> None:
+    """Refuse a node graph whose alias expansion exceeds `limit` nodes, refers to itself or nests
+    deeper than MAX_DEPTH; the message starts with the key path where it happens.
+
+    Counts on the composed graph (aliases are shared node objects), once per distinct node, so the
+    check itself is linear in the file however large the expansion would be."""
+    size: dict[int, int] = {}
+    active: set[int] = set()
+
+    def refuse(path: str, problem: str, node: yaml.Node) -> None:
+        path = re.sub(r"(\[\d+\]){4,}$", "[...]", path)  # a deep index chain says nothing more
+        raise RefusedYaml(path, problem, node.start_mark)
+
+    def count(node: yaml.Node, depth: int, path: str) -> int:
+        if depth > MAX_DEPTH:
+            refuse(path, f"nests deeper than {MAX_DEPTH} levels", node)
+        key = id(node)
+        if key in size:
+            return size[key]
+        if key in active:
+            refuse(path, "an alias refers to the node that contains it", node)
+        active.add(key)
+        total = 1
+        if isinstance(node, yaml.SequenceNode):
+            for i, child in enumerate(node.value):
+                total += count(child, depth + 1, f"{path}[{i}]")
+        elif isinstance(node, yaml.MappingNode):
+            for k, v in node.value:
+                name = k.value if isinstance(k, yaml.ScalarNode) else "?"
+                total += count(k, depth + 1, path) + count(v, depth + 1, f"{path}.{name}" if path else name)
+        if total > limit:
+            refuse(path, f"aliases expand to more than {limit} values; write the values out instead", node)
+        active.discard(key)
+        size[key] = total
+        return total
+
+    count(root, 0, "")
+
+
+def _parse(text: str) -> Any:
+    loader = _UniqueKeyLoader(text)
+    try:
+        node = loader.get_single_node()
+        if node is None:
+            return None
+        _check_expansion(node)
+        return loader.construct_document(node)
+    finally:
+        loader.dispose()
 
 
 def load_yaml(path: Path) -> dict[str, Any]:
@@ -204,9 +294,13 @@ def load_yaml(path: Path) -> dict[str, Any]:
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as exc:
-        raise BadInput(f"{path}: not UTF-8 text (byte {exc.start})") from None
+        line = raw[:exc.start].count(b"\n") + 1
+        raise BadInput(f"{path}: not UTF-8 text (line {line}, byte {exc.start}); save the file as UTF-8") from None
     try:
-        doc = yaml.load(text, Loader=_UniqueKeyLoader)  # noqa: S506 - a SafeLoader subclass
+        doc = _parse(text)
+    except RefusedYaml as exc:
+        mark = exc.problem_mark
+        raise BadInput(f"{path}: {exc} (line {mark.line + 1}, column {mark.column + 1})") from None
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" (line {mark.line + 1}, column {mark.column + 1})" if mark else ""
@@ -214,9 +308,27 @@ def load_yaml(path: Path) -> dict[str, Any]:
         raise BadInput(f"{path}: invalid YAML{where}: {problem}") from None
     except RecursionError:
         raise BadInput(f"{path}: YAML nests too deeply") from None
+    if doc is None:
+        raise BadInput(f"{path}: the file is empty; a scenario needs at least name, components and experiment")
     if not isinstance(doc, dict):
         raise BadInput(f"{path}: a scenario is a YAML mapping, got {type(doc).__name__}")
     return doc
+
+
+def check_numbers(node: Any, where: str, path: str = "") -> None:
+    """BadInput naming the key of the first NaN, infinity or absurdly large number in `node`."""
+    if isinstance(node, dict):
+        for k, v in node.items():
+            check_numbers(v, where, f"{path}.{k}" if path else str(k))
+    elif isinstance(node, list | tuple):
+        for i, v in enumerate(node):
+            check_numbers(v, where, f"{path}[{i}]")
+    elif isinstance(node, int | float) and not isinstance(node, bool):
+        key = path or "top level"
+        if isinstance(node, float) and not math.isfinite(node):
+            raise BadInput(f"{where}: {key}: must be a finite number, got {node}")
+        if abs(node) > MAX_MAGNITUDE:
+            raise BadInput(f"{where}: {key}: {node:.6g} is beyond +-{MAX_MAGNITUDE:g}; check the value and its unit")
 
 
 def apply_overrides(doc: dict[str, Any], overrides: list[str], where: str) -> dict[str, Any]:
@@ -227,8 +339,11 @@ def apply_overrides(doc: dict[str, Any], overrides: list[str], where: str) -> di
         if not sep or not key:
             raise BadInput(f"--set {item!r}: expected key.path=value")
         try:
-            value = yaml.safe_load(text) if text.strip() else ""
-        except yaml.YAMLError:
+            value = _parse(text) if text.strip() else ""
+        except RefusedYaml as exc:  # expansion, recursion or depth: refuse, do not guess
+            inner = exc.key if exc.key.startswith("[") or not exc.key else f".{exc.key}"
+            raise BadInput(f"{where}: --set {key}{inner}: {exc.problem}") from None
+        except (yaml.YAMLError, RecursionError):
             value = text
         parts = key.split(".")
         node: Any = doc
@@ -283,6 +398,7 @@ class Scenario:
     def from_doc(cls, doc: dict[str, Any], path: Path, overrides: list[str] | None = None) -> Scenario:
         """Validate an already parsed scenario file `doc` (of `path`) with `overrides` applied."""
         doc = apply_overrides(doc, overrides or [], str(path))
+        check_numbers(doc, str(path))
         try:
             model = ScenarioModel.model_validate(doc)
         except ValidationError as exc:
@@ -314,6 +430,12 @@ class Scenario:
             low, high = m.limits[key]
             if low >= high:
                 raise BadInput(f"{self.where}: limits.{key}: low {low:g} must be below high {high:g}")
+        interval, step = m.record.interval, m.experiment.step
+        if interval is not None:
+            stride = round(interval / step)
+            if stride < 1 or abs(stride * step - interval) > 1e-9 * interval:
+                raise BadInput(f"{self.where}: record.interval: {interval:g} s is not a whole multiple of "
+                               f"experiment.step ({step:g} s)")
         for signal in SIGNALS:
             for ref in getattr(m.inputs, signal):
                 if VarRef.parse(ref).component not in names:
@@ -332,7 +454,14 @@ class Scenario:
             raise BadInput(f"{self.where}: {key}: {value!r} is neither a built-in FMU "
                            f"({', '.join(sorted([*BUILTIN, *NATIVE]))}) nor a path to an .fmu file")
         if not path.is_file():
-            raise BadInput(f"{self.where}: {key}: FMU file {path} not found")
+            what = "is a folder, not an FMU file" if path.is_dir() else "not found"
+            raise BadInput(f"{self.where}: {key}: FMU file {path} {what}")
+        from .checks import fmu_info
+
+        try:
+            fmu_info(path)  # read (and cache) the model description now, so its errors name the key
+        except BadInput as exc:
+            raise BadInput(f"{self.where}: {key}: {exc}") from None
         return path
 
     def record_variables(self, case: str) -> list[str]:
