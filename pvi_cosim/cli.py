@@ -31,7 +31,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     scenario = Scenario.load(Path(args.scenario), args.set)
     out_dir = Path(args.out) if args.out else Path("results") / scenario.name
     cases = args.case or None
-    run = run_scenario(scenario, out_dir, cases=cases, progress=not args.quiet, plots=not args.no_plots)
+    run = run_scenario(scenario, out_dir, cases=cases, progress=not args.quiet, plots=not args.no_plots,
+                       engine=args.engine)
     print_summary(run)
     status = run.status
     if status == "interrupted":
@@ -65,6 +66,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--case", action="append", default=[], metavar="NAME", help="run only this case (repeatable)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+    p.add_argument("--engine", choices=["ours", "libcosim"], default="ours",
+                   help="master: ours (default) or OSP libcosim (Jacobi only; docs/master.md)")
     p.set_defaults(func=_cmd_run)
 
     p = sub.add_parser("calibrate", help="fit the diaphragm to the paper's passive figures (docs/calibration.md)",

@@ -18,8 +18,9 @@ import numpy as np
 
 from . import disturbances
 from .checks import check_system, fmu_info, load_infos
+from .engines import ENGINES, simulate_with
 from .errors import BadInput
-from .master import RunResult, simulate
+from .master import RunResult
 from .metrics import case_metrics
 from .scenario import Scenario
 from .system import System, VarRef
@@ -93,8 +94,13 @@ def _param(system: System, ref: str, default: Any = None) -> Any:
 
 def run_scenario(scenario: Scenario, out_dir: Path, *, cases: list[str] | None = None,
                  progress: bool = True, plots: bool = True,
-                 on_case: Callable[[CaseRun], None] | None = None) -> ScenarioRun:
-    """Run the scenario's cases in order, writing results into `out_dir` as each case ends."""
+                 on_case: Callable[[CaseRun], None] | None = None, engine: str = "ours") -> ScenarioRun:
+    """Run the scenario's cases in order, writing results into `out_dir` as each case ends.
+
+    `engine` names the master (`pvi_cosim.engines`): "ours" or "libcosim".
+    """
+    if engine not in ENGINES:
+        raise BadInput(f"--engine: {engine!r} is not one of {', '.join(ENGINES)}")
     systems = prepare(scenario, cases)
     m = scenario.model
     t = signal_grid(scenario)
@@ -104,7 +110,7 @@ def run_scenario(scenario: Scenario, out_dir: Path, *, cases: list[str] | None =
     run = ScenarioRun(scenario.name, out_dir)
     record = list(m.record.variables)
     for case, system in systems.items():
-        result = simulate(system, start=m.experiment.start, stop=m.experiment.stop, step=m.experiment.step,
+        result = simulate_with(engine, system, start=m.experiment.start, stop=m.experiment.stop, step=m.experiment.step,
                           algorithm=m.experiment.algorithm, signals=sigs,
                           record=record, output_interval=m.record.interval,
                           limits=dict(m.limits), progress=progress)
