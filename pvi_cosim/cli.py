@@ -46,6 +46,16 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
     return calibrate_main(args.rest)
 
 
+def _cmd_bench(args: argparse.Namespace) -> int:
+    from .bench import run_bench
+    from .errors import BadInput
+
+    if args.stop is not None and not args.stop > 0:
+        raise BadInput(f"--stop: must be positive, got {args.stop:g}")
+    run_bench(quick=args.quick, stop=args.stop, json_path=Path(args.json) if args.json else None)
+    return EXIT_OK
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="pvi-cosim", description="FMI co-simulation of an active pneumatic "
                                      "vibration isolator with Time Delay Control.", epilog=EPILOG)
@@ -69,6 +79,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--engine", choices=["ours", "libcosim"], default="ours",
                    help="master: ours (default) or OSP libcosim (Jacobi only; docs/master.md)")
     p.set_defaults(func=_cmd_run)
+
+    p = sub.add_parser("bench", help="time our master against libcosim, fmpy's SSP master and a plain loop "
+                       "(docs/performance.md)", epilog=EPILOG)
+    p.add_argument("--quick", action="store_true", help="2 s instead of 10 s simulated; no seismic, no 1000 s run")
+    p.add_argument("--stop", type=float, metavar="S", help="simulated seconds per row (overrides --quick's 2 s)")
+    p.add_argument("--json", metavar="PATH", help="also write the figures as JSON")
+    p.set_defaults(func=_cmd_bench)
 
     p = sub.add_parser("calibrate", help="fit the diaphragm to the paper's passive figures (docs/calibration.md)",
                        epilog=EPILOG, add_help=False)

@@ -223,6 +223,7 @@ def simulate_libcosim(
 
     status, message, failed_at, k = "ok", None, None, 0
     bar = _progress_bar(progress, n_steps)
+    bar_every = max(1, n_steps // 200)
     unstable: tuple[int, VarRef, float] | None = None
     unstable_at: int | None = None
     try:
@@ -236,6 +237,8 @@ def simulate_libcosim(
                         raise _StepFailed(i, f"override of signals on slave {slave_idx}: {_last_error(lib)}")
                 if do_steps(exec_ptr, 1) != 0:
                     raise _StepFailed(i, _last_error(lib))
+                if bar is not None and (i + 1) % bar_every == 0:
+                    bar(i + 1, n_steps)
             if observed:
                 lo = 0 if first_read else k + 1
                 values = read(lo, k + m + 1 - lo)
@@ -244,8 +247,6 @@ def simulate_libcosim(
             k += m
             if unstable is not None:
                 break
-            if bar is not None:
-                bar(k, n_steps)
         if unstable is not None:
             unstable_at, bad, value = unstable
             status, failed_at = "unstable", start + unstable_at * step

@@ -1,0 +1,494 @@
+"""`pvi-cosim bench`: our master against its peers and against the floor, measured in one run.
+
+Every row runs in a fresh subprocess (`python -m pvi_cosim.bench --worker ...`), so one row's
+imports, caches and heap do not inflate the next one's time or memory; the parent reads the child's
+peak RSS from `os.wait4`. A worker times the stepping loop only (between two marks inside the
+loop, after the FMUs are extracted, instantiated and initialized, and after the first steps);
+setup = total wall time - per-step time x steps.
+
+Rows (hammer scenario, TDC case, L = 1 ms):
+  a) our master with the pythonfmu FMUs, order [controller, plant] and [plant, controller];
+  b) OSP libcosim (libcosimpy) with the same FMUs (Jacobi: its only fixed-step algorithm);
+  c) fmpy.ssp.simulate_ssp on the exported SSP (if `pvi_cosim.ssp_export.export_ssp` exists);
+  d) the same physics and control law in one plain Python loop, no FMI (the floor for a Python master);
+  e) our master with native C FMUs (if `pvi_cosim.native.build_native` and scenarios/hammer_native.yaml exist).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .build import REPO_ROOT
+from .errors import SimulationError
+
+SCENARIOS = REPO_ROOT / "scenarios"
+HAMMER = SCENARIOS / "hammer.yaml"
+NATIVE_SCENARIO = SCENARIOS / "hammer_native.yaml"
+
+
+# -- the optional rows' providers (written by other parts of the project) -----------------------
+
+
+def _optional(module: str, name: str) -> Any | None:
+    """`module.name` if that module can be imported and has it, else None."""
+    try:
+        mod = importlib.import_module(module)
+    except ImportError:
+        return None
+    return getattr(mod, name, None)
+
+
+# -- worker side: one measurement per process ---------------------------------------------------
+
+
+class _Marks:
+    """Progress callback that timestamps the loop: per-step time between the first and last mark."""
+
+    def __init__(self) -> None:
+        self.marks: list[tuple[int, float]] = []
+
+    def __call__(self, k: int, n: int) -> None:
+        if k > 0:
+            self.marks.append((k, time.perf_counter()))
+
+    def per_step(self) -> float:
+        if len(self.marks) < 2:
+            raise RuntimeError("the run was too short to time its loop (fewer than two progress marks)")
+        (k0, t0), (k1, t1) = self.marks[0], self.marks[-1]
+        return (t1 - t0) / (k1 - k0)
+
+
+def _load(scenario: Path, stop: float, overrides: list[str]) -> tuple[Any, dict, dict[str, np.ndarray]]:
+    from . import disturbances
+    from .runner import prepare, signal_grid
+    from .scenario import Scenario
+
+    sc = Scenario.load(scenario, [f"experiment.stop={stop}", *overrides])
+    systems = prepare(sc, ["tdc"])
+    m = sc.model
+    sources = disturbances.build_sources(m.disturbances, sc.where, sc.path.parent)
+    return sc, systems, disturbances.evaluate(sources, signal_grid(sc), sc.where)
+
+
+def _run_master(scenario: Path, stop: float, overrides: list[str], engine: str) -> tuple[dict, Any]:
+    from .engines import simulate_with
+
+    t_start = time.perf_counter()
+    sc, systems, sigs = _load(scenario, stop, overrides)
+    m = sc.model
+    marks = _Marks()
+    t0 = time.perf_counter()
+    result = simulate_with(engine, systems["tdc"], start=m.experiment.start, stop=m.experiment.stop,
+                           step=m.experiment.step, algorithm=m.experiment.algorithm, signals=sigs,
+                           record=list(m.record.variables), output_interval=m.record.interval,
+                           limits=dict(m.limits), progress=marks)
+    total = time.perf_counter() - t0
+    if not result.ok:
+        raise RuntimeError(f"{engine} run failed: {result.message}")
+    per_step = marks.per_step()
+    steps = result.steps
+    return {"steps": steps, "per_step_s": per_step, "setup_s": total - per_step * steps,
+            "total_s": total, "load_s": t0 - t_start, "rows_recorded": len(result.time)}, result
+
+
+def _plain_loop(scenario: Path, stop: float) -> tuple[dict, dict[str, np.ndarray]]:
+    """The hammer TDC case as one Python loop over the FMUs' own physics modules, no FMI."""
+    sys.path[:0] = [str(REPO_ROOT / "fmus" / "pvi_plant"), str(REPO_ROOT / "fmus" / "tdc_controller")]
+    from pvi_plant_model import DEFAULTS, PlantModel
+    from tdc_law import TdcLaw, TdcParams
+
+    sc, systems, sigs = _load(scenario, stop, [])
+    m = sc.model
+    system = systems["tdc"]
+    t0 = time.perf_counter()
+    # Parameters as the FMUs receive them: FMI Real -> float, Boolean -> bool, Integer -> int.
+    plant_p = {k: type(DEFAULTS[k])(v) for k, v in system.component("plant").parameters.items()}
+    law_defaults = TdcParams()
+    law_p = {k: type(getattr(law_defaults, k))(v) for k, v in system.component("controller").parameters.items()}
+    plant = PlantModel(plant_p)
+    law = TdcLaw(TdcParams(**law_p))
+    h = m.experiment.step
+    n = round((m.experiment.stop - m.experiment.start) / h)
+    stride = round(m.record.interval / h)
+    law_attr = {"V_valve": "v_valve", "Hhat": "hhat", "u": "u", "Vc_prime": "vp", "v_est": "v", "a_est": "a",
+                "jerk_est": "jerk"}
+    getters = []
+    for ref in m.record.variables:
+        comp, _, var = ref.partition(".")
+        getters.append((plant, var) if comp == "plant" else (law, law_attr[var]))
+    names = [g[1] for g in getters]
+    from operator import attrgetter
+
+    plant_get = attrgetter(*[v for o, v in getters if o is plant])
+    law_get = attrgetter(*[v for o, v in getters if o is law])
+    n_plant = sum(1 for o, _ in getters if o is plant)
+    if any(o is law for o, _ in getters[:n_plant]):
+        raise RuntimeError("plain loop: record plant variables before controller variables")
+    data = np.full((n // stride + 1, len(names)), np.nan)
+    data[0] = (*plant_get(plant), *law_get(law))
+    inputs = [sigs[name].tolist() for name in ("force", "base_displacement", "base_velocity", "base_acceleration")]
+    force, xb, vb, ab = inputs
+    start = m.experiment.start
+    sample, step = law.sample, plant.step
+    setup = time.perf_counter() - t0
+    t1 = time.perf_counter()
+    # Order [controller, plant]: sample at t_k, the plant holds the command over [t_k, t_k+1].
+    row = 1
+    for k in range(n):
+        v = sample(plant.acc_sensor, h)
+        step(start + k * h, h, (v, xb[k], vb[k], ab[k], force[k]))
+        if (k + 1) % stride == 0:
+            data[row] = (*plant_get(plant), *law_get(law))
+            row += 1
+    loop = time.perf_counter() - t1
+    cols = {ref: data[:, j] for j, ref in enumerate(m.record.variables)}
+    return {"steps": n, "per_step_s": loop / n, "setup_s": setup, "total_s": setup + loop}, cols
+
+
+def _ssp_run(scenario: Path, stop: float) -> dict:
+    export_ssp = _optional("pvi_cosim.ssp_export", "export_ssp")
+    if export_ssp is None:
+        raise RuntimeError("SSP export not available")
+    from fmpy.ssp.simulation import simulate_ssp
+
+    from .scenario import Scenario
+
+    sc, _systems, sigs = _load(scenario, stop, ["experiment.algorithm=jacobi"])
+    m = sc.model
+    h = m.experiment.step
+    with tempfile.TemporaryDirectory(prefix="pvi-bench-ssp-") as tmp:
+        ssp = Path(tmp) / "hammer.ssp"
+        export_ssp(Scenario.load(scenario, [f"experiment.stop={stop}"]), "tdc", ssp)
+        marks: list[tuple[int, float]] = []
+        n = round((m.experiment.stop - m.experiment.start) / h)
+        mark_every = max(1, n // 200)
+
+        def feeder(values: np.ndarray, timed: bool):  # noqa: ANN202 - simulate_ssp's input protocol
+            table = values.tolist()
+
+            def f(t: float) -> float:
+                k = min(len(table) - 1, round((t - m.experiment.start) / h))
+                if timed and k % mark_every == 0 and k > 0:
+                    marks.append((k, time.perf_counter()))
+                return table[k]
+
+            return f
+
+        inputs = {name: feeder(v, i == 0) for i, (name, v) in enumerate(sigs.items())}
+        t0 = time.perf_counter()
+        rows = simulate_ssp(str(ssp), start_time=m.experiment.start, stop_time=m.experiment.stop,
+                            step_size=h, input=inputs)
+        total = time.perf_counter() - t0
+    steps = len(rows)
+    if len(marks) >= 2:
+        (k0, t_0), (k1, t_1) = marks[0], marks[-1]
+        per_step = (t_1 - t_0) / (k1 - k0)
+    else:  # the archive has no system input named after our signals: time the whole call
+        per_step = total / steps
+    return {"steps": steps, "per_step_s": per_step, "setup_s": total - per_step * steps, "total_s": total,
+            "timed_by_marks": len(marks) >= 2}
+
+
+def _native_run(stop: float) -> tuple[dict, Any]:
+    build_native = _optional("pvi_cosim.native", "build_native")
+    if build_native is None or not NATIVE_SCENARIO.is_file():
+        raise RuntimeError("native FMUs not available")
+    build_native()
+    return _run_master(NATIVE_SCENARIO, stop, [], "ours")
+
+
+def _worker(args: argparse.Namespace) -> int:
+    import resource
+
+    out: dict[str, Any]
+    scenario = Path(args.scenario)
+    if args.worker == "ours":
+        out, result = _run_master(scenario, args.stop, [f"experiment.order=[{args.order}]", *args.set], "ours")
+        if args.save:
+            np.save(args.save, result.columns["plant.a_p"])
+    elif args.worker == "libcosim":
+        out, result = _run_master(scenario, args.stop, ["experiment.algorithm=jacobi", *args.set], "libcosim")
+    elif args.worker == "plain":
+        out, cols = _plain_loop(scenario, args.stop)
+        if args.save:
+            np.save(args.save, cols["plant.a_p"])
+    elif args.worker == "ssp":
+        out = _ssp_run(scenario, args.stop)
+    elif args.worker == "native":
+        out, result = _native_run(args.stop)
+    else:
+        raise SystemExit(f"unknown worker {args.worker}")
+    out["self_maxrss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    print("BENCH-RESULT " + json.dumps(out))
+    return 0
+
+
+# -- parent side ---------------------------------------------------------------------------------
+
+
+@dataclass
+class Row:
+    name: str
+    us_per_step: float
+    realtime_factor: float
+    peak_rss_mb: float
+    setup_s: float
+    steps: int
+    extra: dict[str, Any]
+
+    def as_json(self) -> dict[str, Any]:
+        return {"name": self.name, "us_per_step": self.us_per_step, "realtime_factor": self.realtime_factor,
+                "peak_rss_mb": self.peak_rss_mb}
+
+
+class Skipped(Exception):
+    pass
+
+
+def _spawn(worker: str, stop: float, *, scenario: Path = HAMMER, order: str = "controller,plant",
+           save: Path | None = None, sets: list[str] | None = None) -> tuple[dict[str, Any], float]:
+    """Run one worker in a fresh interpreter; its result and its peak RSS [MB] (from wait4)."""
+    cmd = [sys.executable, "-m", "pvi_cosim.bench", "--worker", worker, "--stop", repr(stop),
+           "--scenario", str(scenario), "--order", order]
+    for s in sets or []:
+        cmd += ["--set", s]
+    if save is not None:
+        cmd += ["--save", str(save)]
+    env = dict(os.environ, PYTHONHASHSEED="0")
+    with tempfile.TemporaryFile("w+") as out, tempfile.TemporaryFile("w+") as err:
+        proc = subprocess.Popen(cmd, stdout=out, stderr=err, env=env, cwd=str(REPO_ROOT))
+        _pid, status, usage = os.wait4(proc.pid, 0)
+        proc.returncode = os.waitstatus_to_exitcode(status)
+        out.seek(0)
+        err.seek(0)
+        text, errors = out.read(), err.read()
+    line = next((ln for ln in text.splitlines() if ln.startswith("BENCH-RESULT ")), None)
+    if proc.returncode != 0 or line is None:
+        last = (errors.strip().splitlines() or ["no output"])[-1]
+        if "not available" in last:
+            raise Skipped(last.split(": ", 1)[-1])
+        raise SimulationError(f"bench worker {worker} failed (exit {proc.returncode}): {last}")
+    return json.loads(line[len("BENCH-RESULT "):]), usage.ru_maxrss / 1024.0
+
+
+def _row(name: str, data: dict[str, Any], rss: float, step: float = 1e-3) -> Row:
+    us = data["per_step_s"] * 1e6
+    return Row(name, us, step / data["per_step_s"], rss, data["setup_s"], data["steps"], data)
+
+
+def _profile(stop: float) -> list[tuple[str, float, float]]:
+    """Where a step of (a) goes: cProfile of one run, grouped; (group, share, us per step)."""
+    import cProfile
+    import pstats
+
+    from .engines import simulate_with
+
+    sc, systems, sigs = _load(HAMMER, stop, [])
+    m = sc.model
+    kw = dict(start=m.experiment.start, stop=m.experiment.stop, step=m.experiment.step,
+              algorithm=m.experiment.algorithm, signals=sigs, record=list(m.record.variables),
+              output_interval=m.record.interval, limits=dict(m.limits))
+    prof = cProfile.Profile()
+    prof.enable()
+    result = simulate_with("ours", systems["tdc"], **kw)
+    prof.disable()
+    stats = pstats.Stats(prof)
+    groups: dict[str, float] = {}
+    for (filename, _line, func), (_cc, _nc, tt, _ct, _callers) in stats.stats.items():  # type: ignore[attr-defined]
+        groups[_group(filename, func)] = groups.get(_group(filename, func), 0.0) + tt
+    loop_groups = {g: v for g, v in groups.items() if g != "set-up (extract, instantiate, initialize)"}
+    total = sum(loop_groups.values())
+    steps = max(1, result.steps)
+    return [(g, v / total, v / steps * 1e6) for g, v in sorted(loop_groups.items(), key=lambda kv: -kv[1])]
+
+
+def _group(filename: str, func: str) -> str:
+    name = Path(filename).name
+    if name in ("pvi_plant_model.py", "tdc_law.py", "sample_clock.py"):
+        return "FMU physics and control law (the FMUs' own Python)"
+    if name in ("PviPlant.py", "TdcController.py", "sampled_controller.py", "fmi2slave.py", "variables.py"):
+        return "FMU wrappers (pythonfmu dispatch: get/set by value reference, do_step checks)"
+    if name == "fmu.py" and func in ("set_real", "get_real", "do_step", "_check"):
+        return "FMI calls (ctypes + pythonfmu's C++ layer, time not in Python)"
+    if name == "master.py" and func in ("_exchange", "_sampled_step", "_jacobi_step", "record", "observe",
+                                        "simulate", "update", "__call__"):
+        return "master: data exchange, recording, guards, loop"
+    if name in ("fmu.py", "checks.py", "model_description.py", "fmi2.py", "__init__.py", "zipfile.py",
+                "shutil.py", "tempfile.py") or "fmpy" in filename or "xml" in filename:
+        return "set-up (extract, instantiate, initialize)"
+    return "other (interpreter built-ins, numpy)"
+
+
+def measure_rows(stop: float, *, log: Any = print) -> tuple[list[Row], dict[str, float | None], dict[str, Any]]:
+    """The comparison table: rows, ratios and notes (agreement of (a) and (d), skipped rows)."""
+    rows: list[Row] = []
+    notes: dict[str, Any] = {"skipped": {}}
+    with tempfile.TemporaryDirectory(prefix="pvi-bench-") as tmp:
+        a_path, d_path = Path(tmp) / "a.npy", Path(tmp) / "d.npy"
+        data, rss = _spawn("ours", stop, save=a_path)
+        rows.append(_row("a) ours, pythonfmu, [controller, plant]", data, rss))
+        log(_fmt(rows[-1]))
+        data, rss = _spawn("ours", stop, order="plant,controller")
+        rows.append(_row("a) ours, pythonfmu, [plant, controller]", data, rss))
+        log(_fmt(rows[-1]))
+        data, rss = _spawn("libcosim", stop)
+        rows.append(_row("b) libcosim (libcosimpy 0.0.6), Jacobi", data, rss))
+        log(_fmt(rows[-1]))
+        try:
+            data, rss = _spawn("ssp", stop)
+            rows.append(_row("c) fmpy.ssp.simulate_ssp, Jacobi", data, rss))
+            log(_fmt(rows[-1]))
+        except Skipped as exc:
+            notes["skipped"]["c"] = str(exc)
+            log(f"  c) fmpy.ssp.simulate_ssp: skipped: SSP export not available ({exc})")
+        data, rss = _spawn("plain", stop, save=d_path)
+        rows.append(_row("d) plain Python loop, no FMI", data, rss))
+        log(_fmt(rows[-1]))
+        a, d = np.load(a_path), np.load(d_path)
+        if a.shape != d.shape:
+            raise SimulationError(f"plain loop recorded {d.shape} samples of plant.a_p, the master {a.shape}")
+        rel = float(np.max(np.abs(a - d)) / max(np.max(np.abs(a)), 1e-300))
+        notes["a_vs_d_max_rel_diff_a_p"] = rel
+        log(f"     agreement (a) vs (d): max |a_p diff| / max |a_p| = {rel:.3g} over {a.size} samples")
+        if not rel <= 1e-12:
+            raise SimulationError(f"the plain loop does not compute what the master computes (rel. diff {rel:.3g})")
+        try:
+            data, rss = _spawn("native", stop)
+            rows.append(_row("e) ours, native C FMUs", data, rss))
+            log(_fmt(rows[-1]))
+        except Skipped as exc:
+            notes["skipped"]["e"] = str(exc)
+            log(f"  e) ours, native FMUs: skipped: native FMUs not available ({exc})")
+    by = {r.name[:2]: r for r in rows}
+    a = rows[0]
+    ratios: dict[str, float | None] = {
+        "ours_vs_libcosim": by["b)"].us_per_step / a.us_per_step,
+        "ours_vs_plain_loop": by["d)"].us_per_step / a.us_per_step,
+        "native_vs_ours": a.us_per_step / by["e)"].us_per_step if "e)" in by else None,
+    }
+    return rows, ratios, notes
+
+
+def _fmt(r: Row) -> str:
+    return (f"  {r.name:<44} {r.us_per_step:9.2f} {r.realtime_factor:9.1f} {r.peak_rss_mb:9.1f} "
+            f"{r.us_per_step * 1e-3:9.4f} {r.setup_s:8.3f}")
+
+
+HEADER = (f"  {'row':<44} {'us/step':>9} {'x real':>9} {'RSS MB':>9} {'wall s/s':>9} {'setup s':>8}")
+
+
+def growth(lengths: list[float], *, log: Any = print) -> list[dict[str, Any]]:
+    """Run time and peak memory of (a) against the simulated length, for two record settings."""
+    out = []
+    for label, interval in (("record every 1 ms (the scenario)", None), ("1001 rows whatever the length", 0)):
+        for stop in lengths:
+            sets = [] if interval is None else [f"record.interval={stop / 1000:g}"]
+            data, rss = _spawn("ours", stop, sets=sets)
+            entry = {"record": label, "stop_s": stop, "us_per_step": data["per_step_s"] * 1e6,
+                     "total_s": data["total_s"], "peak_rss_mb": rss, "rows": data["rows_recorded"]}
+            out.append(entry)
+            log(f"  {label:<34} {stop:7g} s {entry['rows']:9d} rows {entry['us_per_step']:8.2f} us/step "
+                f"{entry['total_s']:8.2f} s {rss:8.1f} MB")
+    return out
+
+
+def seismic_cost(*, log: Any = print) -> dict[str, Any]:
+    """Wall time of the 260 s seismic scenario, both cases, as `pvi-cosim run` does it (no plots)."""
+    out_dir = Path(tempfile.mkdtemp(prefix="pvi-bench-seismic-"))
+    cmd = [sys.executable, "-m", "pvi_cosim.cli", "run", str(SCENARIOS / "seismic.yaml"), "--quiet", "--no-plots",
+           "--out", str(out_dir)]
+    t0 = time.perf_counter()
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, cwd=str(REPO_ROOT))
+    _pid, status, usage = os.wait4(proc.pid, 0)
+    wall = time.perf_counter() - t0
+    import shutil
+
+    shutil.rmtree(out_dir, ignore_errors=True)
+    if os.waitstatus_to_exitcode(status) != 0:
+        raise SimulationError(f"seismic run failed: {proc.stderr.read().decode() if proc.stderr else ''}")
+    res = {"wall_s": wall, "simulated_s": 2 * 260.0, "peak_rss_mb": usage.ru_maxrss / 1024.0}
+    log(f"  seismic.yaml, passive + tdc, 2 x 260 s simulated: {wall:.1f} s wall (incl. CSV and metrics), "
+        f"{res['peak_rss_mb']:.0f} MB peak")
+    return res
+
+
+def sweep_line(*, log: Any = print) -> dict[str, Any] | None:
+    measure_speedup = _optional("pvi_cosim.sweep", "measure_speedup")
+    if measure_speedup is None:
+        log("  sweep speed-up: skipped: pvi_cosim.sweep.measure_speedup not available")
+        return None
+    res = dict(measure_speedup(n_runs=40, workers=2))
+    log(f"  sweep of 40 runs on 2 workers: serial {res['serial_s']:.1f} s, parallel {res['parallel_s']:.1f} s, "
+        f"speed-up {res['speedup']:.2f}x")
+    return res
+
+
+def run_bench(*, quick: bool = False, stop: float | None = None, json_path: Path | None = None,
+              log: Any = print) -> dict[str, Any]:
+    """The whole benchmark; returns (and optionally writes) the JSON document."""
+    stop = stop if stop is not None else (2.0 if quick else 10.0)
+    import platform
+
+    cpu = next((ln.split(":", 1)[1].strip() for ln in Path("/proc/cpuinfo").read_text().splitlines()
+                if ln.startswith("model name")), platform.processor()) if Path("/proc/cpuinfo").exists() else ""
+    log(f"pvi-cosim bench: hammer scenario, TDC case, L = 1 ms, {stop:g} s simulated; "
+        f"{os.cpu_count()} CPUs ({cpu}), Python {platform.python_version()}")
+    log(HEADER)
+    rows, ratios, notes = measure_rows(stop, log=log)
+    log("ratios (above 1: ours is faster):")
+    for k, v in ratios.items():
+        log(f"  {k:<20} {'n/a' if v is None else f'{v:.2f}'}")
+    a = rows[0]
+    log(f"targets: a >= 5x faster than b: {'met' if ratios['ours_vs_libcosim'] >= 5 else 'NOT met'}; "
+        f"a <= 1.5x the cost of d: {'met' if 1 / ratios['ours_vs_plain_loop'] <= 1.5 else 'NOT met'}; "
+        f"a >= 50x real time: {'met' if a.realtime_factor >= 50 else 'NOT met'}")
+    log("where a step of (a) goes (cProfile of one run, grouped; profiling inflates small calls):")
+    prof = _profile(min(stop, 2.0))
+    for g, share, us in prof:
+        log(f"  {share * 100:5.1f} %  {us:7.2f} us/step (profiled)  {g}")
+    doc: dict[str, Any] = {"rows": [r.as_json() for r in rows], "ratios": ratios,
+                           "notes": notes, "profile": [{"group": g, "share": s} for g, s, _ in prof],
+                           "simulated_s": stop}
+    if not quick:
+        log("cost of the seismic scenario:")
+        doc["seismic"] = seismic_cost(log=log)
+    log("growth with simulated length (our master, [controller, plant]):")
+    doc["growth"] = growth([stop, 10 * stop] if quick else [10.0, 100.0, 1000.0], log=log)
+    doc["sweep"] = sweep_line(log=log)
+    if json_path is not None:
+        json_path.parent.mkdir(parents=True, exist_ok=True)
+        json_path.write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n")
+        log(f"wrote {json_path}")
+    return doc
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m pvi_cosim.bench")
+    p.add_argument("--worker", required=True)
+    p.add_argument("--stop", type=float, required=True)
+    p.add_argument("--scenario", default=str(HAMMER))
+    p.add_argument("--order", default="controller,plant")
+    p.add_argument("--set", action="append", default=[])
+    p.add_argument("--save")
+    args = p.parse_args(argv)
+    try:
+        return _worker(args)
+    except RuntimeError as exc:
+        print(f"bench worker: {exc}", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
