@@ -54,20 +54,26 @@ def _optional(module: str, name: str) -> Any | None:
 
 
 class _Marks:
-    """Progress callback that timestamps the loop: per-step time between the first and last mark."""
+    """Progress callback that timestamps the loop every n/200 steps (wall and process CPU time).
+
+    The per-step wall time is the median over those chunks, which a burst of load from another
+    process on a shared machine does not move the way it moves a mean; CPU time is the mean.
+    """
 
     def __init__(self) -> None:
-        self.marks: list[tuple[int, float]] = []
+        self.marks: list[tuple[int, float, float]] = []
 
     def __call__(self, k: int, n: int) -> None:
         if k > 0:
-            self.marks.append((k, time.perf_counter()))
+            self.marks.append((k, time.perf_counter(), time.process_time()))
 
-    def per_step(self) -> float:
+    def per_step(self) -> tuple[float, float]:
+        """(median wall seconds per step over the chunks, mean CPU seconds per step)."""
         if len(self.marks) < 2:
             raise RuntimeError("the run was too short to time its loop (fewer than two progress marks)")
-        (k0, t0), (k1, t1) = self.marks[0], self.marks[-1]
-        return (t1 - t0) / (k1 - k0)
+        rates = [(t1 - t0) / (k1 - k0) for (k0, t0, _), (k1, t1, _) in zip(self.marks, self.marks[1:], strict=False)]
+        (k0, _, c0), (k1, _, c1) = self.marks[0], self.marks[-1]
+        return float(np.median(rates)), (c1 - c0) / (k1 - k0)
 
 
 def _load(scenario: Path, stop: float, overrides: list[str]) -> tuple[Any, dict, dict[str, np.ndarray]]:
@@ -97,9 +103,9 @@ def _run_master(scenario: Path, stop: float, overrides: list[str], engine: str) 
     total = time.perf_counter() - t0
     if not result.ok:
         raise RuntimeError(f"{engine} run failed: {result.message}")
-    per_step = marks.per_step()
+    per_step, cpu = marks.per_step()
     steps = result.steps
-    return {"steps": steps, "per_step_s": per_step, "setup_s": total - per_step * steps,
+    return {"steps": steps, "per_step_s": per_step, "cpu_per_step_s": cpu, "setup_s": total - per_step * steps,
             "total_s": total, "load_s": t0 - t_start, "rows_recorded": len(result.time)}, result
 
 
@@ -143,6 +149,8 @@ def _plain_loop(scenario: Path, stop: float) -> tuple[dict, dict[str, np.ndarray
     start = m.experiment.start
     sample, step = law.sample, plant.step
     setup = time.perf_counter() - t0
+    marks = _Marks()
+    chunk = max(1, n // 200)
     t1 = time.perf_counter()
     # Order [controller, plant]: sample at t_k, the plant holds the command over [t_k, t_k+1].
     row = 1
@@ -152,9 +160,13 @@ def _plain_loop(scenario: Path, stop: float) -> tuple[dict, dict[str, np.ndarray
         if (k + 1) % stride == 0:
             data[row] = (*plant_get(plant), *law_get(law))
             row += 1
+        if (k + 1) % chunk == 0:  # the same timing marks the master's progress callback gives
+            marks(k + 1, n)
     loop = time.perf_counter() - t1
+    per_step, cpu = marks.per_step()
     cols = {ref: data[:, j] for j, ref in enumerate(m.record.variables)}
-    return {"steps": n, "per_step_s": loop / n, "setup_s": setup, "total_s": setup + loop}, cols
+    return {"steps": n, "per_step_s": per_step, "cpu_per_step_s": cpu, "setup_s": setup,
+            "total_s": setup + loop}, cols
 
 
 def _ssp_run(scenario: Path, stop: float) -> dict:
@@ -171,7 +183,7 @@ def _ssp_run(scenario: Path, stop: float) -> dict:
     with tempfile.TemporaryDirectory(prefix="pvi-bench-ssp-") as tmp:
         ssp = Path(tmp) / "hammer.ssp"
         export_ssp(Scenario.load(scenario, [f"experiment.stop={stop}"]), "tdc", ssp)
-        marks: list[tuple[int, float]] = []
+        marks = _Marks()
         n = round((m.experiment.stop - m.experiment.start) / h)
         mark_every = max(1, n // 200)
 
@@ -181,7 +193,7 @@ def _ssp_run(scenario: Path, stop: float) -> dict:
             def f(t: float) -> float:
                 k = min(len(table) - 1, round((t - m.experiment.start) / h))
                 if timed and k % mark_every == 0 and k > 0:
-                    marks.append((k, time.perf_counter()))
+                    marks(k, n)
                 return table[k]
 
             return f
@@ -192,13 +204,13 @@ def _ssp_run(scenario: Path, stop: float) -> dict:
                             step_size=h, input=inputs)
         total = time.perf_counter() - t0
     steps = len(rows)
-    if len(marks) >= 2:
-        (k0, t_0), (k1, t_1) = marks[0], marks[-1]
-        per_step = (t_1 - t_0) / (k1 - k0)
+    timed = len(marks.marks) >= 2
+    if timed:
+        per_step, cpu = marks.per_step()
     else:  # the archive has no system input named after our signals: time the whole call
-        per_step = total / steps
-    return {"steps": steps, "per_step_s": per_step, "setup_s": total - per_step * steps, "total_s": total,
-            "timed_by_marks": len(marks) >= 2}
+        per_step = cpu = total / steps
+    return {"steps": steps, "per_step_s": per_step, "cpu_per_step_s": cpu, "setup_s": total - per_step * steps,
+            "total_s": total, "timed_by_marks": timed}
 
 
 def _native_run(stop: float) -> tuple[dict, Any]:
@@ -288,11 +300,24 @@ def _row(name: str, data: dict[str, Any], rss: float, step: float = 1e-3) -> Row
     return Row(name, us, step / data["per_step_s"], rss, data["setup_s"], data["steps"], data)
 
 
+def _best(repeat: int, worker: str, stop: float, **kw: Any) -> tuple[dict[str, Any], float]:
+    """The fastest of `repeat` fresh-process runs (the least disturbed by other load), with its RSS."""
+    runs = [_spawn(worker, stop, **kw) for _ in range(repeat)]
+    return min(runs, key=lambda r: r[0]["per_step_s"])
+
+
 def _profile(stop: float) -> list[tuple[str, float, float]]:
-    """Where a step of (a) goes: cProfile of one run, grouped; (group, share, us per step)."""
+    """Where a step of (a) goes: cProfile of one run, grouped; (group, share, profiled us per step).
+
+    A ctypes call is invisible to cProfile (its time lands in the caller), so for this run each FMI
+    function is wrapped in a one-line Python function `fmi_call`: its own time is the ctypes call
+    plus pythonfmu's C++ layer, and the FMU's Python (same interpreter, same thread) is profiled as
+    usual. Time in built-ins (sum, setattr, numpy) goes to the group of the function that called it.
+    """
     import cProfile
     import pstats
 
+    from . import fmu as fmu_module
     from .engines import simulate_with
 
     sc, systems, sigs = _load(HAMMER, stop, [])
@@ -300,93 +325,108 @@ def _profile(stop: float) -> list[tuple[str, float, float]]:
     kw = dict(start=m.experiment.start, stop=m.experiment.stop, step=m.experiment.step,
               algorithm=m.experiment.algorithm, signals=sigs, record=list(m.record.variables),
               output_interval=m.record.interval, limits=dict(m.limits))
+    raw = fmu_module._raw
+
+    def traced(fn: Any) -> Any:
+        c_fn = raw(fn)
+
+        def fmi_call(*args: Any) -> int:
+            return c_fn(*args)
+
+        return fmi_call
+
+    fmu_module._raw = traced
     prof = cProfile.Profile()
-    prof.enable()
-    result = simulate_with("ours", systems["tdc"], **kw)
-    prof.disable()
+    try:
+        prof.enable()
+        result = simulate_with("ours", systems["tdc"], **kw)
+        prof.disable()
+    finally:
+        fmu_module._raw = raw
     stats = pstats.Stats(prof)
     groups: dict[str, float] = {}
-    for (filename, _line, func), (_cc, _nc, tt, _ct, _callers) in stats.stats.items():  # type: ignore[attr-defined]
-        groups[_group(filename, func)] = groups.get(_group(filename, func), 0.0) + tt
-    loop_groups = {g: v for g, v in groups.items() if g != "set-up (extract, instantiate, initialize)"}
+    for (filename, _line, func), (_cc, _nc, tt, _ct, callers) in stats.stats.items():  # type: ignore[attr-defined]
+        if filename == "~" and callers:
+            for (c_file, _c_line, c_func), c_vals in callers.items():
+                g = _group(c_file, c_func)
+                groups[g] = groups.get(g, 0.0) + c_vals[2]
+        else:
+            g = _group(filename, func)
+            groups[g] = groups.get(g, 0.0) + tt
+    loop_groups = {g: v for g, v in groups.items() if g != _SETUP}
     total = sum(loop_groups.values())
     steps = max(1, result.steps)
     return [(g, v / total, v / steps * 1e6) for g, v in sorted(loop_groups.items(), key=lambda kv: -kv[1])]
 
 
+_SETUP = "set-up (extract, instantiate, initialize)"
+
+
 def _group(filename: str, func: str) -> str:
     name = Path(filename).name
+    if func == "fmi_call":
+        return "FMI calls: ctypes + pythonfmu's C++ layer (not Python)"
     if name in ("pvi_plant_model.py", "tdc_law.py", "sample_clock.py"):
-        return "FMU physics and control law (the FMUs' own Python)"
-    if name in ("PviPlant.py", "TdcController.py", "sampled_controller.py", "fmi2slave.py", "variables.py"):
-        return "FMU wrappers (pythonfmu dispatch: get/set by value reference, do_step checks)"
-    if name == "fmu.py" and func in ("set_real", "get_real", "do_step", "_check"):
-        return "FMI calls (ctypes + pythonfmu's C++ layer, time not in Python)"
-    if name == "master.py" and func in ("_exchange", "_sampled_step", "_jacobi_step", "record", "observe",
-                                        "simulate", "update", "__call__"):
-        return "master: data exchange, recording, guards, loop"
-    if name in ("fmu.py", "checks.py", "model_description.py", "fmi2.py", "__init__.py", "zipfile.py",
-                "shutil.py", "tempfile.py") or "fmpy" in filename or "xml" in filename:
-        return "set-up (extract, instantiate, initialize)"
-    return "other (interpreter built-ins, numpy)"
+        return "FMU physics and control law (the FMUs' own Python, as in the plain loop)"
+    if name in ("PviPlant.py", "TdcController.py", "sampled_controller.py", "fast_reals.py", "fmi2slave.py",
+                "variables.py"):
+        return "FMU wrappers: get/set by value reference, do_step checks (Python in the FMU)"
+    if name == "master.py" and func in ("_run_loop", "record", "observe"):
+        return "master: data exchange, recording, guards, loop (Python)"
+    return _SETUP
 
 
-def measure_rows(stop: float, *, log: Any = print) -> tuple[list[Row], dict[str, float | None], dict[str, Any]]:
+def measure_rows(stop: float, *, repeat: int = 1, log: Any = print
+                 ) -> tuple[list[Row], dict[str, float | None], dict[str, Any]]:
     """The comparison table: rows, ratios and notes (agreement of (a) and (d), skipped rows)."""
     rows: list[Row] = []
     notes: dict[str, Any] = {"skipped": {}}
+
+    def add(name: str, worker: str, **kw: Any) -> None:
+        data, rss = _best(repeat, worker, stop, **kw)
+        rows.append(_row(name, data, rss))
+        log(_fmt(rows[-1]))
+
     with tempfile.TemporaryDirectory(prefix="pvi-bench-") as tmp:
         a_path, d_path = Path(tmp) / "a.npy", Path(tmp) / "d.npy"
-        data, rss = _spawn("ours", stop, save=a_path)
-        rows.append(_row("a) ours, pythonfmu, [controller, plant]", data, rss))
-        log(_fmt(rows[-1]))
-        data, rss = _spawn("ours", stop, order="plant,controller")
-        rows.append(_row("a) ours, pythonfmu, [plant, controller]", data, rss))
-        log(_fmt(rows[-1]))
-        data, rss = _spawn("libcosim", stop)
-        rows.append(_row("b) libcosim (libcosimpy 0.0.6), Jacobi", data, rss))
-        log(_fmt(rows[-1]))
+        add("a) ours, pythonfmu, [controller, plant]", "ours", save=a_path)
+        add("a) ours, pythonfmu, [plant, controller]", "ours", order="plant,controller")
+        add("b) libcosim (libcosimpy 0.0.6), Jacobi", "libcosim")
         try:
-            data, rss = _spawn("ssp", stop)
-            rows.append(_row("c) fmpy.ssp.simulate_ssp, Jacobi", data, rss))
-            log(_fmt(rows[-1]))
+            add("c) fmpy.ssp.simulate_ssp, Jacobi", "ssp")
         except Skipped as exc:
             notes["skipped"]["c"] = str(exc)
-            log(f"  c) fmpy.ssp.simulate_ssp: skipped: SSP export not available ({exc})")
-        data, rss = _spawn("plain", stop, save=d_path)
-        rows.append(_row("d) plain Python loop, no FMI", data, rss))
-        log(_fmt(rows[-1]))
+            log("  c) fmpy.ssp.simulate_ssp: skipped: SSP export not available")
+        add("d) plain Python loop, no FMI", "plain", save=d_path)
         a, d = np.load(a_path), np.load(d_path)
         if a.shape != d.shape:
             raise SimulationError(f"plain loop recorded {d.shape} samples of plant.a_p, the master {a.shape}")
-        rel = float(np.max(np.abs(a - d)) / max(np.max(np.abs(a)), 1e-300))
+        rel = float(np.max(np.abs(a - d)) / max(float(np.max(np.abs(a))), 1e-300))
         notes["a_vs_d_max_rel_diff_a_p"] = rel
         log(f"     agreement (a) vs (d): max |a_p diff| / max |a_p| = {rel:.3g} over {a.size} samples")
         if not rel <= 1e-12:
             raise SimulationError(f"the plain loop does not compute what the master computes (rel. diff {rel:.3g})")
         try:
-            data, rss = _spawn("native", stop)
-            rows.append(_row("e) ours, native C FMUs", data, rss))
-            log(_fmt(rows[-1]))
+            add("e) ours, native C FMUs", "native")
         except Skipped as exc:
             notes["skipped"]["e"] = str(exc)
-            log(f"  e) ours, native FMUs: skipped: native FMUs not available ({exc})")
+            log("  e) ours, native FMUs: skipped: native FMUs not available")
     by = {r.name[:2]: r for r in rows}
-    a = rows[0]
+    a_row = rows[0]
     ratios: dict[str, float | None] = {
-        "ours_vs_libcosim": by["b)"].us_per_step / a.us_per_step,
-        "ours_vs_plain_loop": by["d)"].us_per_step / a.us_per_step,
-        "native_vs_ours": a.us_per_step / by["e)"].us_per_step if "e)" in by else None,
+        "ours_vs_libcosim": by["b)"].us_per_step / a_row.us_per_step,
+        "ours_vs_plain_loop": by["d)"].us_per_step / a_row.us_per_step,
+        "native_vs_ours": a_row.us_per_step / by["e)"].us_per_step if "e)" in by else None,
     }
     return rows, ratios, notes
 
 
 def _fmt(r: Row) -> str:
-    return (f"  {r.name:<44} {r.us_per_step:9.2f} {r.realtime_factor:9.1f} {r.peak_rss_mb:9.1f} "
-            f"{r.us_per_step * 1e-3:9.4f} {r.setup_s:8.3f}")
+    return (f"  {r.name:<44} {r.us_per_step * 1e-3:9.4f} {r.us_per_step:9.2f} {r.extra['cpu_per_step_s'] * 1e6:9.2f} "
+            f"{r.realtime_factor:8.1f} {r.peak_rss_mb:8.1f} {r.setup_s:8.3f}")
 
 
-HEADER = (f"  {'row':<44} {'us/step':>9} {'x real':>9} {'RSS MB':>9} {'wall s/s':>9} {'setup s':>8}")
+HEADER = (f"  {'row':<44} {'wall s/s':>9} {'us/step':>9} {'cpu us':>9} {'x real':>8} {'RSS MB':>8} {'setup s':>8}")
 
 
 def growth(lengths: list[float], *, log: Any = print) -> list[dict[str, Any]]:
@@ -443,10 +483,14 @@ def run_bench(*, quick: bool = False, stop: float | None = None, json_path: Path
 
     cpu = next((ln.split(":", 1)[1].strip() for ln in Path("/proc/cpuinfo").read_text().splitlines()
                 if ln.startswith("model name")), platform.processor()) if Path("/proc/cpuinfo").exists() else ""
+    repeat = 1 if quick else 3
+    load0 = os.getloadavg()[0]
     log(f"pvi-cosim bench: hammer scenario, TDC case, L = 1 ms, {stop:g} s simulated; "
-        f"{os.cpu_count()} CPUs ({cpu}), Python {platform.python_version()}")
+        f"{os.cpu_count()} CPUs ({cpu}), Python {platform.python_version()}; load average {load0:.2f}")
+    log(f"  each row: fresh process, best of {repeat}; us/step = median over 200 chunks of the loop (wall); "
+        "cpu us = process CPU time per step; setup = extract + instantiate + initialize")
     log(HEADER)
-    rows, ratios, notes = measure_rows(stop, log=log)
+    rows, ratios, notes = measure_rows(stop, repeat=repeat, log=log)
     log("ratios (above 1: ours is faster):")
     for k, v in ratios.items():
         log(f"  {k:<20} {'n/a' if v is None else f'{v:.2f}'}")
@@ -459,14 +503,18 @@ def run_bench(*, quick: bool = False, stop: float | None = None, json_path: Path
     for g, share, us in prof:
         log(f"  {share * 100:5.1f} %  {us:7.2f} us/step (profiled)  {g}")
     doc: dict[str, Any] = {"rows": [r.as_json() for r in rows], "ratios": ratios,
+                           "details": [{"name": r.name, **r.extra, "peak_rss_mb": r.peak_rss_mb} for r in rows],
                            "notes": notes, "profile": [{"group": g, "share": s} for g, s, _ in prof],
-                           "simulated_s": stop}
+                           "simulated_s": stop, "cpus": os.cpu_count(), "cpu_model": cpu,
+                           "load_average_start": load0}
     if not quick:
         log("cost of the seismic scenario:")
         doc["seismic"] = seismic_cost(log=log)
     log("growth with simulated length (our master, [controller, plant]):")
     doc["growth"] = growth([stop, 10 * stop] if quick else [10.0, 100.0, 1000.0], log=log)
     doc["sweep"] = sweep_line(log=log)
+    doc["load_average_end"] = os.getloadavg()[0]
+    log(f"load average at the end: {doc['load_average_end']:.2f} (other processes share these cores)")
     if json_path is not None:
         json_path.parent.mkdir(parents=True, exist_ok=True)
         json_path.write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n")

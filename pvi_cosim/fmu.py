@@ -99,6 +99,8 @@ class RealPort:
         self.size = n
         self._vrs = (ctypes.c_uint * max(n, 1))(*[instance.info.variable(x).vr for x in self.names])
         self.values = (ctypes.c_double * max(n, 1))()
+        #: the arguments of fmi2Set/GetReal as ready ctypes objects (see FmuInstance: raw calls)
+        self.call_args = (instance._c_obj, self._vrs, ctypes.c_size_t(n), self.values)
 
 
 class FmuInstance:
@@ -132,9 +134,14 @@ class FmuInstance:
                                   component=instance_name, time=None, log=list(self.log)) from None
         fn = self._fmu._functions
         self._c = self._fmu.component
-        self._set_real = fn["fmi2SetReal"]
-        self._get_real = fn["fmi2GetReal"]
-        self._do_step = fn["fmi2DoStep"]
+        # Hot path: the same C functions called through prototypes without argtypes, with arguments
+        # prepared once as ctypes objects (RealPort.call_args), and keeping the GIL. fmpy's
+        # prototypes convert every argument on every call and release the GIL, which a pythonfmu
+        # FMU takes straight back: together 3 of the 14 us of the six calls of a plant-controller step.
+        self._c_obj = ctypes.c_void_p(self._c)
+        self._set_real = _raw(fn["fmi2SetReal"])
+        self._get_real = _raw(fn["fmi2GetReal"])
+        self._do_step = _raw(fn["fmi2DoStep"])
 
     # -- logging -------------------------------------------------------------------------------
 
@@ -211,15 +218,15 @@ class FmuInstance:
 
     def set_real(self, port: RealPort) -> None:
         if port.size:
-            self._check("fmi2SetReal", self._set_real(self._c, port._vrs, port.size, port.values))
+            self._check("fmi2SetReal", self._set_real(*port.call_args))
 
     def get_real(self, port: RealPort) -> None:
         if port.size:
-            self._check("fmi2GetReal", self._get_real(self._c, port._vrs, port.size, port.values))
+            self._check("fmi2GetReal", self._get_real(*port.call_args))
 
     def do_step(self, t: float, h: float) -> None:
         self.time = t
-        status = self._do_step(self._c, t, h, 1)
+        status = self._do_step(self._c_obj, ctypes.c_double(t), ctypes.c_double(h), _TRUE)
         if status > _WARNING:
             raise self._fail(f"fmi2DoStep({t:.6g}, {h:.6g})", status)
         self.time = t + h
@@ -270,6 +277,17 @@ class FmuInstance:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+_TRUE = ctypes.c_int(1)
+
+
+def _raw(fn: Any) -> Any:
+    """`fn` (an fmpy ctypes function returning fmi2Status) as a GIL-keeping prototype without argtypes.
+
+    Keeping the GIL is safe for FMI co-simulation calls, which return before the master goes on; a
+    pythonfmu FMU re-enters the interpreter with PyGILState_Ensure, which nests."""
+    return ctypes.PYFUNCTYPE(ctypes.c_int)(ctypes.cast(fn, ctypes.c_void_p).value)
 
 
 def coerce(var: Variable, value: Any) -> Any:

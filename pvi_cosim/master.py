@@ -20,6 +20,7 @@ Timing conventions (documented in docs/master.md):
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import math
 import time as _time
 from collections.abc import Callable, Iterable, Sequence
@@ -30,7 +31,7 @@ import numpy as np
 
 from .checks import check_system, load_infos
 from .errors import BadInput, PviCosimError, SimulationError
-from .fmu import FmuInstance, RealPort
+from .fmu import _WARNING, FmuInstance, RealPort
 from .system import System, VarRef
 
 ALGORITHMS = ("sampled", "jacobi")
@@ -82,7 +83,12 @@ class SignalFeed:
 
 
 class Recorder:
-    """Stores selected outputs every `stride` steps into preallocated arrays (memory ~ rows x columns)."""
+    """Stores selected outputs every `stride` steps into preallocated arrays (memory ~ rows x columns).
+
+    A row is taken by copying each source port's buffer as one block (one numpy slice assignment per
+    port instead of one Python item copy per variable); the columns are picked out at the end. The
+    signal columns are not copied per row at all: row j holds signal[j*stride], sliced at the end.
+    """
 
     def __init__(self, sources: list[tuple[str, RealPort, int]], signals: list[tuple[str, np.ndarray]],
                  n_steps: int, stride: int, start: float, step: float) -> None:
@@ -91,17 +97,24 @@ class Recorder:
         self.stride = stride
         self.start, self.step = start, step
         rows = n_steps // stride + 1
-        self.data = np.full((rows, len(sources) + len(signals)), np.nan)
+        offsets: dict[int, int] = {}
+        self._blocks: list[tuple[np.ndarray, int, int]] = []
+        width = 0
+        for _, port, _ in sources:
+            if id(port) not in offsets:
+                offsets[id(port)] = width
+                self._blocks.append((np.frombuffer(port.values, dtype=float, count=port.size), width,
+                                     width + port.size))
+                width += port.size
+        self._cols = [offsets[id(port)] + idx for _, port, idx in sources]
+        self.data = np.full((rows, width), np.nan)
         self.rows = 0
 
     def record(self, k_end: int) -> None:
-        """Record the state at communication point k_end."""
+        """Record the state at communication point k_end (= rows * stride)."""
         row = self.data[self.rows]
-        for j, (_, port, idx) in enumerate(self.sources):
-            row[j] = port.values[idx]
-        off = len(self.sources)
-        for j, (_, values) in enumerate(self.signals):
-            row[off + j] = values[k_end]
+        for view, a, b in self._blocks:
+            row[a:b] = view
         self.rows += 1
 
     def observe(self, k: int, t: float) -> None:
@@ -111,8 +124,10 @@ class Recorder:
     def result_columns(self) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         n = self.rows
         times = self.start + np.arange(n) * self.stride * self.step
-        names = [s[0] for s in self.sources] + [s[0] for s in self.signals]
-        return times, {name: self.data[:n, j].copy() for j, name in enumerate(names)}
+        columns = {name: self.data[:n, col].copy() for (name, _, _), col in zip(self.sources, self._cols, strict=True)}
+        for name, values in self.signals:
+            columns[name] = np.asarray(values, dtype=float)[: n * self.stride: self.stride].copy()
+        return times, columns
 
 
 class RangeGuard:
@@ -139,7 +154,9 @@ class FiniteGuard:
     def observe(self, k: int, t: float) -> None:
         for name, port in self.ports:
             if not math.isfinite(sum(port.values)):
-                bad = next(port.names[i] for i in range(port.size) if not math.isfinite(port.values[i]))
+                bad = next((port.names[i] for i in range(port.size) if not math.isfinite(port.values[i])), None)
+                if bad is None:  # finite values whose sum overflowed
+                    continue
                 raise Unstable(f"unstable run: {name}.{bad} is non-finite at t = {t:.6g} s",
                                component=name, time=t)
 
@@ -265,10 +282,10 @@ def simulate(
         if limit_refs:
             guards.append(RangeGuard([(str(r), *slot(out_port, r), lo, hi)
                                       for r, (lo, hi) in limit_refs.items()]))
-        all_observers: list[Observer] = [recorder, *guards, *observers]
 
         status, message, error, failed_at = "ok", None, None, None
         k = 0
+        progress_at = [0]  # the loop keeps the index of the step it is in here, for an interrupt
         bar = _progress_bar(progress, n_steps)
         try:
             params = {c.name: c.parameters for c in system.components}
@@ -277,21 +294,16 @@ def simulate(
             for c in order:
                 inst[c].get_real(out_port[c])
             recorder.record(0)
-            run_step = _sampled_step if algorithm == "sampled" else _jacobi_step
-            chunk = max(1, n_steps // 200)
-            for k in range(n_steps):
-                t = start + k * step
-                run_step(order, inst, in_port, out_port, copies, feeds, k, t, step)
-                for obs in all_observers:
-                    obs.observe(k, t + step)
-                if bar is not None and (k + 1) % chunk == 0:
-                    bar(k + 1, n_steps)
-            k = n_steps
+            k = _run_loop(algorithm, order, inst, in_port, out_port, copies, feeds, recorder, guards,
+                          list(observers), bar, start, step, n_steps, progress_at)
         except Unstable as exc:
+            k = progress_at[0]
             status, message, error, failed_at = "unstable", str(exc), exc, exc.time
         except SimulationError as exc:
+            k = progress_at[0]
             status, message, error, failed_at = "failed", str(exc), exc, exc.time
         except KeyboardInterrupt:
+            k = progress_at[0]
             status, message, failed_at = "interrupted", f"interrupted at t = {start + k * step:.6g} s", start + k * step
         finally:
             if bar is not None:
@@ -307,33 +319,105 @@ def _add(names: list[str], name: str) -> None:
         names.append(name)
 
 
-def _exchange(copies: list, feeds: list[SignalFeed], k: int) -> None:
-    for dst, di, src, si in copies:
-        dst[di] = src[si]
-    for f in feeds:
-        f.port.values[f.index] = f.values[k]
+def _run_loop(algorithm: str, order: list[str], inst: dict[str, FmuInstance], in_port: dict[str, RealPort],
+              out_port: dict[str, RealPort], copies: dict[str, list], feeds: dict[str, list[SignalFeed]],
+              recorder: Recorder, guards: list[Observer], observers: list[Observer],
+              bar: Callable[[int, int], None] | None, start: float, step: float, n_steps: int,
+              at: list[int]) -> int:
+    """Take the n_steps macro steps; returns n_steps. `at[0]` is the index of the step under way.
 
-
-def _sampled_step(order, inst, in_port, out_port, copies, feeds, k, t, h) -> None:  # noqa: ANN001
-    # Gauss-Seidel: each FMU reads what the FMUs before it in `order` have just produced.
-    for c in order:
-        _exchange(copies[c], feeds[c], k)
-        fmu = inst[c]
-        fmu.set_real(in_port[c])
-        fmu.do_step(t, h)
-        fmu.get_real(out_port[c])
-
-
-def _jacobi_step(order, inst, in_port, out_port, copies, feeds, k, t, h) -> None:  # noqa: ANN001
-    # Jacobi: all inputs come from the outputs at t_k, before any FMU has stepped.
-    for c in order:
-        _exchange(copies[c], feeds[c], k)
+    Everything a step needs is bound to locals first: the C functions with their ready argument
+    tuples (`RealPort.call_args`), the copy plan, the signals as memoryviews (item reads give Python
+    floats without numpy's per-item boxing), and one `c_double` for t whose value is updated. The
+    guards' own `observe` runs only when the cheap check here fails, to raise the same message.
+    """
+    h = ctypes.c_double(step)
+    tt = ctypes.c_double(start)
+    true = ctypes.c_int(1)
+    plan = []
     for c in order:
         fmu = inst[c]
-        fmu.set_real(in_port[c])
-        fmu.do_step(t, h)
-    for c in order:
-        inst[c].get_real(out_port[c])
+        ip, op = in_port[c], out_port[c]
+        feed = [(memoryview(np.ascontiguousarray(f.values, dtype=float)), f.port.values, f.index) for f in feeds[c]]
+        plan.append((copies[c], feed, fmu._set_real, ip.call_args if ip.size else None, fmu._do_step,
+                     fmu._c_obj, fmu._get_real, op.call_args if op.size else None, fmu))
+    finite = [p.values for p in (out_port[c] for c in order) if p.size]
+    finite_guard, range_guard = guards[0], (guards[1] if len(guards) > 1 else None)
+    watched = [(port.values, idx, lo, hi) for _, port, idx, lo, hi in range_guard.watched] if range_guard else []
+    stride = recorder.stride
+    record = recorder.record
+    chunk = max(1, n_steps // 200)
+    isfinite = math.isfinite
+    sampled = algorithm == "sampled"
+    left = stride
+    for k in range(n_steps):
+        at[0] = k
+        t = start + k * step
+        tt.value = t
+        if sampled:
+            # Gauss-Seidel: each FMU reads what the FMUs before it in `order` have just produced.
+            for cps, feed, set_real, set_args, do_step, cobj, get_real, get_args, fmu in plan:
+                for dst, di, src, si in cps:
+                    dst[di] = src[si]
+                for values, dst, di in feed:
+                    dst[di] = values[k]
+                if set_args is not None:
+                    status = set_real(*set_args)
+                    if status > _WARNING:
+                        fmu.time = t
+                        raise fmu._fail("fmi2SetReal", status)
+                status = do_step(cobj, tt, h, true)
+                if status > _WARNING:
+                    fmu.time = t
+                    raise fmu._fail(f"fmi2DoStep({t:.6g}, {step:.6g})", status)
+                if get_args is not None:
+                    status = get_real(*get_args)
+                    if status > _WARNING:
+                        fmu.time = t + step
+                        raise fmu._fail("fmi2GetReal", status)
+        else:
+            # Jacobi: all inputs come from the outputs at t_k, before any FMU has stepped.
+            for cps, feed, *_ in plan:
+                for dst, di, src, si in cps:
+                    dst[di] = src[si]
+                for values, dst, di in feed:
+                    dst[di] = values[k]
+            for _c, _f, set_real, set_args, do_step, cobj, _g, _a, fmu in plan:
+                if set_args is not None:
+                    status = set_real(*set_args)
+                    if status > _WARNING:
+                        fmu.time = t
+                        raise fmu._fail("fmi2SetReal", status)
+                status = do_step(cobj, tt, h, true)
+                if status > _WARNING:
+                    fmu.time = t
+                    raise fmu._fail(f"fmi2DoStep({t:.6g}, {step:.6g})", status)
+            for *_, get_real, get_args, fmu in plan:
+                if get_args is not None:
+                    status = get_real(*get_args)
+                    if status > _WARNING:
+                        fmu.time = t + step
+                        raise fmu._fail("fmi2GetReal", status)
+        # Observers, in the order recorder, finite guard, range guard, the caller's.
+        left -= 1
+        if left == 0:
+            left = stride
+            record(k + 1)
+        total = 0.0
+        for values in finite:
+            total += sum(values)
+        if not isfinite(total):
+            finite_guard.observe(k, t + step)
+        for values, idx, lo, hi in watched:
+            if not (lo <= values[idx] <= hi):
+                range_guard.observe(k, t + step)  # type: ignore[union-attr]
+        for obs in observers:
+            obs.observe(k, t + step)
+        if bar is not None and (k + 1) % chunk == 0:
+            bar(k + 1, n_steps)
+    for fmu in inst.values():
+        fmu.time = start + n_steps * step
+    return n_steps
 
 
 def _progress_bar(progress: bool | Callable[[int, int], None], total: int) -> Callable[[int, int], None] | None:

@@ -8,8 +8,10 @@ override `check()` to refuse parameter values. Standard library + pythonfmu only
 from __future__ import annotations
 
 import math
+from operator import attrgetter
 from typing import Any
 
+from fast_reals import FastReals
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Integer, Real
 from pythonfmu.enums import Fmi2Status
 from sample_clock import SampleClock
@@ -17,15 +19,16 @@ from sample_clock import SampleClock
 _CONVERT = {Real: float, Boolean: bool, Integer: int}
 
 
-class SampledController(Fmi2Slave):
+class SampledController(FastReals, Fmi2Slave):
     def __init__(self, law: Any, **kwargs: Any) -> None:
         super().__init__(**kwargs)
         self.law = law
         self.acc_sensor = 0.0
         self.clock = SampleClock(type(self).__name__)
-        self.register_variable(
-            Real("acc_sensor", causality=Fmi2Causality.input, description="payload accelerometer voltage")
-        )
+        var = Real("acc_sensor", causality=Fmi2Causality.input, description="payload accelerometer voltage")
+        self.register_variable(var)
+        self.fast_set(var.value_reference, self, "acc_sensor")
+        self.fast_get(var.value_reference, self, "acc_sensor")
 
     def param(self, name: str, description: str, kind: type = Real) -> None:
         """Register the law's parameter `name` as a tunable FMU parameter."""
@@ -42,18 +45,19 @@ class SampledController(Fmi2Slave):
         )
 
     def outputs(self, table: tuple) -> None:
-        """Register (name, getter, description) rows as outputs with start value 0."""
-        for name, getter, description in table:
-            self.register_variable(
-                Real(
-                    name,
-                    causality=Fmi2Causality.output,
-                    initial=Fmi2Initial.exact,
-                    start=0.0,
-                    description=description,
-                    getter=getter,
-                )
+        """Register (name, attribute of the law, description) rows as outputs with start value 0."""
+        law = self.law
+        for name, attr, description in table:
+            var = Real(
+                name,
+                causality=Fmi2Causality.output,
+                initial=Fmi2Initial.exact,
+                start=0.0,
+                description=description,
+                getter=_bound(attrgetter(attr), law),
             )
+            self.register_variable(var)
+            self.fast_get(var.value_reference, law, attr)
 
     def check(self) -> str | None:
         """A message when the parameters cannot run, else None."""
@@ -97,3 +101,7 @@ class SampledController(Fmi2Slave):
         super()._set_fmu_state(state)
         self.law.set_state(law_state)
         self.clock.set_state(schedule)
+
+
+def _bound(getter: Any, obj: Any) -> Any:
+    return lambda: getter(obj)

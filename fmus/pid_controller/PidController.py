@@ -52,11 +52,10 @@ class PidController(SampledController):
             "false: passive isolator (V_valve = 0), estimators keep running",
             Boolean,
         )
-        law = self.law
         outputs = (
-            ("V_valve", lambda: law.v_valve, "valve command, to be held by the plant over [t, t+h]"),
-            ("v_est", lambda: law.v, "payload velocity estimate (leaky Tustin integral of a)"),
-            ("x_est", lambda: law.x, "payload displacement estimate (leaky Tustin integral of v)"),
-            ("a_est", lambda: law.a, "payload acceleration from the sensor voltage"),
+            ("V_valve", "v_valve", "valve command, to be held by the plant over [t, t+h]"),
+            ("v_est", "v", "payload velocity estimate (leaky Tustin integral of a)"),
+            ("x_est", "x", "payload displacement estimate (leaky Tustin integral of v)"),
+            ("a_est", "a", "payload acceleration from the sensor voltage"),
         )
         self.outputs(outputs)

@@ -6,6 +6,7 @@ class maps FMI variables onto it. Variable names follow docs/interfaces.md; see 
 
 from __future__ import annotations
 
+from fast_reals import FastReals
 from pvi_plant_model import DEFAULTS, INPUT_NAMES, PlantError, PlantModel
 from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability
 from pythonfmu.default_experiment import DefaultExperiment
@@ -64,7 +65,7 @@ OUTPUTS = {
 }
 
 
-class PviPlant(Fmi2Slave):
+class PviPlant(FastReals, Fmi2Slave):
     """One-DOF single-chamber pneumatic vibration isolator (paper eqs. (1)-(2)), positive upward."""
 
     description = "One-DOF single-chamber pneumatic vibration isolator plant (pvi-cosim)"
@@ -96,19 +97,22 @@ class PviPlant(Fmi2Slave):
             )
         for name, (_unit, desc) in INPUTS.items():
             setattr(self, name, 0.0)
-            self.register_variable(Real(name, causality=Fmi2Causality.input, description=desc))
+            var = Real(name, causality=Fmi2Causality.input, description=desc)
+            self.register_variable(var)
+            self.fast_set(var.value_reference, self, name)
+            self.fast_get(var.value_reference, self, name)
         model = self.model
         for name, (_unit, start, desc) in OUTPUTS.items():
-            self.register_variable(
-                Real(
-                    name,
-                    causality=Fmi2Causality.output,
-                    initial=Fmi2Initial.exact,
-                    start=start,
-                    description=desc,
-                    getter=_model_getter(model, name),
-                )
+            var = Real(
+                name,
+                causality=Fmi2Causality.output,
+                initial=Fmi2Initial.exact,
+                start=start,
+                description=desc,
+                getter=_model_getter(model, name),
             )
+            self.register_variable(var)
+            self.fast_get(var.value_reference, model, name)
 
     def _param_setter(self, name):
         def setter(value):

@@ -72,15 +72,14 @@ class TdcController(SampledController):
             Integer,
         )
 
-        law = self.law
         outputs = (
-            ("V_valve", lambda: law.v_valve, "valve command, to be held by the plant over [t, t+h]"),
-            ("Hhat", lambda: law.hhat, "time-delay estimate of the net uncertainty H (eq. 19/29)"),
-            ("u", lambda: law.u, "desired-dynamics term M̄'(-K_D a - K_P v)"),
-            ("Vc_prime", lambda: law.vp, "V'_c of eq. (23) as applied (after anti-windup)"),
-            ("v_est", lambda: law.v, "payload velocity estimate (Tustin of 1/(s+a))"),
-            ("a_est", lambda: law.a, "payload acceleration from the sensor voltage"),
-            ("jerk_est", lambda: law.jerk, "payload jerk estimate (backward difference)"),
+            ("V_valve", "v_valve", "valve command, to be held by the plant over [t, t+h]"),
+            ("Hhat", "hhat", "time-delay estimate of the net uncertainty H (eq. 19/29)"),
+            ("u", "u", "desired-dynamics term M̄'(-K_D a - K_P v)"),
+            ("Vc_prime", "vp", "V'_c of eq. (23) as applied (after anti-windup)"),
+            ("v_est", "v", "payload velocity estimate (Tustin of 1/(s+a))"),
+            ("a_est", "a", "payload acceleration from the sensor voltage"),
+            ("jerk_est", "jerk", "payload jerk estimate (backward difference)"),
         )
         self.outputs(outputs)
 

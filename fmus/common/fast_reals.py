@@ -1,0 +1,100 @@
+"""Batched get/set of Real variables for pythonfmu slaves (standard library only; packed into each FMU).
+
+pythonfmu's `Fmi2Slave.get_real`/`set_real` look up every value reference, check its type with
+isinstance and call a per-variable lambda, on every call: about 0.35 us per variable, which is more
+than the plant's physics for a whole step once a master asks for a handful of variables. A master
+asks for the same batch of value references every step, so the batch is resolved once into an
+`operator.attrgetter` (get) or a list of (object, attribute) pairs (set) and reused. Variables
+with side effects on get or set (parameters whose setter marks the model for reconfiguration) are
+not in the fast tables and go through pythonfmu's path unchanged.
+"""
+
+from __future__ import annotations
+
+from operator import attrgetter
+from typing import Any
+
+_MAX_PLANS = 64  # distinct batches kept; a master uses two or three
+
+
+class FastReals:
+    """Mixin for an Fmi2Slave: call `fast_get(vr, obj, attr)` / `fast_set(vr, obj, attr)` after registering."""
+
+    def _fast_tables(self) -> tuple[dict, dict, dict, dict]:
+        try:
+            return self._fr_get, self._fr_set, self._fr_get_plans, self._fr_set_plans
+        except AttributeError:
+            self._fr_get, self._fr_set, self._fr_get_plans, self._fr_set_plans = {}, {}, {}, {}
+            return self._fr_get, self._fr_set, self._fr_get_plans, self._fr_set_plans
+
+    def fast_get(self, vr: int, obj: Any, attr: str) -> None:
+        """Reading Real `vr` is `getattr(obj, attr)` (no side effect)."""
+        self._fast_tables()[0][vr] = (obj, attr)
+        self._fr_get_plans.clear()
+
+    def fast_set(self, vr: int, obj: Any, attr: str) -> None:
+        """Writing Real `vr` is `setattr(obj, attr, value)` (no side effect)."""
+        self._fast_tables()[1][vr] = (obj, attr)
+        self._fr_set_plans.clear()
+
+    def get_real(self, vrs: list[int]) -> list[float]:
+        plans = self._fr_get_plans
+        key = tuple(vrs)
+        plan = plans.get(key)
+        if plan is None:
+            plan = self._plan_get(key)
+        return plan()
+
+    def set_real(self, vrs: list[int], values: list[float]) -> None:
+        plans = self._fr_set_plans
+        key = tuple(vrs)
+        plan = plans.get(key)
+        if plan is None:
+            plan = self._plan_set(key)
+        if plan.__class__ is tuple:
+            obj, attr = plan
+            setattr(obj, attr, values[0])
+        elif plan:
+            for (obj, attr), value in zip(plan, values, strict=True):
+                setattr(obj, attr, value)
+        else:
+            super().set_real(list(vrs), values)  # type: ignore[misc]
+
+    def _plan_get(self, key: tuple[int, ...]):  # noqa: ANN202
+        table, _, plans, _ = self._fast_tables()
+        pairs = [table.get(vr) for vr in key]
+        if not key or None in pairs:
+            vrs = list(key)
+
+            def plan() -> list[float]:
+                return super(FastReals, self).get_real(vrs)  # type: ignore[misc]
+        else:
+            objs = {id(o) for o, _ in pairs}
+            if len(objs) == 1:
+                obj, getter = pairs[0][0], attrgetter(*[a for _, a in pairs])
+                if len(pairs) == 1:
+
+                    def plan() -> list[float]:
+                        return [getter(obj)]
+                else:
+
+                    def plan() -> list[float]:
+                        return list(getter(obj))
+            else:
+                getters = [(o, attrgetter(a)) for o, a in pairs]
+
+                def plan() -> list[float]:
+                    return [g(o) for o, g in getters]
+        if len(plans) >= _MAX_PLANS:
+            plans.clear()
+        plans[key] = plan
+        return plan
+
+    def _plan_set(self, key: tuple[int, ...]):  # noqa: ANN202
+        _, table, _, plans = self._fast_tables()
+        pairs = [table.get(vr) for vr in key]
+        plan: Any = [] if (not key or None in pairs) else (pairs[0] if len(pairs) == 1 else pairs)
+        if len(plans) >= _MAX_PLANS:
+            plans.clear()
+        plans[key] = plan
+        return plan
