@@ -64,8 +64,12 @@ class SampledController(FastReals, Fmi2Slave):
         return None
 
     def do_step(self, current_time: float, step_size: float) -> bool:
-        owner = type(self).__name__
         acc = self.acc_sensor
+        law = self.law
+        if math.isfinite(acc) and step_size > 0.0 and law.p.sample_period <= 0.0 and self.check() is None:
+            law.sample(acc, step_size)  # the usual step, tested first: every doStep is a sample
+            return True
+        owner = type(self).__name__
         if not math.isfinite(acc):
             self.log(f"{owner}: non-finite acc_sensor = {acc} at t = {current_time}", Fmi2Status.error)
             return False

@@ -364,13 +364,21 @@ class PlantModel:
         return phi
 
     def _step_exact(self, h, Vc, F_d, x_b, v_b, a_b) -> None:
+        # [x, v, p, q, dm]' = rows of exp(M h) . [x, v, p, q, dm, Vc, F_d, x_b, v_b, a_b], written out:
+        # the same products summed in the same order as sum(map(mul, row, u)) (from the int 0, left to
+        # right), so bit-identical, at a third of the cost (no iterator, specialized float ops).
         r0, r1, r2, r3, r4 = self.transition(h)
-        u = (self.x, self.v, self.p, self.q, self.dm, Vc, F_d, x_b, v_b, a_b)
-        self.x = sum(map(mul, r0, u))
-        self.v = sum(map(mul, r1, u))
-        self.p = sum(map(mul, r2, u))
-        self.q = sum(map(mul, r3, u))
-        self.dm = sum(map(mul, r4, u))
+        x, v, p, q, dm = self.x, self.v, self.p, self.q, self.dm
+        a0, a1, a2, a3, a4, a5, a6, a7, a8, a9 = r0
+        b0, b1, b2, b3, b4, b5, b6, b7, b8, b9 = r1
+        c0, c1, c2, c3, c4, c5, c6, c7, c8, c9 = r2
+        d0, d1, d2, d3, d4, d5, d6, d7, d8, d9 = r3
+        e0, e1, e2, e3, e4, e5, e6, e7, e8, e9 = r4
+        self.x = 0 + a0 * x + a1 * v + a2 * p + a3 * q + a4 * dm + a5 * Vc + a6 * F_d + a7 * x_b + a8 * v_b + a9 * a_b
+        self.v = 0 + b0 * x + b1 * v + b2 * p + b3 * q + b4 * dm + b5 * Vc + b6 * F_d + b7 * x_b + b8 * v_b + b9 * a_b
+        self.p = 0 + c0 * x + c1 * v + c2 * p + c3 * q + c4 * dm + c5 * Vc + c6 * F_d + c7 * x_b + c8 * v_b + c9 * a_b
+        self.q = 0 + d0 * x + d1 * v + d2 * p + d3 * q + d4 * dm + d5 * Vc + d6 * F_d + d7 * x_b + d8 * v_b + d9 * a_b
+        self.dm = 0 + e0 * x + e1 * v + e2 * p + e3 * q + e4 * dm + e5 * Vc + e6 * F_d + e7 * x_b + e8 * v_b + e9 * a_b
 
     # Runge-Kutta 4 ---------------------------------------------------------------------------
 
