@@ -98,23 +98,25 @@ class Recorder:
         self.start, self.step = start, step
         rows = n_steps // stride + 1
         offsets: dict[int, int] = {}
-        self._blocks: list[tuple[np.ndarray, int, int]] = []
+        self._blocks: list[tuple[memoryview, int, int]] = []
         width = 0
         for _, port, _ in sources:
             if id(port) not in offsets:
                 offsets[id(port)] = width
-                self._blocks.append((np.frombuffer(port.values, dtype=float, count=port.size), width,
-                                     width + port.size))
+                self._blocks.append((doubles(port.values)[: port.size], width, width + port.size))
                 width += port.size
         self._cols = [offsets[id(port)] + idx for _, port, idx in sources]
+        self.width = width
         self.data = np.full((rows, width), np.nan)
+        self._flat = memoryview(self.data.reshape(-1))
         self.rows = 0
 
     def record(self, k_end: int) -> None:
         """Record the state at communication point k_end (= rows * stride)."""
-        row = self.data[self.rows]
+        o = self.rows * self.width
+        flat = self._flat
         for view, a, b in self._blocks:
-            row[a:b] = view
+            flat[o + a: o + b] = view
         self.rows += 1
 
     def observe(self, k: int, t: float) -> None:
@@ -331,6 +333,8 @@ def _run_loop(algorithm: str, order: list[str], inst: dict[str, FmuInstance], in
     floats without numpy's per-item boxing), and one `c_double` for t whose value is updated. The
     guards' own `observe` runs only when the cheap check here fails, to raise the same message.
     """
+    # Element access through memoryviews of the ctypes buffers: about 4x cheaper than ctypes' own
+    # item access (a sum over both output ports: 0.2 instead of 1.1 us).
     h = ctypes.c_double(step)
     tt = ctypes.c_double(start)
     true = ctypes.c_int(1)
@@ -338,12 +342,15 @@ def _run_loop(algorithm: str, order: list[str], inst: dict[str, FmuInstance], in
     for c in order:
         fmu = inst[c]
         ip, op = in_port[c], out_port[c]
-        feed = [(memoryview(np.ascontiguousarray(f.values, dtype=float)), f.port.values, f.index) for f in feeds[c]]
-        plan.append((copies[c], feed, fmu._set_real, ip.call_args if ip.size else None, fmu._do_step,
+        feed = [(memoryview(np.ascontiguousarray(f.values, dtype=float)), doubles(f.port.values), f.index)
+                for f in feeds[c]]
+        cps = [(doubles(dst), di, doubles(src), si) for dst, di, src, si in copies[c]]
+        plan.append((cps, feed, fmu._set_real, ip.call_args if ip.size else None, fmu._do_step,
                      fmu._c_obj, fmu._get_real, op.call_args if op.size else None, fmu))
-    finite = [p.values for p in (out_port[c] for c in order) if p.size]
+    finite = [doubles(p.values)[: p.size] for p in (out_port[c] for c in order) if p.size]
     finite_guard, range_guard = guards[0], (guards[1] if len(guards) > 1 else None)
-    watched = [(port.values, idx, lo, hi) for _, port, idx, lo, hi in range_guard.watched] if range_guard else []
+    watched = [(doubles(port.values), idx, lo, hi) for _, port, idx, lo, hi in range_guard.watched] \
+        if range_guard else []
     stride = recorder.stride
     record = recorder.record
     chunk = max(1, n_steps // 200)
@@ -418,6 +425,11 @@ def _run_loop(algorithm: str, order: list[str], inst: dict[str, FmuInstance], in
     for fmu in inst.values():
         fmu.time = start + n_steps * step
     return n_steps
+
+
+def doubles(buf: ctypes.Array) -> memoryview:
+    """A 1-D memoryview of doubles on a ctypes double array (same memory)."""
+    return memoryview(buf).cast("B").cast("d")
 
 
 def _progress_bar(progress: bool | Callable[[int, int], None], total: int) -> Callable[[int, int], None] | None:
