@@ -221,6 +221,63 @@ def _native_run(stop: float) -> tuple[dict, Any]:
     return _run_master(NATIVE_SCENARIO, stop, [], "ours")
 
 
+def _call_costs(n: int = 20000) -> list[dict[str, Any]]:
+    """Cost of each FMI call of a step against the Python it runs inside the FMU.
+
+    The FMUs run in this interpreter, so their slave objects can be found and their methods timed
+    directly; the difference is the FMI layer (ctypes and pythonfmu's C++: GIL, argument lists, the
+    method lookup, the log-buffer check). Minimum of 5 repeats of n calls each, process CPU time.
+    """
+    import ctypes
+    import gc
+
+    from .build import builtin_path
+    from .checks import fmu_info
+    from .fmu import FmuInstance
+
+    def best(fn: Any) -> float:
+        times = []
+        for _ in range(5):
+            t0 = time.process_time()
+            for _ in range(n):
+                fn()
+            times.append(time.process_time() - t0)
+        return min(times) / n * 1e6
+
+    out = []
+    with FmuInstance(fmu_info(builtin_path("PviPlant")), "plant") as plant, \
+            FmuInstance(fmu_info(builtin_path("TdcController")), "controller") as ctrl:
+        plant.initialize(0.0, None, {})
+        ctrl.initialize(0.0, None, {"enabled": True})
+        slaves = {type(o).__name__: o for o in gc.get_objects() if type(o).__name__ in ("PviPlant", "TdcController")}
+        ports = {
+            ("plant", "set"): plant.port(["V_valve", "x_base", "v_base", "a_base", "F_d"]),
+            ("plant", "get"): plant.port(["acc_sensor", "a_p", "v_p", "x_p", "P_chamber", "mdot"]),
+            ("controller", "set"): ctrl.port(["acc_sensor"]),
+            ("controller", "get"): ctrl.port(["V_valve", "Vc_prime", "Hhat", "u"]),
+        }
+        t, h, true = ctypes.c_double(0.0), ctypes.c_double(1e-3), ctypes.c_int(1)
+        pairs = (("plant", plant, slaves.get("PviPlant")), ("controller", ctrl, slaves.get("TdcController")))
+        for name, fmu, slave in pairs:
+            if slave is None:
+                continue
+            sp, gp = ports[(name, "set")], ports[(name, "get")]
+            svrs, gvrs = list(sp._vrs)[: sp.size], list(gp._vrs)[: gp.size]
+            zeros = [0.0] * sp.size
+            rows = (
+                (f"fmi2SetReal ({sp.size})", lambda a=sp.call_args, f=fmu: f._set_real(*a),
+                 lambda s=slave, v=svrs, z=zeros: s.set_real(v, z)),
+                ("fmi2DoStep", lambda f=fmu: f._do_step(f._c_obj, t, h, true), lambda s=slave: s.do_step(0.0, 1e-3)),
+                (f"fmi2GetReal ({gp.size})", lambda a=gp.call_args, f=fmu: f._get_real(*a),
+                 lambda s=slave, v=gvrs: s.get_real(v)),
+            )
+            for call, via_fmi, direct in rows:
+                fmi_us, py_us = best(via_fmi), best(direct)
+                out.append({"fmu": name, "call": call, "via_fmi_us": fmi_us, "python_inside_us": py_us,
+                            "fmi_layer_us": fmi_us - py_us})
+    return out
+
+
 def _worker(args: argparse.Namespace) -> int:
     import resource
 
@@ -238,6 +295,8 @@ def _worker(args: argparse.Namespace) -> int:
             np.save(args.save, cols["plant.a_p"])
     elif args.worker == "ssp":
         out = _ssp_run(scenario, args.stop)
+    elif args.worker == "calls":
+        out = {"calls": _call_costs()}
     elif args.worker == "native":
         out, result = _native_run(args.stop)
     else:
@@ -498,13 +557,21 @@ def run_bench(*, quick: bool = False, stop: float | None = None, json_path: Path
     log(f"targets: a >= 5x faster than b: {'met' if ratios['ours_vs_libcosim'] >= 5 else 'NOT met'}; "
         f"a <= 1.5x the cost of d: {'met' if 1 / ratios['ours_vs_plain_loop'] <= 1.5 else 'NOT met'}; "
         f"a >= 50x real time: {'met' if a.realtime_factor >= 50 else 'NOT met'}")
-    log("where a step of (a) goes (cProfile of one run, grouped; profiling inflates small calls):")
+    log("where a step of (a) goes: cProfile of one run, grouped (profiling inflates many small calls;")
+    log(f"  'est. us' = share x the unprofiled {a.us_per_step:.2f} us/step of (a)):")
     prof = _profile(min(stop, 2.0))
-    for g, share, us in prof:
-        log(f"  {share * 100:5.1f} %  {us:7.2f} us/step (profiled)  {g}")
+    for g, share, _us in prof:
+        log(f"  {share * 100:5.1f} %  est. {share * a.us_per_step:6.2f} us  {g}")
+    log("each FMI call of a step, against the Python it runs inside the FMU (CPU us per call):")
+    calls, _rss = _spawn("calls", 1.0)
+    for c in calls["calls"]:
+        log(f"  {c['fmu']:<10} {c['call']:<18} via FMI {c['via_fmi_us']:6.2f}   inside {c['python_inside_us']:6.2f}"
+            f"   FMI layer {c['fmi_layer_us']:6.2f}")
+    log(f"  FMI layer per step (6 calls): {sum(c['fmi_layer_us'] for c in calls['calls']):.2f} us")
     doc: dict[str, Any] = {"rows": [r.as_json() for r in rows], "ratios": ratios,
                            "details": [{"name": r.name, **r.extra, "peak_rss_mb": r.peak_rss_mb} for r in rows],
                            "notes": notes, "profile": [{"group": g, "share": s} for g, s, _ in prof],
+                           "fmi_calls": calls["calls"],
                            "simulated_s": stop, "cpus": os.cpu_count(), "cpu_model": cpu,
                            "load_average_start": load0}
     if not quick:

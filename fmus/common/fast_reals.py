@@ -54,6 +54,8 @@ class FastReals:
         if plan.__class__ is tuple:
             obj, attr = plan
             setattr(obj, attr, values[0])
+        elif plan.__class__ is _DictUpdate:
+            plan.target.update(zip(plan.names, values, strict=True))
         elif plan:
             for (obj, attr), value in zip(plan, values, strict=True):
                 setattr(obj, attr, value)
@@ -94,7 +96,28 @@ class FastReals:
         _, table, _, plans = self._fast_tables()
         pairs = [table.get(vr) for vr in key]
         plan: Any = [] if (not key or None in pairs) else (pairs[0] if len(pairs) == 1 else pairs)
+        if isinstance(plan, list) and plan and _plain_attributes(plan):
+            plan = _DictUpdate(vars(plan[0][0]), tuple(a for _, a in plan))
         if len(plans) >= _MAX_PLANS:
             plans.clear()
         plans[key] = plan
         return plan
+
+
+class _DictUpdate:
+    """Set plain instance attributes of one object in one dict.update (one C call for the batch)."""
+
+    __slots__ = ("target", "names")
+
+    def __init__(self, target: dict, names: tuple[str, ...]) -> None:
+        self.target, self.names = target, names
+
+
+def _plain_attributes(pairs: list[tuple[Any, str]]) -> bool:
+    """All on one object, each an entry of its __dict__ that no class attribute (property) intercepts."""
+    obj = pairs[0][0]
+    d = getattr(obj, "__dict__", None)
+    if d is None or any(o is not obj for o, _ in pairs):
+        return False
+    cls = type(obj)
+    return all(a in d and not hasattr(cls, a) for _, a in pairs)
