@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
+import math
 import os
 import subprocess
 import sys
@@ -491,9 +492,10 @@ HEADER = (f"  {'row':<44} {'wall s/s':>9} {'us/step':>9} {'cpu us':>9} {'x real'
 def growth(lengths: list[float], *, log: Any = print) -> list[dict[str, Any]]:
     """Run time and peak memory of (a) against the simulated length, for two record settings."""
     out = []
-    for label, interval in (("record every 1 ms (the scenario)", None), ("1001 rows whatever the length", 0)):
+    for label, fixed in (("record every 1 ms (the scenario)", False), ("at most 1001 rows, any length", True)):
         for stop in lengths:
-            sets = [] if interval is None else [f"record.interval={stop / 1000:g}"]
+            stride = max(1, math.ceil(round(stop / 1e-3) / 1000))
+            sets = [f"record.interval={stride * 1e-3!r}"] if fixed else []
             data, rss = _spawn("ours", stop, sets=sets)
             entry = {"record": label, "stop_s": stop, "us_per_step": data["per_step_s"] * 1e6,
                      "total_s": data["total_s"], "peak_rss_mb": rss, "rows": data["rows_recorded"]}
