@@ -124,11 +124,14 @@ class Recorder:
             self.record(k + 1)
 
     def result_columns(self) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        """Columns as views on the record and on the signals: no second copy of a long run's data."""
         n = self.rows
         times = self.start + np.arange(n) * self.stride * self.step
-        columns = {name: self.data[:n, col].copy() for (name, _, _), col in zip(self.sources, self._cols, strict=True)}
+        columns = {name: self.data[:n, col] for (name, _, _), col in zip(self.sources, self._cols, strict=True)}
         for name, values in self.signals:
-            columns[name] = np.asarray(values, dtype=float)[: n * self.stride: self.stride].copy()
+            columns[name] = np.asarray(values, dtype=float)[: n * self.stride: self.stride]
+        for view in columns.values():
+            view.flags.writeable = False  # shared with the record / the caller's signals
         return times, columns
 
 
