@@ -290,7 +290,7 @@ def simulate(
 
         status, message, error, failed_at = "ok", None, None, None
         k = 0
-        progress_at = [0]  # the loop keeps the index of the step it is in here, for an interrupt
+        progress_at = [0]  # where the loop stopped, if it raised (failure, instability, Ctrl-C)
         bar = _progress_bar(progress, n_steps)
         try:
             params = {c.name: c.parameters for c in system.components}
@@ -329,7 +329,7 @@ def _run_loop(algorithm: str, order: list[str], inst: dict[str, FmuInstance], in
               recorder: Recorder, guards: list[Observer], observers: list[Observer],
               bar: Callable[[int, int], None] | None, start: float, step: float, n_steps: int,
               at: list[int]) -> int:
-    """Take the n_steps macro steps; returns n_steps. `at[0]` is the index of the step under way.
+    """Take the n_steps macro steps; returns n_steps. On an exception `at[0]` is the index of its step.
 
     Everything a step needs is bound to locals first: the C functions with their ready argument
     tuples (`RealPort.call_args`), the copy plan, the signals as memoryviews (item reads give Python
@@ -360,71 +360,75 @@ def _run_loop(algorithm: str, order: list[str], inst: dict[str, FmuInstance], in
     isfinite = math.isfinite
     sampled = algorithm == "sampled"
     left = stride
-    for k in range(n_steps):
+    k = 0
+    try:  # the index of a step that raised is kept in at[0], at no cost per step
+        for k in range(n_steps):
+            t = start + k * step
+            tt.value = t
+            if sampled:
+                # Gauss-Seidel: each FMU reads what the FMUs before it in `order` have just produced.
+                for cps, feed, set_real, set_args, do_step, cobj, get_real, get_args, fmu in plan:
+                    for dst, di, src, si in cps:
+                        dst[di] = src[si]
+                    for values, dst, di in feed:
+                        dst[di] = values[k]
+                    if set_args is not None:
+                        status = set_real(*set_args)
+                        if status > _WARNING:
+                            fmu.time = t
+                            raise fmu._fail("fmi2SetReal", status)
+                    status = do_step(cobj, tt, h, true)
+                    if status > _WARNING:
+                        fmu.time = t
+                        raise fmu._fail(f"fmi2DoStep({t:.6g}, {step:.6g})", status)
+                    if get_args is not None:
+                        status = get_real(*get_args)
+                        if status > _WARNING:
+                            fmu.time = t + step
+                            raise fmu._fail("fmi2GetReal", status)
+            else:
+                # Jacobi: all inputs come from the outputs at t_k, before any FMU has stepped.
+                for cps, feed, *_ in plan:
+                    for dst, di, src, si in cps:
+                        dst[di] = src[si]
+                    for values, dst, di in feed:
+                        dst[di] = values[k]
+                for _c, _f, set_real, set_args, do_step, cobj, _g, _a, fmu in plan:
+                    if set_args is not None:
+                        status = set_real(*set_args)
+                        if status > _WARNING:
+                            fmu.time = t
+                            raise fmu._fail("fmi2SetReal", status)
+                    status = do_step(cobj, tt, h, true)
+                    if status > _WARNING:
+                        fmu.time = t
+                        raise fmu._fail(f"fmi2DoStep({t:.6g}, {step:.6g})", status)
+                for *_, get_real, get_args, fmu in plan:
+                    if get_args is not None:
+                        status = get_real(*get_args)
+                        if status > _WARNING:
+                            fmu.time = t + step
+                            raise fmu._fail("fmi2GetReal", status)
+            # Observers, in the order recorder, finite guard, range guard, the caller's.
+            left -= 1
+            if left == 0:
+                left = stride
+                record(k + 1)
+            total = 0.0
+            for values in finite:
+                total += sum(values)
+            if not isfinite(total):
+                finite_guard.observe(k, t + step)
+            for values, idx, lo, hi in watched:
+                if not (lo <= values[idx] <= hi):
+                    range_guard.observe(k, t + step)  # type: ignore[union-attr]
+            for obs in observers:
+                obs.observe(k, t + step)
+            if bar is not None and (k + 1) % chunk == 0:
+                bar(k + 1, n_steps)
+    except BaseException:
         at[0] = k
-        t = start + k * step
-        tt.value = t
-        if sampled:
-            # Gauss-Seidel: each FMU reads what the FMUs before it in `order` have just produced.
-            for cps, feed, set_real, set_args, do_step, cobj, get_real, get_args, fmu in plan:
-                for dst, di, src, si in cps:
-                    dst[di] = src[si]
-                for values, dst, di in feed:
-                    dst[di] = values[k]
-                if set_args is not None:
-                    status = set_real(*set_args)
-                    if status > _WARNING:
-                        fmu.time = t
-                        raise fmu._fail("fmi2SetReal", status)
-                status = do_step(cobj, tt, h, true)
-                if status > _WARNING:
-                    fmu.time = t
-                    raise fmu._fail(f"fmi2DoStep({t:.6g}, {step:.6g})", status)
-                if get_args is not None:
-                    status = get_real(*get_args)
-                    if status > _WARNING:
-                        fmu.time = t + step
-                        raise fmu._fail("fmi2GetReal", status)
-        else:
-            # Jacobi: all inputs come from the outputs at t_k, before any FMU has stepped.
-            for cps, feed, *_ in plan:
-                for dst, di, src, si in cps:
-                    dst[di] = src[si]
-                for values, dst, di in feed:
-                    dst[di] = values[k]
-            for _c, _f, set_real, set_args, do_step, cobj, _g, _a, fmu in plan:
-                if set_args is not None:
-                    status = set_real(*set_args)
-                    if status > _WARNING:
-                        fmu.time = t
-                        raise fmu._fail("fmi2SetReal", status)
-                status = do_step(cobj, tt, h, true)
-                if status > _WARNING:
-                    fmu.time = t
-                    raise fmu._fail(f"fmi2DoStep({t:.6g}, {step:.6g})", status)
-            for *_, get_real, get_args, fmu in plan:
-                if get_args is not None:
-                    status = get_real(*get_args)
-                    if status > _WARNING:
-                        fmu.time = t + step
-                        raise fmu._fail("fmi2GetReal", status)
-        # Observers, in the order recorder, finite guard, range guard, the caller's.
-        left -= 1
-        if left == 0:
-            left = stride
-            record(k + 1)
-        total = 0.0
-        for values in finite:
-            total += sum(values)
-        if not isfinite(total):
-            finite_guard.observe(k, t + step)
-        for values, idx, lo, hi in watched:
-            if not (lo <= values[idx] <= hi):
-                range_guard.observe(k, t + step)  # type: ignore[union-attr]
-        for obs in observers:
-            obs.observe(k, t + step)
-        if bar is not None and (k + 1) % chunk == 0:
-            bar(k + 1, n_steps)
+        raise
     for fmu in inst.values():
         fmu.time = start + n_steps * step
     return n_steps
