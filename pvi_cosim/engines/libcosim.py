@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 
 from ..checks import check_system, load_infos
-from ..errors import BadInput
+from ..errors import BadInput, SimulationError
 from ..fmu import coerce
 from ..master import RunResult, step_count
 from ..system import System, VarRef
@@ -42,6 +42,8 @@ def _clib() -> ctypes.CDLL:
     them per call on the shared function objects of its own CDLL)."""
     from libcosimpy._internal import libcosimc
 
+    # CDLL (not PyDLL): a step must release the GIL, or libcosim's worker threads could not enter
+    # the pythonfmu slaves' interpreter.
     lib = ctypes.CDLL(libcosimc()._name)
     lib.cosim_manipulator_slave_set_real.argtypes = [
         ctypes.c_void_p, ctypes.c_int, ctypes.POINTER(ctypes.c_uint32), ctypes.c_size_t,
@@ -171,8 +173,10 @@ def simulate_libcosim(
         stacked = np.stack([v for _, v in rows], axis=1)  # (N+1) x inputs, row k = values before step k
         feed_plan.append((index[comp], vrs, len(rows), buf, stacked.tolist()))
 
+    # Observed: what is recorded, what is limited, and every connected output (checked for
+    # non-finite values like our master's FiniteGuard).
     observed: list[VarRef] = []
-    for ref in [*record_refs, *limit_refs]:
+    for ref in [*record_refs, *limit_refs, *(c.source for c in system.connections)]:
         if ref not in observed:
             observed.append(ref)
     observer = CosimObserver.create_time_series(buffer_size=_CHUNK + 2)
@@ -275,7 +279,8 @@ def simulate_libcosim(
     for name, v in signals.items():
         columns[name] = np.asarray(v, dtype=float)[: (n_rows - 1) * stride + 1: stride].copy()
     del execution, keep
-    return RunResult(time=times, columns=columns, status=status, message=message, error=None,
+    error = SimulationError(message, time=failed_at) if status in ("failed", "unstable") and message else None
+    return RunResult(time=times, columns=columns, status=status, message=message, error=error,
                      failed_at=failed_at, wall_time_s=_time.perf_counter() - wall0, steps=k, log={})
 
 
@@ -291,8 +296,6 @@ def _last_error(lib: ctypes.CDLL) -> str:
 
 
 def _failed(message: str) -> RunResult:
-    from ..errors import SimulationError
-
     return RunResult(time=np.zeros(0), columns={}, status="failed", message=message,
                      error=SimulationError(message))
 
