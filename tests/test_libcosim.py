@@ -92,3 +92,19 @@ def test_sampled_algorithm_is_refused(test_fmus: dict[str, Path]) -> None:
         simulate_libcosim(system, stop=0.1, step=0.01, algorithm="sampled")
     with pytest.raises(BadInput, match="engine"):
         simulate_with("openmodelica", system, stop=0.1, step=0.01)
+
+
+def test_cli_engine_libcosim(tmp_path: Path) -> None:
+    from pvi_cosim.cli import main
+    from pvi_cosim.runner import read_csv
+
+    args = ["run", str(ROOT / "scenarios" / "hammer.yaml"), "--quiet", "--no-plots", "--case", "tdc",
+            "--set", "experiment.stop=0.3", "--out", str(tmp_path)]
+    assert main([*args, "--engine", "libcosim"]) == 2  # sampled is not libcosim's algorithm
+    assert main([*args, "--engine", "libcosim", "--set", "experiment.algorithm=jacobi"]) == 0
+    peer = read_csv(tmp_path / "tdc.csv")
+    assert main([*args, "--set", "experiment.algorithm=jacobi"]) == 0
+    ours = read_csv(tmp_path / "tdc.csv")
+    assert len(peer["time"]) == 301
+    for name, x in ours.items():
+        assert np.max(np.abs(x - peer[name])) <= 1e-10 * max(1.0, float(np.max(np.abs(x)))), name
