@@ -124,14 +124,14 @@ class Recorder:
             self.record(k + 1)
 
     def result_columns(self) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-        """Columns as views on the record and on the signals: no second copy of a long run's data."""
+        """Recorded columns as views on the record (no second copy of a long run's data; the record
+        belongs to this result alone); signal columns as copies, so that a change to a result never
+        reaches the caller's signals, which the next case of a scenario reuses."""
         n = self.rows
         times = self.start + np.arange(n) * self.stride * self.step
         columns = {name: self.data[:n, col] for (name, _, _), col in zip(self.sources, self._cols, strict=True)}
         for name, values in self.signals:
-            columns[name] = np.asarray(values, dtype=float)[: n * self.stride: self.stride]
-        for view in columns.values():
-            view.flags.writeable = False  # shared with the record / the caller's signals
+            columns[name] = np.asarray(values, dtype=float)[: n * self.stride: self.stride].copy()
         return times, columns
 
 
