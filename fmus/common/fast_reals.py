@@ -31,26 +31,37 @@ class FastReals:
         """Reading Real `vr` is `getattr(obj, attr)` (no side effect)."""
         self._fast_tables()[0][vr] = (obj, attr)
         self._fr_get_plans.clear()
+        self._fr_last_get = (None, None)
 
     def fast_set(self, vr: int, obj: Any, attr: str) -> None:
         """Writing Real `vr` is `setattr(obj, attr, value)` (no side effect)."""
         self._fast_tables()[1][vr] = (obj, attr)
         self._fr_set_plans.clear()
+        self._fr_last_set = (None, None)
+
+    # The batch of the previous call is tried first (comparing two short lists is cheaper than
+    # hashing a tuple of them), then the table of plans.
+    _fr_last_get: tuple[list[int] | None, Any] = (None, None)
+    _fr_last_set: tuple[list[int] | None, Any] = (None, None)
 
     def get_real(self, vrs: list[int]) -> list[float]:
-        plans = self._fr_get_plans
-        key = tuple(vrs)
-        plan = plans.get(key)
-        if plan is None:
-            plan = self._plan_get(key)
+        last, plan = self._fr_last_get
+        if vrs != last:
+            key = tuple(vrs)
+            plan = self._fr_get_plans.get(key)
+            if plan is None:
+                plan = self._plan_get(key)
+            self._fr_last_get = (list(vrs), plan)
         return plan()
 
     def set_real(self, vrs: list[int], values: list[float]) -> None:
-        plans = self._fr_set_plans
-        key = tuple(vrs)
-        plan = plans.get(key)
-        if plan is None:
-            plan = self._plan_set(key)
+        last, plan = self._fr_last_set
+        if vrs != last:
+            key = tuple(vrs)
+            plan = self._fr_set_plans.get(key)
+            if plan is None:
+                plan = self._plan_set(key)
+            self._fr_last_set = (list(vrs), plan)
         if plan.__class__ is tuple:
             obj, attr = plan
             setattr(obj, attr, values[0])
