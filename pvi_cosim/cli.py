@@ -39,14 +39,14 @@ def _cmd_run(args: argparse.Namespace) -> int:
         with load_ssp(Path(args.scenario), args.set, args.scenario_file) as scenario:
             out_dir = Path(args.out) if args.out else Path("results") / scenario.name
             run = run_scenario(scenario, out_dir, cases=args.case or None, progress=not args.quiet,
-                               plots=not args.no_plots, step_timeout=args.step_timeout)
+                               plots=not args.no_plots, step_timeout=args.step_timeout, engine=args.engine)
     else:
         if args.scenario_file:
             raise BadInput("--scenario: only for an SSP archive (run SCENARIO.ssp --scenario FILE.yaml)")
         scenario = Scenario.load(Path(args.scenario), args.set)
         out_dir = Path(args.out) if args.out else Path("results") / scenario.name
         run = run_scenario(scenario, out_dir, cases=args.case or None, progress=not args.quiet,
-                           plots=not args.no_plots, step_timeout=args.step_timeout)
+                           plots=not args.no_plots, step_timeout=args.step_timeout, engine=args.engine)
     print_summary(run)
     status = run.status
     bad = next((c for c in run.cases if not c.result.ok), None)
@@ -129,6 +129,16 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     return EXIT_OK if all(r["status"] in FINAL_STATUSES for r in run.rows) else EXIT_SIMULATION_FAILED
 
 
+def _cmd_bench(args: argparse.Namespace) -> int:
+    from .bench import run_bench
+    from .errors import BadInput
+
+    if args.stop is not None and not args.stop > 0:
+        raise BadInput(f"--stop: must be positive, got {args.stop:g}")
+    run_bench(quick=args.quick, stop=args.stop, json_path=Path(args.json) if args.json else None)
+    return EXIT_OK
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="pvi-cosim", description="FMI co-simulation of an active pneumatic "
                                      "vibration isolator with Time Delay Control.", epilog=EPILOG)
@@ -156,6 +166,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--step-timeout", type=float, default=None, metavar="SECONDS",
                    help="abort (exit 1, partial results written) when one step takes longer; "
                         "overrides experiment.step_timeout")
+    p.add_argument("--engine", choices=["ours", "libcosim"], default="ours",
+                   help="master: ours (default) or OSP libcosim (Jacobi only; docs/master.md)")
     p.set_defaults(func=_cmd_run)
 
     for name, func, what, default in (
@@ -184,6 +196,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     p.set_defaults(func=_cmd_sweep)
+
+    p = sub.add_parser("bench", help="time our master against libcosim, fmpy's SSP master and a plain loop "
+                       "(docs/performance.md)", epilog=EPILOG)
+    p.add_argument("--quick", action="store_true", help="2 s instead of 10 s simulated; no seismic, no 1000 s run")
+    p.add_argument("--stop", type=float, metavar="S", help="simulated seconds per row (overrides --quick's 2 s)")
+    p.add_argument("--json", metavar="PATH", help="also write the figures as JSON")
+    p.set_defaults(func=_cmd_bench)
     return parser
 
 

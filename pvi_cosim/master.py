@@ -20,6 +20,7 @@ Timing conventions (documented in docs/master.md):
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import math
 import time as _time
 from collections.abc import Callable, Iterable, Sequence
@@ -30,7 +31,7 @@ import numpy as np
 
 from .checks import check_system, load_infos
 from .errors import BadInput, PviCosimError, SimulationError
-from .fmu import FmuInstance, RealPort
+from .fmu import _WARNING, FmuInstance, RealPort
 from .system import System, VarRef
 from .watchdog import SigintFlag, StepWatchdog, deferred_sigint
 
@@ -83,7 +84,12 @@ class SignalFeed:
 
 
 class Recorder:
-    """Stores selected outputs every `stride` steps into preallocated arrays (memory ~ rows x columns)."""
+    """Stores selected outputs every `stride` steps into preallocated arrays (memory ~ rows x columns).
+
+    A row is taken by copying each source port's buffer as one block (one numpy slice assignment per
+    port instead of one Python item copy per variable); the columns are picked out at the end. The
+    signal columns are not copied per row at all: row j holds signal[j*stride], sliced at the end.
+    """
 
     def __init__(self, sources: list[tuple[str, RealPort, int]], signals: list[tuple[str, np.ndarray]],
                  n_steps: int, stride: int, start: float, step: float) -> None:
@@ -92,17 +98,26 @@ class Recorder:
         self.stride = stride
         self.start, self.step = start, step
         rows = n_steps // stride + 1
-        self.data = np.full((rows, len(sources) + len(signals)), np.nan)
+        offsets: dict[int, int] = {}
+        self._blocks: list[tuple[memoryview, int, int]] = []
+        width = 0
+        for _, port, _ in sources:
+            if id(port) not in offsets:
+                offsets[id(port)] = width
+                self._blocks.append((doubles(port.values)[: port.size], width, width + port.size))
+                width += port.size
+        self._cols = [offsets[id(port)] + idx for _, port, idx in sources]
+        self.width = width
+        self.data = np.full((rows, width), np.nan)
+        self._flat = memoryview(self.data.reshape(-1))
         self.rows = 0
 
     def record(self, k_end: int) -> None:
-        """Record the state at communication point k_end."""
-        row = self.data[self.rows]
-        for j, (_, port, idx) in enumerate(self.sources):
-            row[j] = port.values[idx]
-        off = len(self.sources)
-        for j, (_, values) in enumerate(self.signals):
-            row[off + j] = values[k_end]
+        """Record the state at communication point k_end (= rows * stride)."""
+        o = self.rows * self.width
+        flat = self._flat
+        for view, a, b in self._blocks:
+            flat[o + a: o + b] = view
         self.rows += 1
 
     def observe(self, k: int, t: float) -> None:
@@ -110,10 +125,15 @@ class Recorder:
             self.record(k + 1)
 
     def result_columns(self) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        """Recorded columns as views on the record (no second copy of a long run's data; the record
+        belongs to this result alone); signal columns as copies, so that a change to a result never
+        reaches the caller's signals, which the next case of a scenario reuses."""
         n = self.rows
         times = self.start + np.arange(n) * self.stride * self.step
-        names = [s[0] for s in self.sources] + [s[0] for s in self.signals]
-        return times, {name: self.data[:n, j].copy() for j, name in enumerate(names)}
+        columns = {name: self.data[:n, col] for (name, _, _), col in zip(self.sources, self._cols, strict=True)}
+        for name, values in self.signals:
+            columns[name] = np.asarray(values, dtype=float)[: n * self.stride: self.stride].copy()
+        return times, columns
 
 
 class RangeGuard:
@@ -140,7 +160,9 @@ class FiniteGuard:
     def observe(self, k: int, t: float) -> None:
         for name, port in self.ports:
             if not math.isfinite(sum(port.values)):
-                bad = next(port.names[i] for i in range(port.size) if not math.isfinite(port.values[i]))
+                bad = next((port.names[i] for i in range(port.size) if not math.isfinite(port.values[i])), None)
+                if bad is None:  # finite values whose sum overflowed
+                    continue
                 raise Unstable(f"unstable run: {name}.{bad} is non-finite at t = {t:.6g} s",
                                component=name, time=t)
 
@@ -280,12 +302,14 @@ def simulate(
                                       for r, (lo, hi) in limit_refs.items()]))
         phase.recorder = recorder
         sigint = stack.enter_context(deferred_sigint())
-        all_observers: list[Observer] = [recorder, *guards, *observers, _InterruptCheck(sigint)]
+        # After the recorder and the guards (which the loop runs inline), in this order.
+        extra_observers: list[Observer] = [*observers, _InterruptCheck(sigint)]
         if phase.watchdog is not None:
-            all_observers.append(phase.watchdog)
+            extra_observers.append(phase.watchdog)
 
         status, message, error, failed_at = "ok", None, None, None
-        k = done = 0
+        done = 0
+        progress_at = [0]  # steps completed when the loop raised (failure, instability, Ctrl-C)
         bar = _progress_bar(progress, n_steps)
         try:
             params = {c.name: c.parameters for c in system.components}
@@ -296,25 +320,20 @@ def simulate(
             for c in order:
                 inst[c].get_real(out_port[c])
             recorder.record(0)
-            run_step = _sampled_step if algorithm == "sampled" else _jacobi_step
-            chunk = max(1, n_steps // 200)
-            for k in range(n_steps):
-                t = start + k * step
-                run_step(order, inst, in_port, out_port, copies, feeds, k, t, step)
-                done = k + 1
-                for obs in all_observers:
-                    obs.observe(k, t + step)
-                if bar is not None and (k + 1) % chunk == 0:
-                    bar(k + 1, n_steps)
+            done = _run_loop(algorithm, order, inst, in_port, out_port, copies, feeds, recorder, guards,
+                             extra_observers, bar, start, step, n_steps, progress_at)
         except Unstable as exc:
+            done = progress_at[0]
             status, message, error, failed_at = "unstable", str(exc), exc, exc.time
         except SimulationError as exc:
+            done = progress_at[0]
             status, message, error, failed_at = "failed", str(exc), exc, exc.time
             if sigint.set:
                 # A second Ctrl-C raised inside an FMU's own Python code comes back as an FMI error.
                 by = "" if sigint.name == "Ctrl-C" else f" by {sigint.name}"
                 status, message = "interrupted", f"interrupted{by} at t = {start + done * step:.6g} s ({exc})"
         except KeyboardInterrupt:
+            done = progress_at[0]
             failed_at = start + done * step
             by = "" if sigint.name == "Ctrl-C" else f" by {sigint.name}"
             status, message = "interrupted", f"interrupted{by} at t = {failed_at:.6g} s"
@@ -389,33 +408,125 @@ def _add(names: list[str], name: str) -> None:
         names.append(name)
 
 
-def _exchange(copies: list, feeds: list[SignalFeed], k: int) -> None:
-    for dst, di, src, si in copies:
-        dst[di] = src[si]
-    for f in feeds:
-        f.port.values[f.index] = f.values[k]
+def _run_loop(algorithm: str, order: list[str], inst: dict[str, FmuInstance], in_port: dict[str, RealPort],
+              out_port: dict[str, RealPort], copies: dict[str, list], feeds: dict[str, list[SignalFeed]],
+              recorder: Recorder, guards: list[Observer], observers: list[Observer],
+              bar: Callable[[int, int], None] | None, start: float, step: float, n_steps: int,
+              at: list[int]) -> int:
+    """Take the n_steps macro steps; returns n_steps. On an exception `at[0]` is the number of steps
+    completed (a step whose FMU calls all returned counts, even if an observer raised after it).
 
-
-def _sampled_step(order, inst, in_port, out_port, copies, feeds, k, t, h) -> None:  # noqa: ANN001
-    # Gauss-Seidel: each FMU reads what the FMUs before it in `order` have just produced.
-    for c in order:
-        _exchange(copies[c], feeds[c], k)
-        fmu = inst[c]
-        fmu.set_real(in_port[c])
-        fmu.do_step(t, h)
-        fmu.get_real(out_port[c])
-
-
-def _jacobi_step(order, inst, in_port, out_port, copies, feeds, k, t, h) -> None:  # noqa: ANN001
-    # Jacobi: all inputs come from the outputs at t_k, before any FMU has stepped.
-    for c in order:
-        _exchange(copies[c], feeds[c], k)
+    Everything a step needs is bound to locals first: the C functions with their ready argument
+    tuples (`RealPort.call_args`), the copy plan, the signals as memoryviews (item reads give Python
+    floats without numpy's per-item boxing), and one `c_double` for t whose value is updated. The
+    guards' own `observe` runs only when the cheap check here fails, to raise the same message.
+    """
+    # Element access through memoryviews of the ctypes buffers: about 4x cheaper than ctypes' own
+    # item access (a sum over both output ports: 0.2 instead of 1.1 us).
+    h = ctypes.c_double(step)
+    tt = ctypes.c_double(start)
+    true = ctypes.c_int(1)
+    plan = []
     for c in order:
         fmu = inst[c]
-        fmu.set_real(in_port[c])
-        fmu.do_step(t, h)
-    for c in order:
-        inst[c].get_real(out_port[c])
+        ip, op = in_port[c], out_port[c]
+        feed = [(memoryview(np.ascontiguousarray(f.values, dtype=float)), doubles(f.port.values), f.index)
+                for f in feeds[c]]
+        cps = [(doubles(dst), di, doubles(src), si) for dst, di, src, si in copies[c]]
+        plan.append((cps, feed, fmu._set_real, ip.call_args if ip.size else None, fmu._do_step,
+                     fmu._c_obj, fmu._get_real, op.call_args if op.size else None, fmu))
+    finite = [doubles(p.values)[: p.size] for p in (out_port[c] for c in order) if p.size]
+    finite_guard, range_guard = guards[0], (guards[1] if len(guards) > 1 else None)
+    watched = [(doubles(port.values), idx, lo, hi) for _, port, idx, lo, hi in range_guard.watched] \
+        if range_guard else []
+    stride = recorder.stride
+    record = recorder.record
+    chunk = max(1, n_steps // 200)
+    isfinite = math.isfinite
+    sampled = algorithm == "sampled"
+    left = stride
+    done = 0
+    try:  # the steps completed when something raised are kept in at[0]
+        for k in range(n_steps):
+            t = start + k * step
+            tt.value = t
+            if sampled:
+                # Gauss-Seidel: each FMU reads what the FMUs before it in `order` have just produced.
+                for cps, feed, set_real, set_args, do_step, cobj, get_real, get_args, fmu in plan:
+                    for dst, di, src, si in cps:
+                        dst[di] = src[si]
+                    for values, dst, di in feed:
+                        dst[di] = values[k]
+                    if set_args is not None:
+                        status = set_real(*set_args)
+                        if status > _WARNING:
+                            fmu.time = t
+                            raise fmu._fail("fmi2SetReal", status)
+                    fmu.in_step = True  # the step watchdog names the FMU that does not return
+                    status = do_step(cobj, tt, h, true)
+                    fmu.in_step = False
+                    if status > _WARNING:
+                        fmu.time = t
+                        raise fmu._fail(f"fmi2DoStep({t:.6g}, {step:.6g})", status)
+                    if get_args is not None:
+                        status = get_real(*get_args)
+                        if status > _WARNING:
+                            fmu.time = t + step
+                            raise fmu._fail("fmi2GetReal", status)
+            else:
+                # Jacobi: all inputs come from the outputs at t_k, before any FMU has stepped.
+                for cps, feed, *_ in plan:
+                    for dst, di, src, si in cps:
+                        dst[di] = src[si]
+                    for values, dst, di in feed:
+                        dst[di] = values[k]
+                for _c, _f, set_real, set_args, do_step, cobj, _g, _a, fmu in plan:
+                    if set_args is not None:
+                        status = set_real(*set_args)
+                        if status > _WARNING:
+                            fmu.time = t
+                            raise fmu._fail("fmi2SetReal", status)
+                    fmu.in_step = True  # the step watchdog names the FMU that does not return
+                    status = do_step(cobj, tt, h, true)
+                    fmu.in_step = False
+                    if status > _WARNING:
+                        fmu.time = t
+                        raise fmu._fail(f"fmi2DoStep({t:.6g}, {step:.6g})", status)
+                for *_, get_real, get_args, fmu in plan:
+                    if get_args is not None:
+                        status = get_real(*get_args)
+                        if status > _WARNING:
+                            fmu.time = t + step
+                            raise fmu._fail("fmi2GetReal", status)
+            done = k + 1
+            # Observers, in the order recorder, finite guard, range guard, the caller's.
+            left -= 1
+            if left == 0:
+                left = stride
+                record(k + 1)
+            total = 0.0
+            for values in finite:
+                total += sum(values)
+            if not isfinite(total):
+                finite_guard.observe(k, t + step)
+            for values, idx, lo, hi in watched:
+                if not (lo <= values[idx] <= hi):
+                    range_guard.observe(k, t + step)  # type: ignore[union-attr]
+            for obs in observers:
+                obs.observe(k, t + step)
+            if bar is not None and (k + 1) % chunk == 0:
+                bar(k + 1, n_steps)
+    except BaseException:
+        at[0] = done
+        raise
+    for fmu in inst.values():
+        fmu.time = start + n_steps * step
+    return n_steps
+
+
+def doubles(buf: ctypes.Array) -> memoryview:
+    """A 1-D memoryview of doubles on a ctypes double array (same memory)."""
+    return memoryview(buf).cast("B").cast("d")
 
 
 def _progress_bar(progress: bool | Callable[[int, int], None], total: int) -> Callable[[int, int], None] | None:

@@ -20,8 +20,9 @@ import numpy as np
 
 from . import disturbances
 from .checks import check_system, fmu_info, load_infos
+from .engines import ENGINES, simulate_with
 from .errors import BadInput, OutputError
-from .master import RunResult, simulate
+from .master import RunResult
 from .metrics import case_metrics
 from .scenario import Scenario
 from .system import System, VarRef
@@ -98,12 +99,17 @@ def _param(system: System, ref: str, default: Any = None) -> Any:
 def run_scenario(scenario: Scenario, out_dir: Path, *, cases: list[str] | None = None,
                  progress: bool = True, plots: bool = True,
                  on_case: Callable[[CaseRun], None] | None = None,
-                 step_timeout: float | None = None) -> ScenarioRun:
+                 step_timeout: float | None = None, engine: str = "ours") -> ScenarioRun:
     """Run the scenario's cases in order, writing results into `out_dir` as each case ends.
 
     `step_timeout` [s] (default: the scenario's `experiment.step_timeout`) arms the master's step
     watchdog: a step that does not complete in time writes this case's rows as a partial result and
-    ends the process with exit code 1 (see pvi_cosim.watchdog)."""
+    ends the process with exit code 1 (see pvi_cosim.watchdog). `engine` names the master
+    (`pvi_cosim.engines`): "ours" or "libcosim" (no watchdog there)."""
+    if engine not in ENGINES:
+        raise BadInput(f"--engine: {engine!r} is not one of {', '.join(ENGINES)}")
+    if engine != "ours" and (step_timeout is not None or scenario.model.experiment.step_timeout is not None):
+        raise BadInput(f"{scenario.where}: step timeout: only our master has a step watchdog, not --engine {engine}")
     systems = prepare(scenario, cases)
     m = scenario.model
     t = signal_grid(scenario)
@@ -126,7 +132,7 @@ def run_scenario(scenario: Scenario, out_dir: Path, *, cases: list[str] | None =
 
         result, metrics = run_case(scenario, system, sources, sigs, progress=progress,
                                    record=scenario.record_variables(case), step_timeout=timeout,
-                                   on_timeout=timed_out)
+                                   on_timeout=timed_out, engine=engine)
         cr = finish(case, result, metrics)
         if on_case:
             on_case(cr)
@@ -141,19 +147,21 @@ def run_scenario(scenario: Scenario, out_dir: Path, *, cases: list[str] | None =
 
 def run_case(scenario: Scenario, system: System, sources: dict[str, object], sigs: dict[str, np.ndarray], *,
              progress: bool | Callable[[int, int], None] = False, record: list[str] | None = None,
-             step_timeout: float | None = None,
-             on_timeout: Callable[[RunResult], None] | None = None) -> tuple[RunResult, dict[str, Any]]:
+             step_timeout: float | None = None, on_timeout: Callable[[RunResult], None] | None = None,
+             engine: str = "ours") -> tuple[RunResult, dict[str, Any]]:
     """Simulate one prepared case (`prepare`) on the signals `sigs` of `sources`; its result and metrics.
 
     `record`: the variables to record (`Scenario.record_variables(case)`; default `record.variables`).
-    `step_timeout`, `on_timeout`: the master's step watchdog (see `pvi_cosim.watchdog`).
+    `step_timeout`, `on_timeout`: the master's step watchdog (see `pvi_cosim.watchdog`; ours only).
+    `engine`: the master (`pvi_cosim.engines`).
     """
     m = scenario.model
-    result = simulate(system, start=m.experiment.start, stop=m.experiment.stop, step=m.experiment.step,
-                      algorithm=m.experiment.algorithm, signals=sigs,
-                      record=list(m.record.variables) if record is None else record,
-                      output_interval=m.record.interval, limits=dict(m.limits), progress=progress,
-                      step_timeout=step_timeout, on_timeout=on_timeout)
+    watchdog = {"step_timeout": step_timeout, "on_timeout": on_timeout} if engine == "ours" else {}
+    result = simulate_with(engine, system, start=m.experiment.start, stop=m.experiment.stop, step=m.experiment.step,
+                           algorithm=m.experiment.algorithm, signals=sigs,
+                           record=list(m.record.variables) if record is None else record,
+                           output_interval=m.record.interval, limits=dict(m.limits), progress=progress,
+                           **watchdog)
     return result, result_metrics(scenario, system, sources, result)
 
 

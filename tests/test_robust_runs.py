@@ -317,7 +317,8 @@ def test_fmi2_error_status_from_do_step(test_fmus, monkeypatch):
         original_init(self, *args, **kwargs)
         if self.name == "bad":
             real = self._do_step
-            self._do_step = lambda c, t, h, flag: 3 if t >= 0.02 - 1e-12 else real(c, t, h, flag)
+            # The master's hot loop passes t as a ctypes.c_double (updated in place).
+            self._do_step = lambda c, t, h, flag: 3 if getattr(t, "value", t) >= 0.02 - 1e-12 else real(c, t, h, flag)
             fmu = self._fmu
             for name in ("terminate", "freeInstance"):
                 method = getattr(fmu, name)
