@@ -351,7 +351,9 @@ def tde_split(rep: Report, scen: str, case: str) -> tuple[float, float] | None:
         return None
     t, e, H = s["time"], s["H"] - s["Hhat"], s["H"]
     t0 = _force_time(rep, scen)
-    inside = (t >= t0) & (t < t0 + BLOW_WINDOW)
+    # The off-line differentiator is centred (Savitzky-Golay, 11 samples): H feels the blow 5 samples early.
+    lead = 6 * float(t[1] - t[0])
+    inside = (t >= t0 - lead) & (t < t0 + BLOW_WINDOW)
     rest = ~inside & (t >= t[0] + 0.05)
     if not inside.any() or not rest.any():
         return None
@@ -452,7 +454,7 @@ def _note(row: dict[str, Any], rep: Report) -> str:
     if metric in ("tde_error_ratio_hammer", "tde_error_ratio_combined") and case != "tdc_literal":
         split = tde_split(rep, scen, case)
         if split is not None:
-            why += (f"; measured: {split[0]:.3g} in the {1e3 * BLOW_WINDOW:g} ms from the blow, "
+            why += (f"; measured: {split[0]:.3g} from 6 ms before to {1e3 * BLOW_WINDOW:g} ms after the blow, "
                     f"{split[1]:.3g} over the rest of the record")
     return why
 
@@ -584,7 +586,8 @@ def write_documents(rep: Report) -> tuple[Path, Path]:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``pvi-cosim report``: returns the exit status (0 ok, 1 a case failed to run, 130 interrupted)."""
+    """``pvi-cosim report``: returns the exit status (0 written, also with unstable cases, which the report
+    lists; 1 a case failed with an FMU error; 130 interrupted)."""
     parser = argparse.ArgumentParser(prog="pvi-cosim report", description="Run the paper's experiments and write "
                                      "report.md, report.html and paper_comparison.json.")
     parser.add_argument("--out", default="results/report", metavar="DIR", help="output folder (default %(default)s)")
@@ -604,9 +607,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                   f"simulation {_fmt(row['simulation']):>8}")
     if rep.status == "interrupted":
         return EXIT_INTERRUPTED
-    # Unstable literal-gain runs are an expected finding, not a failure of the report.
-    failed = [c for cases in rep.runs.values() for n, c in cases.items()
-              if c.result.status not in ("ok", "unstable") or (c.result.status == "unstable" and n != "tdc_literal")]
+    # An unstable case (the literal gains; a drift out of the stroke) is a finding the report shows,
+    # not a failure of the report; an FMU that failed is.
+    failed = [c for cases in rep.runs.values() for c in cases.values() if c.result.status == "failed"]
     return EXIT_SIMULATION_FAILED if failed else EXIT_OK
 
 
