@@ -369,12 +369,13 @@ def apply_overrides(doc: dict[str, Any], overrides: list[str], where: str) -> di
     return doc
 
 
-def _format_validation(where: str, exc: ValidationError) -> BadInput:
+def format_validation(where: str, exc: ValidationError, reference: str = "docs/scenarios.md") -> BadInput:
+    """One line for a pydantic error: the file, the key path, what is wrong (first error + a count)."""
     err = exc.errors()[0]
     loc = ".".join(str(p) for p in err["loc"] if not (isinstance(p, str) and p.startswith("function-")))
-    msg = err["msg"]
+    msg = err["msg"].removeprefix("Value error, ")
     if err["type"] == "extra_forbidden":
-        msg = "unknown key; check its spelling against docs/scenarios.md"
+        msg = f"unknown key; check its spelling against {reference}"
     elif err["type"] == "missing":
         msg = "required key is missing"
     more = f" (and {len(exc.errors()) - 1} more)" if len(exc.errors()) > 1 else ""
@@ -402,7 +403,7 @@ class Scenario:
         try:
             model = ScenarioModel.model_validate(doc)
         except ValidationError as exc:
-            raise _format_validation(str(path), exc) from None
+            raise format_validation(str(path), exc) from None
         scenario = cls(model, path)
         scenario._check_structure()
         return scenario

@@ -33,7 +33,7 @@ from pydantic import ValidationError
 
 from .checks import fmu_info
 from .errors import BadInput
-from .scenario import Scenario, ScenarioModel, _format_validation, apply_overrides, load_yaml
+from .scenario import Scenario, ScenarioModel, apply_overrides, format_validation, load_yaml
 from .ssp_export import ANNOTATION_TYPE, NS, PVI_NS, SIGNAL_CONNECTORS, _typed, validate_ssd
 
 #: System input connector name -> scenario signal.
@@ -351,7 +351,7 @@ def _scenario(ssd: _Ssd, root: Path, overrides: list[str], scenario_file: Path |
     try:
         model = ScenarioModel.model_validate(doc)
     except ValidationError as exc:
-        err = _format_validation(str(ssd.path), exc)
+        err = format_validation(str(ssd.path), exc)
         if "experiment.st" in str(err):
             err = BadInput(f"{err}; SSP 1.0 carries stop in DefaultExperiment and no step: "
                            "pass --set experiment.stop=... / --set experiment.step=...")

@@ -23,7 +23,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from .errors import BadInput
-from .scenario import Scenario, ScenarioModel, load_yaml
+from .scenario import Scenario, ScenarioModel, format_validation, load_yaml
 from .system import System
 
 Finite = Annotated[float, Field(allow_inf_nan=False)]
@@ -251,16 +251,8 @@ def yaml_value(value: Any) -> str:
     return json.dumps(value, allow_nan=False)
 
 
-def _format(where: str, exc: ValidationError) -> BadInput:
-    err = exc.errors()[0]
-    loc = ".".join(str(p) for p in err["loc"] if not (isinstance(p, str) and p.startswith("function-")))
-    msg = err["msg"].removeprefix("Value error, ")
-    if err["type"] == "extra_forbidden":
-        msg = "unknown key; check its spelling against docs/sweeps.md"
-    elif err["type"] == "missing":
-        msg = "required key is missing"
-    more = f" (and {len(exc.errors()) - 1} more)" if len(exc.errors()) > 1 else ""
-    return BadInput(f"{where}: {loc or 'top level'}: {msg}{more}")
+def _format_sweep(where: str, exc: ValidationError) -> BadInput:
+    return format_validation(where, exc, "docs/sweeps.md")
 
 
 def _file_digest(path: Path) -> str:
@@ -291,7 +283,7 @@ class Sweep:
         try:
             model = SweepModel.model_validate(doc)
         except ValidationError as exc:
-            raise _format(str(path), exc) from None
+            raise _format_sweep(str(path), exc) from None
         where = str(path)
         spath = Path(model.scenario)
         if not spath.is_absolute():
