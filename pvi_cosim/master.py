@@ -100,17 +100,41 @@ class Recorder:
         rows = n_steps // stride + 1
         offsets: dict[int, int] = {}
         self._blocks: list[tuple[memoryview, int, int]] = []
+        #: (ctypes buffer, offset in the row, size) per recorded port, for the C kernel
+        self.block_ports: list[tuple[ctypes.Array, int, int]] = []
         width = 0
         for _, port, _ in sources:
             if id(port) not in offsets:
                 offsets[id(port)] = width
                 self._blocks.append((doubles(port.values)[: port.size], width, width + port.size))
+                self.block_ports.append((port.values, width, port.size))
                 width += port.size
         self._cols = [offsets[id(port)] + idx for _, port, idx in sources]
         self.width = width
         self.data = np.full((rows, width), np.nan)
         self._flat = memoryview(self.data.reshape(-1))
-        self.rows = 0
+        self._rows = 0
+        self._shared: ctypes.c_int64 | None = None
+
+    @property
+    def rows(self) -> int:
+        """Rows recorded so far (while the C kernel runs, its counter: the watchdog reads it)."""
+        return self._shared.value if self._shared is not None else self._rows
+
+    @rows.setter
+    def rows(self, n: int) -> None:
+        if self._shared is not None:
+            self._shared.value = n
+        else:
+            self._rows = n
+
+    def share_rows(self, counter: ctypes.c_int64 | None) -> None:
+        """Count rows in `counter` (the C kernel's) from now on, or again in Python with None."""
+        if counter is None and self._shared is not None:
+            self._rows = self._shared.value
+        elif counter is not None:
+            counter.value = self.rows
+        self._shared = counter
 
     def record(self, k_end: int) -> None:
         """Record the state at communication point k_end (= rows * stride)."""
@@ -132,7 +156,10 @@ class Recorder:
         times = self.start + np.arange(n) * self.stride * self.step
         columns = {name: self.data[:n, col] for (name, _, _), col in zip(self.sources, self._cols, strict=True)}
         for name, values in self.signals:
-            columns[name] = np.asarray(values, dtype=float)[: n * self.stride: self.stride].copy()
+            if isinstance(values, np.ndarray):
+                columns[name] = values[: n * self.stride: self.stride].copy()
+            else:  # a stream (pvi_cosim.streams): evaluated at the recorded rows only
+                columns[name] = np.asarray(values.take(np.arange(n) * self.stride), dtype=float)
         return times, columns
 
 
@@ -200,6 +227,7 @@ def simulate(
     observers: Iterable[Observer] = (),
     step_timeout: float | None = None,
     on_timeout: Callable[[RunResult], None] | None = None,
+    kernel: bool = True,
 ) -> RunResult:
     """Run `system` from `start` to `stop` with fixed communication step `step` [s].
 
@@ -212,6 +240,10 @@ def simulate(
     `on_timeout` receives the rows recorded so far and the process then EXITS with code 1, because a
     call stuck inside an FMU cannot be abandoned. The first Ctrl-C (or SIGTERM) ends the run as
     "interrupted" after the step in progress.
+    A signal may also be a stream (`pvi_cosim.streams`: evaluated chunk by chunk, so memory does not
+    grow with the run's length). The steps run in the C kernel (`pvi_cosim.kernel`, same results
+    to the bit) unless `kernel=False`, `PVI_COSIM_KERNEL=0`, custom `observers` (which must see
+    every step) or a missing compiler ask for the Python loop.
 
     Raises BadInput for a bad system or arguments before anything is instantiated; every later
     problem ends the run and is reported in the returned `RunResult`.
@@ -246,6 +278,12 @@ def simulate(
         infos[ref.component].variable(ref.variable)
 
     order = system.order or [c.name for c in system.components]
+    observers = list(observers)
+    step_kernel = None
+    if kernel and not observers:
+        from .kernel import library
+
+        step_kernel = library()
     wall0 = _time.perf_counter()
     with contextlib.ExitStack() as stack:
         inst: dict[str, FmuInstance] = {}
@@ -288,13 +326,15 @@ def simulate(
             copies[conn.target.component].append((dp.values, di, sp.values, si))
         feeds: dict[str, list[SignalFeed]] = {c: [] for c in inst}
         for name, refs in system.inputs.items():
-            values = np.ascontiguousarray(signals[name], dtype=float)
+            # The kernel evaluates a stream chunk by chunk; the Python loop reads arrays.
+            values = signals[name] if step_kernel is not None and _is_stream(signals[name]) \
+                else np.ascontiguousarray(signals[name], dtype=float)
             for ref in refs:
                 p, i = slot(in_port, ref)
                 feeds[ref.component].append(SignalFeed(name, values, p, i))
 
         recorder = Recorder([(str(r), *slot(out_port, r)) for r in record_refs],
-                            [(n, np.asarray(v, dtype=float)) for n, v in signals.items()],
+                            [(n, v if _is_stream(v) else np.asarray(v, dtype=float)) for n, v in signals.items()],
                             n_steps, stride, start, step)
         guards: list[Observer] = [FiniteGuard([(c, out_port[c]) for c in order])]
         if limit_refs:
@@ -320,8 +360,14 @@ def simulate(
             for c in order:
                 inst[c].get_real(out_port[c])
             recorder.record(0)
-            done = _run_loop(algorithm, order, inst, in_port, out_port, copies, feeds, recorder, guards,
-                             extra_observers, bar, start, step, n_steps, progress_at)
+            if step_kernel is not None:
+                from . import kernel as _kernel
+
+                done = _kernel.run(step_kernel, algorithm, order, inst, in_port, out_port, copies, feeds, recorder,
+                                   guards, sigint, phase.watchdog, phase, bar, start, step, n_steps, progress_at)
+            else:
+                done = _run_loop(algorithm, order, inst, in_port, out_port, copies, feeds, recorder, guards,
+                                 extra_observers, bar, start, step, n_steps, progress_at)
         except Unstable as exc:
             done = progress_at[0]
             status, message, error, failed_at = "unstable", str(exc), exc, exc.time
@@ -366,6 +412,8 @@ class _Phase:
         self.component: str | None = None
         self.recorder: Recorder | None = None
         self.watchdog: StepWatchdog | None = None
+        #: while the C kernel runs: which component is inside doStep (its counter replaces in_step)
+        self.in_step: Callable[[], str | None] | None = None
 
 
 def _watchdog(timeout: float, on_timeout: Callable[[RunResult], None] | None, phase: _Phase,
@@ -373,6 +421,8 @@ def _watchdog(timeout: float, on_timeout: Callable[[RunResult], None] | None, ph
     def where() -> tuple[str | None, float]:
         if phase.what != "stepping":
             return phase.component, start
+        if phase.in_step is not None:
+            return phase.in_step(), start + (wd.beat + 1) * step
         stuck = [c for c in order if c in inst and inst[c].in_step]
         return (stuck[0] if stuck else None), start + (wd.beat + 1) * step
 
@@ -401,6 +451,11 @@ def _watchdog(timeout: float, on_timeout: Callable[[RunResult], None] | None, ph
     wd = StepWatchdog(timeout, describe, hook)
     phase.watchdog = wd
     return wd
+
+
+def _is_stream(values: object) -> bool:
+    """A signal evaluated on demand (`pvi_cosim.streams.Stream`), not an array of samples."""
+    return not isinstance(values, np.ndarray) and hasattr(values, "chunk") and hasattr(values, "take")
 
 
 def _add(names: list[str], name: str) -> None:

@@ -22,6 +22,7 @@ in progress; a second Ctrl-C raises KeyboardInterrupt at once (for an FMU that n
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import os
 import signal
 import sys
@@ -46,12 +47,26 @@ class StepWatchdog:
         self.timeout = float(timeout)
         self.describe = describe
         self.on_timeout = on_timeout
-        self.beat = -1  # the master writes the index of the last completed step here
+        self._beat = -1  # the master writes the index of the last completed step here
+        self._counter: ctypes.c_int64 | None = None
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
 
+    @property
+    def beat(self) -> int:
+        """The last completed step (while the C kernel runs, read from its counter)."""
+        return self._counter.value if self._counter is not None else self._beat
+
+    @beat.setter
+    def beat(self, k: int) -> None:
+        self._beat = k
+
+    def follow(self, counter: ctypes.c_int64 | None) -> None:
+        """Read the heartbeat from `counter` (the C kernel's) from now on; None: back to `observe`."""
+        self._counter = counter
+
     def observe(self, k: int, t: float) -> None:
-        self.beat = k
+        self._beat = k
 
     def start(self) -> StepWatchdog:
         self._thread = threading.Thread(target=self._watch, name="pvi-step-watchdog", daemon=True)
@@ -105,6 +120,8 @@ class SigintFlag:
     def __init__(self) -> None:
         self.set = False
         self.name = "Ctrl-C"
+        #: the same flag as a C int, which the master's C kernel reads after every step
+        self.raw = ctypes.c_int32(0)
 
 
 @contextlib.contextmanager
@@ -124,6 +141,7 @@ def deferred_sigint() -> Iterator[SigintFlag]:
         if flag.set:
             raise KeyboardInterrupt
         flag.set = True
+        flag.raw.value = 1
         flag.name = "Ctrl-C" if signum == signal.SIGINT else signal.Signals(signum).name
 
     defaults = {signal.SIGINT: signal.default_int_handler, signal.SIGTERM: signal.SIG_DFL}
