@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 from pydantic import TypeAdapter, ValidationError
 
-from . import signals
+from . import signals, streams
 from .errors import BadInput
 
 #: Scenario `kind` -> source class in signals.py; hammers give force, the others base motion.
@@ -105,5 +105,50 @@ def evaluate(sources: dict[str, object], t: np.ndarray, where: str) -> dict[str,
     out = {"force": force, "base_displacement": base.x, "base_velocity": base.v, "base_acceleration": base.a}
     for name, values in out.items():
         if not np.all(np.isfinite(values)):
+            raise BadInput(f"{where}: disturbances: the {name} signal is not finite; check the magnitudes")
+    return out
+
+
+def evaluate_streams(sources: dict[str, object], start: float, step: float, n_steps: int,
+                     where: str) -> dict[str, np.ndarray | streams.Stream]:
+    """The same signals as `evaluate` on the grid start + k*step, k = 0..n_steps, with the same
+    values, but without arrays over the whole grid where the source allows it:
+
+    - the hammer force is a `streams.Sparse` stream (zero outside a few steps around each blow);
+    - signals that are identically zero (no hammer; the base motion without ground-motion sources)
+      are `streams.Constant(0.0)`;
+    - ground motion (band-limited, jumping person, CSV record) stays an array over the whole grid:
+      each is made by FFTs over the whole record (spectral synthesis or integration, the high-pass,
+      zero-mean displacement over the record), so no sample is known before all are computed.
+    """
+    n = n_steps + 1
+    forces = [s for s in sources.values() if isinstance(s, signals.Hammer)]
+    motions = [s for s in sources.values() if not isinstance(s, signals.Hammer)]
+    grid: np.ndarray | None = None
+
+    def full_grid() -> np.ndarray:
+        nonlocal grid
+        if grid is None:
+            grid = start + np.arange(n) * step
+        return grid
+
+    out: dict[str, np.ndarray | streams.Stream] = {}
+    try:
+        force = streams.hammer_force(forces, start, step, n) if forces else streams.Constant(n, 0.0)
+        if force is None:  # a grid the window evaluation cannot vouch for: the whole-grid way
+            force = signals.evaluate_force(forces, full_grid())
+        out["force"] = force
+        if motions:
+            base = signals.evaluate_base_motion(motions, full_grid())
+            out.update(base_displacement=base.x, base_velocity=base.v, base_acceleration=base.a)
+        else:
+            rest = streams.Constant(n, 0.0)
+            out.update(base_displacement=rest, base_velocity=rest, base_acceleration=rest)
+    except (OSError, ValueError, KeyError) as exc:
+        raise BadInput(f"{where}: disturbances: {exc}") from None
+    for name, values in out.items():
+        finite = all(np.all(np.isfinite(v)) for _, v in values.windows) if isinstance(values, streams.Sparse) \
+            else isinstance(values, streams.Constant) or np.all(np.isfinite(values))
+        if not finite:
             raise BadInput(f"{where}: disturbances: the {name} signal is not finite; check the magnitudes")
     return out

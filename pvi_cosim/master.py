@@ -360,9 +360,9 @@ def simulate(
             for c in order:
                 inst[c].get_real(out_port[c])
             recorder.record(0)
-            if step_kernel is not None:
-                from . import kernel as _kernel
+            from . import kernel as _kernel
 
+            if step_kernel is not None and _kernel.usable(inst):
                 done = _kernel.run(step_kernel, algorithm, order, inst, in_port, out_port, copies, feeds, recorder,
                                    guards, sigint, phase.watchdog, phase, bar, start, step, n_steps, progress_at)
             else:

@@ -81,6 +81,14 @@ def signal_grid(scenario: Scenario) -> np.ndarray:
     return exp.start + np.arange(n + 1) * exp.step
 
 
+def case_signals(scenario: Scenario, sources: dict[str, object]) -> dict[str, Any]:
+    """The disturbance signals of the scenario's grid, as arrays or streams (`disturbances.evaluate_streams`:
+    the same values as `disturbances.evaluate(sources, signal_grid(scenario), ...)`, less memory)."""
+    exp = scenario.model.experiment
+    n = round((exp.stop - exp.start) / exp.step)
+    return disturbances.evaluate_streams(sources, exp.start, exp.step, n, scenario.where)
+
+
 def _param(system: System, ref: str, default: Any = None) -> Any:
     r = VarRef.parse(ref)
     try:
@@ -112,9 +120,8 @@ def run_scenario(scenario: Scenario, out_dir: Path, *, cases: list[str] | None =
         raise BadInput(f"{scenario.where}: step timeout: only our master has a step watchdog, not --engine {engine}")
     systems = prepare(scenario, cases)
     m = scenario.model
-    t = signal_grid(scenario)
     sources = disturbances.build_sources(m.disturbances, scenario.where, scenario.path.parent)
-    sigs = disturbances.evaluate(sources, t, scenario.where)
+    sigs = case_signals(scenario, sources)
     check_output_dir(out_dir)
     run = ScenarioRun(scenario.name, out_dir)
     timeout = step_timeout if step_timeout is not None else m.experiment.step_timeout
@@ -145,7 +152,7 @@ def run_scenario(scenario: Scenario, out_dir: Path, *, cases: list[str] | None =
     return run
 
 
-def run_case(scenario: Scenario, system: System, sources: dict[str, object], sigs: dict[str, np.ndarray], *,
+def run_case(scenario: Scenario, system: System, sources: dict[str, object], sigs: dict[str, Any], *,
              progress: bool | Callable[[int, int], None] = False, record: list[str] | None = None,
              step_timeout: float | None = None, on_timeout: Callable[[RunResult], None] | None = None,
              engine: str = "ours") -> tuple[RunResult, dict[str, Any]]:

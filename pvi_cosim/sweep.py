@@ -50,7 +50,7 @@ def run_point(scenario_path: str, overrides: list[str], case: str, stability: di
     "series": {column: array} with keep_series). Runs in a dask worker or in-process alike.
     """
     from . import disturbances
-    from .runner import prepare, run_case, signal_grid
+    from .runner import case_signals, prepare, run_case
     from .scenario import Scenario
 
     t0 = time.perf_counter()
@@ -60,7 +60,7 @@ def run_point(scenario_path: str, overrides: list[str], case: str, stability: di
         scenario = Scenario.from_doc(_scenario_doc(Path(scenario_path)), Path(scenario_path), overrides)
         system = prepare(scenario, [case])[case]
         sources = disturbances.build_sources(scenario.model.disturbances, scenario.where, scenario.path.parent)
-        sigs = disturbances.evaluate(sources, signal_grid(scenario), scenario.where)
+        sigs = case_signals(scenario, sources)
         result, metrics = run_case(scenario, system, sources, sigs, record=scenario.record_variables(case))
         metrics.pop("status", None)
         metrics.pop("message", None)

@@ -161,6 +161,17 @@ def _array(struct: type, items: list[Any]) -> ctypes.Array:
     return (struct * max(1, len(items)))(*items)
 
 
+def usable(inst: dict[str, Any]) -> bool:
+    """True when every FMU's hot-path functions are still fmpy's C functions. Someone who replaced
+    one with Python (a test injecting a status, the bench's profile) wants it called: Python loop."""
+    for fmu in inst.values():
+        for attr, name in (("_set_real", "fmi2SetReal"), ("_do_step", "fmi2DoStep"), ("_get_real", "fmi2GetReal")):
+            fn = getattr(fmu, attr, None)
+            if not isinstance(fn, ctypes._CFuncPtr) or ctypes.cast(fn, ctypes.c_void_p).value != _fn(fmu, name):
+                return False
+    return True
+
+
 def _keeps_gil(inst: dict[str, Any]) -> bool:
     """Keep the GIL when an FMU runs Python (pythonfmu): it would take the GIL back on every call."""
     for fmu in inst.values():
