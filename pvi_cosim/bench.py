@@ -77,16 +77,18 @@ class _Marks:
         return float(np.median(rates)), (c1 - c0) / (k1 - k0)
 
 
-def _load(scenario: Path, stop: float, overrides: list[str]) -> tuple[Any, dict, dict[str, np.ndarray]]:
+def _load(scenario: Path, stop: float, overrides: list[str]) -> tuple[Any, dict, dict[str, Any]]:
+    """The scenario, its prepared TDC case and its signals as `pvi-cosim run` makes them (arrays or
+    streams, `runner.case_signals`; `np.asarray` gives the samples)."""
     from . import disturbances
-    from .runner import prepare, signal_grid
+    from .runner import case_signals, prepare
     from .scenario import Scenario
 
     sc = Scenario.load(scenario, [f"experiment.stop={stop}", *overrides])
     systems = prepare(sc, ["tdc"])
     m = sc.model
     sources = disturbances.build_sources(m.disturbances, sc.where, sc.path.parent)
-    return sc, systems, disturbances.evaluate(sources, signal_grid(sc), sc.where)
+    return sc, systems, case_signals(sc, sources)
 
 
 def _run_master(scenario: Path, stop: float, overrides: list[str], engine: str) -> tuple[dict, Any]:
@@ -145,7 +147,8 @@ def _plain_loop(scenario: Path, stop: float) -> tuple[dict, dict[str, np.ndarray
         raise RuntimeError("plain loop: record plant variables before controller variables")
     data = np.full((n // stride + 1, len(names)), np.nan)
     data[0] = (*plant_get(plant), *law_get(law))
-    inputs = [sigs[name].tolist() for name in ("force", "base_displacement", "base_velocity", "base_acceleration")]
+    inputs = [np.asarray(sigs[name]).tolist()
+              for name in ("force", "base_displacement", "base_velocity", "base_acceleration")]
     force, xb, vb, ab = inputs
     start = m.experiment.start
     sample, step = law.sample, plant.step
@@ -189,7 +192,7 @@ def _ssp_run(scenario: Path, stop: float) -> dict:
         mark_every = max(1, n // 200)
 
         def feeder(values: np.ndarray, timed: bool):  # noqa: ANN202 - simulate_ssp's input protocol
-            table = values.tolist()
+            table = np.asarray(values).tolist()
 
             def f(t: float) -> float:
                 k = min(len(table) - 1, round((t - m.experiment.start) / h))
@@ -330,15 +333,17 @@ class Skipped(Exception):
 
 
 def _spawn(worker: str, stop: float, *, scenario: Path = HAMMER, order: str = "controller,plant",
-           save: Path | None = None, sets: list[str] | None = None) -> tuple[dict[str, Any], float]:
-    """Run one worker in a fresh interpreter; its result and its peak RSS [MB] (from wait4)."""
+           save: Path | None = None, sets: list[str] | None = None,
+           kernel: bool = True) -> tuple[dict[str, Any], float]:
+    """Run one worker in a fresh interpreter; its result and its peak RSS [MB] (from wait4).
+    `kernel=False` runs our master's Python loop instead of its C kernel (PVI_COSIM_KERNEL=0)."""
     cmd = [sys.executable, "-m", "pvi_cosim.bench", "--worker", worker, "--stop", repr(stop),
            "--scenario", str(scenario), "--order", order]
     for s in sets or []:
         cmd += ["--set", s]
     if save is not None:
         cmd += ["--save", str(save)]
-    env = dict(os.environ, PYTHONHASHSEED="0")
+    env = dict(os.environ, PYTHONHASHSEED="0", PVI_COSIM_KERNEL="1" if kernel else "0")
     with tempfile.TemporaryFile("w+") as out, tempfile.TemporaryFile("w+") as err:
         proc = subprocess.Popen(cmd, stdout=out, stderr=err, env=env, cwd=str(REPO_ROOT))
         _pid, status, usage = os.wait4(proc.pid, 0)
@@ -369,15 +374,15 @@ def _best(repeat: int, worker: str, stop: float, **kw: Any) -> tuple[dict[str, A
 def _profile(stop: float) -> list[tuple[str, float, float]]:
     """Where a step of (a) goes: cProfile of one run, grouped; (group, share, profiled us per step).
 
-    A ctypes call is invisible to cProfile (its time lands in the caller), so for this run each FMI
-    function is wrapped in a one-line Python function `fmi_call`: its own time is the ctypes call
-    plus pythonfmu's C++ layer, and the FMU's Python (same interpreter, same thread) is profiled as
-    usual. Time in built-ins (sum, setattr, numpy) goes to the group of the function that called it.
+    The master's loop runs in its C kernel, which cProfile cannot see into: the kernel's own work and
+    the FMI calls it makes (ctypes, pythonfmu's C++ layer) are the time of the Python function that
+    calls the kernel (`pvi_cosim.kernel.run`), less the FMUs' Python, which runs in this interpreter
+    and thread and is profiled as usual. The FMI layer alone is measured separately (`_call_costs`).
+    Time in built-ins (sum, setattr, numpy) goes to the group of the function that called it.
     """
     import cProfile
     import pstats
 
-    from . import fmu as fmu_module
     from .engines import simulate_with
 
     sc, systems, sigs = _load(HAMMER, stop, [])
@@ -385,24 +390,10 @@ def _profile(stop: float) -> list[tuple[str, float, float]]:
     kw = dict(start=m.experiment.start, stop=m.experiment.stop, step=m.experiment.step,
               algorithm=m.experiment.algorithm, signals=sigs, record=list(m.record.variables),
               output_interval=m.record.interval, limits=dict(m.limits))
-    raw = fmu_module._raw
-
-    def traced(fn: Any) -> Any:
-        c_fn = raw(fn)
-
-        def fmi_call(*args: Any) -> int:
-            return c_fn(*args)
-
-        return fmi_call
-
-    fmu_module._raw = traced
     prof = cProfile.Profile()
-    try:
-        prof.enable()
-        result = simulate_with("ours", systems["tdc"], **kw)
-        prof.disable()
-    finally:
-        fmu_module._raw = raw
+    prof.enable()
+    result = simulate_with("ours", systems["tdc"], **kw)
+    prof.disable()
     stats = pstats.Stats(prof)
     groups: dict[str, float] = {}
     for (filename, _line, func), (_cc, _nc, tt, _ct, callers) in stats.stats.items():  # type: ignore[attr-defined]
@@ -424,15 +415,17 @@ _SETUP = "set-up (extract, instantiate, initialize)"
 
 def _group(filename: str, func: str) -> str:
     name = Path(filename).name
-    if func == "fmi_call":
-        return "FMI calls: ctypes + pythonfmu's C++ layer (not Python)"
+    if func == "run" and Path(filename).parent.name == "kernel":
+        return "master's C kernel + the FMI calls it makes (ctypes, pythonfmu's C++ layer; not Python)"
     if name in ("pvi_plant_model.py", "tdc_law.py", "sample_clock.py"):
         return "FMU physics and control law (the FMUs' own Python, as in the plain loop)"
     if name in ("PviPlant.py", "TdcController.py", "sampled_controller.py", "fast_reals.py", "fmi2slave.py",
                 "variables.py"):
         return "FMU wrappers: get/set by value reference, do_step checks (Python in the FMU)"
-    if name == "master.py" and func in ("_run_loop", "record", "observe"):
+    if name == "master.py" and func in ("_run_loop", "record", "observe"):  # the Python loop (kernel off)
         return "master: data exchange, recording, guards, loop (Python)"
+    if name == "streams.py" and func == "chunk":
+        return "master: signal chunks for the kernel (Python)"
     return _SETUP
 
 
@@ -451,6 +444,7 @@ def measure_rows(stop: float, *, repeat: int = 1, log: Any = print
         a_path, d_path = Path(tmp) / "a.npy", Path(tmp) / "d.npy"
         add("a) ours, pythonfmu, [controller, plant]", "ours", save=a_path)
         add("a) ours, pythonfmu, [plant, controller]", "ours", order="plant,controller")
+        add("a') ours, pythonfmu, [controller, plant], Python loop (kernel off)", "ours", kernel=False)
         add("b) libcosim (libcosimpy 0.0.6), Jacobi", "libcosim")
         try:
             add("c) fmpy.ssp.simulate_ssp, Jacobi", "ssp")
@@ -468,6 +462,7 @@ def measure_rows(stop: float, *, repeat: int = 1, log: Any = print
             raise SimulationError(f"the plain loop does not compute what the master computes (rel. diff {rel:.3g})")
         try:
             add("e) ours, native C FMUs", "native")
+            add("e') ours, native C FMUs, Python loop (kernel off)", "native", kernel=False)
         except Skipped as exc:
             notes["skipped"]["e"] = str(exc)
             log("  e) ours, native FMUs: skipped: native FMUs not available")
@@ -556,9 +551,17 @@ def run_bench(*, quick: bool = False, stop: float | None = None, json_path: Path
     for k, v in ratios.items():
         log(f"  {k:<20} {'n/a' if v is None else f'{v:.2f}'}")
     a = rows[0]
+    by = {r.name[:2]: r for r in rows}
     log(f"targets: a >= 5x faster than b: {'met' if ratios['ours_vs_libcosim'] >= 5 else 'NOT met'}; "
         f"a <= 1.5x the cost of d: {'met' if 1 / ratios['ours_vs_plain_loop'] <= 1.5 else 'NOT met'}; "
-        f"a >= 50x real time: {'met' if a.realtime_factor >= 50 else 'NOT met'}")
+        f"a >= 50x real time: {'met' if a.realtime_factor >= 50 else 'NOT met'}"
+        + ("" if "e)" not in by else
+           f"; e >= 500x real time: {'met' if by['e)'].realtime_factor >= 500 else 'NOT met'}"))
+    for key, fast, slow in (("a", "a)", "a')"), ("e", "e)", "e')")):
+        if fast in by and slow in by:
+            gain = by[slow].us_per_step / by[fast].us_per_step
+            notes[f"kernel_vs_python_loop_{key}"] = gain
+            log(f"  C kernel against the Python loop, row {key}: {gain:.2f}x faster")
     log("where a step of (a) goes: cProfile of one run, grouped (profiling inflates many small calls;")
     log(f"  'est. us' = share x the unprofiled {a.us_per_step:.2f} us/step of (a)):")
     prof = _profile(min(stop, 2.0))
