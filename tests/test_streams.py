@@ -72,6 +72,7 @@ def test_scenario_streams_equal_the_whole_grid_signals(name):
         assert lazy["base_velocity"].constant == 0.0
 
 
+@pytest.mark.filterwarnings("ignore:invalid value:RuntimeWarning")
 def test_non_finite_hammer_is_refused_as_before():
     sources = {"blow": signals.Hammer(1e308, 1e10, [0.5])}  # amplitude / (pi / width) overflows
     with pytest.raises(Exception, match="force signal is not finite") as lazy:
