@@ -77,29 +77,30 @@ class _Marks:
         return float(np.median(rates)), (c1 - c0) / (k1 - k0)
 
 
-def _load(scenario: Path, stop: float, overrides: list[str]) -> tuple[Any, dict, dict[str, Any]]:
-    """The scenario, its prepared TDC case and its signals as `pvi-cosim run` makes them (arrays or
+def _load(scenario: Path, stop: float, overrides: list[str], case: str = "tdc") -> tuple[Any, dict, dict[str, Any]]:
+    """The scenario, its prepared case (`systems[case]`) and its signals as `pvi-cosim run` makes them (arrays or
     streams, `runner.case_signals`; `np.asarray` gives the samples)."""
     from . import disturbances
     from .runner import case_signals, prepare
     from .scenario import Scenario
 
     sc = Scenario.load(scenario, [f"experiment.stop={stop}", *overrides])
-    systems = prepare(sc, ["tdc"])
+    systems = prepare(sc, [case])
     m = sc.model
     sources = disturbances.build_sources(m.disturbances, sc.where, sc.path.parent)
     return sc, systems, case_signals(sc, sources)
 
 
-def _run_master(scenario: Path, stop: float, overrides: list[str], engine: str) -> tuple[dict, Any]:
+def _run_master(scenario: Path, stop: float, overrides: list[str], engine: str,
+                case: str = "tdc") -> tuple[dict, Any]:
     from .engines import simulate_with
 
     t_start = time.perf_counter()
-    sc, systems, sigs = _load(scenario, stop, overrides)
+    sc, systems, sigs = _load(scenario, stop, overrides, case)
     m = sc.model
     marks = _Marks()
     t0 = time.perf_counter()
-    result = simulate_with(engine, systems["tdc"], start=m.experiment.start, stop=m.experiment.stop,
+    result = simulate_with(engine, systems[case], start=m.experiment.start, stop=m.experiment.stop,
                            step=m.experiment.step, algorithm=m.experiment.algorithm, signals=sigs,
                            record=list(m.record.variables), output_interval=m.record.interval,
                            limits=dict(m.limits), progress=marks)
@@ -288,7 +289,8 @@ def _worker(args: argparse.Namespace) -> int:
     out: dict[str, Any]
     scenario = Path(args.scenario)
     if args.worker == "ours":
-        out, result = _run_master(scenario, args.stop, [f"experiment.order=[{args.order}]", *args.set], "ours")
+        out, result = _run_master(scenario, args.stop, [f"experiment.order=[{args.order}]", *args.set], "ours",
+                                  args.case)
         if args.save:
             np.save(args.save, result.columns["plant.a_p"])
     elif args.worker == "libcosim":
@@ -334,11 +336,11 @@ class Skipped(Exception):
 
 def _spawn(worker: str, stop: float, *, scenario: Path = HAMMER, order: str = "controller,plant",
            save: Path | None = None, sets: list[str] | None = None,
-           kernel: bool = True) -> tuple[dict[str, Any], float]:
+           kernel: bool = True, case: str = "tdc") -> tuple[dict[str, Any], float]:
     """Run one worker in a fresh interpreter; its result and its peak RSS [MB] (from wait4).
     `kernel=False` runs our master's Python loop instead of its C kernel (PVI_COSIM_KERNEL=0)."""
     cmd = [sys.executable, "-m", "pvi_cosim.bench", "--worker", worker, "--stop", repr(stop),
-           "--scenario", str(scenario), "--order", order]
+           "--scenario", str(scenario), "--order", order, "--case", case]
     for s in sets or []:
         cmd += ["--set", s]
     if save is not None:
@@ -485,13 +487,16 @@ HEADER = (f"  {'row':<44} {'wall s/s':>9} {'us/step':>9} {'cpu us':>9} {'x real'
 
 
 def growth(lengths: list[float], *, log: Any = print) -> list[dict[str, Any]]:
-    """Run time and peak memory of (a) against the simulated length, for two record settings."""
+    """Run time and peak memory of (a) against the simulated length, for two record settings.
+
+    The hammer scenario's passive case: its TDC case leaves the isolator's stroke after about 50 s
+    (a slow position drift, an unstable run by the scenario's limits), so it cannot run 100 s."""
     out = []
     for label, fixed in (("record every 1 ms (the scenario)", False), ("at most 1001 rows, any length", True)):
         for stop in lengths:
             stride = max(1, math.ceil(round(stop / 1e-3) / 1000))
             sets = [f"record.interval={stride * 1e-3!r}"] if fixed else []
-            data, rss = _spawn("ours", stop, sets=sets)
+            data, rss = _spawn("ours", stop, sets=sets, case="passive")
             entry = {"record": label, "stop_s": stop, "us_per_step": data["per_step_s"] * 1e6,
                      "total_s": data["total_s"], "peak_rss_mb": rss, "rows": data["rows_recorded"]}
             out.append(entry)
@@ -501,7 +506,7 @@ def growth(lengths: list[float], *, log: Any = print) -> list[dict[str, Any]]:
 
 
 def seismic_cost(*, log: Any = print) -> dict[str, Any]:
-    """Wall time of the 260 s seismic scenario, both cases, as `pvi-cosim run` does it (no plots)."""
+    """Wall time of the 260 s seismic scenario, every case, as `pvi-cosim run` does it (no plots)."""
     out_dir = Path(tempfile.mkdtemp(prefix="pvi-bench-seismic-"))
     cmd = [sys.executable, "-m", "pvi_cosim.cli", "run", str(SCENARIOS / "seismic.yaml"), "--quiet", "--no-plots",
            "--out", str(out_dir)]
@@ -514,9 +519,14 @@ def seismic_cost(*, log: Any = print) -> dict[str, Any]:
     shutil.rmtree(out_dir, ignore_errors=True)
     if os.waitstatus_to_exitcode(status) != 0:
         raise SimulationError(f"seismic run failed: {proc.stderr.read().decode() if proc.stderr else ''}")
-    res = {"wall_s": wall, "simulated_s": 2 * 260.0, "peak_rss_mb": usage.ru_maxrss / 1024.0}
-    log(f"  seismic.yaml, passive + tdc, 2 x 260 s simulated: {wall:.1f} s wall (incl. CSV and metrics), "
-        f"{res['peak_rss_mb']:.0f} MB peak")
+    from .scenario import Scenario
+
+    sc = Scenario.load(SCENARIOS / "seismic.yaml", [])
+    length = sc.model.experiment.stop - sc.model.experiment.start
+    res = {"wall_s": wall, "cases": list(sc.cases), "simulated_s": len(sc.cases) * length,
+           "peak_rss_mb": usage.ru_maxrss / 1024.0}
+    log(f"  seismic.yaml, {len(sc.cases)} cases ({', '.join(sc.cases)}), {len(sc.cases)} x {length:g} s simulated: "
+        f"{wall:.1f} s wall (incl. CSV and metrics), {res['peak_rss_mb']:.0f} MB peak")
     return res
 
 
@@ -582,7 +592,7 @@ def run_bench(*, quick: bool = False, stop: float | None = None, json_path: Path
     if not quick:
         log("cost of the seismic scenario:")
         doc["seismic"] = seismic_cost(log=log)
-    log("growth with simulated length (our master, [controller, plant]):")
+    log("growth with simulated length (our master, [controller, plant], hammer scenario, passive case):")
     doc["growth"] = growth([stop, 10 * stop] if quick else [10.0, 100.0, 1000.0], log=log)
     doc["sweep"] = sweep_line(log=log)
     doc["load_average_end"] = os.getloadavg()[0]
@@ -602,6 +612,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--order", default="controller,plant")
     p.add_argument("--set", action="append", default=[])
     p.add_argument("--save")
+    p.add_argument("--case", default="tdc")
     args = p.parse_args(argv)
     try:
         return _worker(args)
