@@ -567,9 +567,9 @@ def run_bench(*, quick: bool = False, stop: float | None = None, json_path: Path
         f"a >= 50x real time: {'met' if a.realtime_factor >= 50 else 'NOT met'}"
         + ("" if "e)" not in by else
            f"; e >= 500x real time: {'met' if by['e)'].realtime_factor >= 500 else 'NOT met'}"))
-    for key, fast, slow in (("a", "a)", "a')"), ("e", "e)", "e')")):
-        if fast in by and slow in by:
-            gain = by[slow].us_per_step / by[fast].us_per_step
+    for key, fast, slow in (("a", a, by.get("a'")), ("e", by.get("e)"), by.get("e'"))):
+        if fast is not None and slow is not None:
+            gain = slow.us_per_step / fast.us_per_step
             notes[f"kernel_vs_python_loop_{key}"] = gain
             log(f"  C kernel against the Python loop, row {key}: {gain:.2f}x faster")
     log("where a step of (a) goes: cProfile of one run, grouped (profiling inflates many small calls;")
