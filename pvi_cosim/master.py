@@ -25,7 +25,7 @@ import math
 import time as _time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -72,10 +72,11 @@ class Unstable(SimulationError):
 
 @dataclass
 class SignalFeed:
-    """Writes `values[k]` into one slot of an FMU input port before each step k."""
+    """Writes `values[k]` into one slot of an FMU input port before each step k (`values`: an array,
+    or for the C kernel a `pvi_cosim.streams.Stream`)."""
 
     name: str
-    values: np.ndarray
+    values: np.ndarray | Any
     port: RealPort
     index: int
 
