@@ -243,3 +243,16 @@ def test_watchdog_names_the_stuck_fmu_the_same_way(tmp_path, test_fmus, mode):
     assert out["1"] == out["0"]
     assert "bad: fmi2DoStep(0.02, 0.01) did not return within the step timeout of 1 s" in out["1"][0]
     np.testing.assert_allclose(read_csv(tmp_path / "out1" / "default.csv")["time"], [0, 0.01, 0.02])
+
+
+def test_gil_is_kept_only_for_fmus_that_run_python(test_fmus):
+    from types import SimpleNamespace
+
+    from pvi_cosim.fmu import FmuInfo
+
+    python_fmu = {"g": SimpleNamespace(info=FmuInfo(test_fmus["Gain"]))}
+    assert kernel._keeps_gil(python_fmu)
+    if native.compiler() is not None:
+        c_fmus = {n: SimpleNamespace(info=FmuInfo(p)) for n, p in native.build_native().items()}
+        assert not kernel._keeps_gil(c_fmus)
+        assert kernel._keeps_gil({**c_fmus, **python_fmu})
