@@ -502,6 +502,19 @@ def _run_loop(algorithm: str, order: list[str], inst: dict[str, FmuInstance], in
     sampled = algorithm == "sampled"
     left = stride
     done = 0
+    def set_and_step(set_real, set_args, do_step, cobj, fmu: FmuInstance, t: float) -> None:  # noqa: ANN001
+        if set_args is not None:
+            status = set_real(*set_args)
+            if status > _WARNING:
+                fmu.time = t
+                raise fmu._fail("fmi2SetReal", status)
+        fmu.in_step = True  # the step watchdog names the FMU that does not return
+        status = do_step(cobj, tt, h, true)
+        fmu.in_step = False
+        if status > _WARNING:
+            fmu.time = t
+            raise fmu._fail(f"fmi2DoStep({t:.6g}, {step:.6g})", status)
+
     try:  # the steps completed when something raised are kept in at[0]
         for k in range(n_steps):
             t = start + k * step
@@ -513,17 +526,7 @@ def _run_loop(algorithm: str, order: list[str], inst: dict[str, FmuInstance], in
                         dst[di] = src[si]
                     for values, dst, di in feed:
                         dst[di] = values[k]
-                    if set_args is not None:
-                        status = set_real(*set_args)
-                        if status > _WARNING:
-                            fmu.time = t
-                            raise fmu._fail("fmi2SetReal", status)
-                    fmu.in_step = True  # the step watchdog names the FMU that does not return
-                    status = do_step(cobj, tt, h, true)
-                    fmu.in_step = False
-                    if status > _WARNING:
-                        fmu.time = t
-                        raise fmu._fail(f"fmi2DoStep({t:.6g}, {step:.6g})", status)
+                    set_and_step(set_real, set_args, do_step, cobj, fmu, t)
                     if get_args is not None:
                         status = get_real(*get_args)
                         if status > _WARNING:
@@ -537,17 +540,7 @@ def _run_loop(algorithm: str, order: list[str], inst: dict[str, FmuInstance], in
                     for values, dst, di in feed:
                         dst[di] = values[k]
                 for _c, _f, set_real, set_args, do_step, cobj, _g, _a, fmu in plan:
-                    if set_args is not None:
-                        status = set_real(*set_args)
-                        if status > _WARNING:
-                            fmu.time = t
-                            raise fmu._fail("fmi2SetReal", status)
-                    fmu.in_step = True  # the step watchdog names the FMU that does not return
-                    status = do_step(cobj, tt, h, true)
-                    fmu.in_step = False
-                    if status > _WARNING:
-                        fmu.time = t
-                        raise fmu._fail(f"fmi2DoStep({t:.6g}, {step:.6g})", status)
+                    set_and_step(set_real, set_args, do_step, cobj, fmu, t)
                 for *_, get_real, get_args, fmu in plan:
                     if get_args is not None:
                         status = get_real(*get_args)
