@@ -26,7 +26,8 @@ from pvi_cosim.system import Component, Connection, System, VarRef
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIOS = ROOT / "scenarios"
 
-pytestmark = pytest.mark.skipif(kernel.library() is None, reason="the step kernel is off (PVI_COSIM_KERNEL=0) or cannot be built here (no gcc)")
+pytestmark = pytest.mark.skipif(kernel.library() is None,
+                                reason="the step kernel is off (PVI_COSIM_KERNEL=0) or cannot be built (no gcc)")
 
 
 @pytest.fixture
