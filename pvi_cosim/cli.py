@@ -49,12 +49,15 @@ def _cmd_run(args: argparse.Namespace) -> int:
                            plots=not args.no_plots, step_timeout=args.step_timeout, engine=args.engine)
     print_summary(run)
     status = run.status
-    bad = next((c for c in run.cases if not c.result.ok), None)
+    bad = next((c for c in run.cases if c.result.status == "interrupted" or not c.as_expected), None)
     if bad is not None:
         # One line on stderr as for every other error (the summary on stdout has the details too).
         label = "interrupted" if status == "interrupted" else "error"
-        print(f"pvi-cosim: {label}: {scenario.where}: case {bad.name}: {bad.result.message} "
-              f"(partial results in {out_dir})", file=sys.stderr)
+        what = bad.result.message if not bad.result.ok else (
+            f"expected to end {bad.expect} (cases.{bad.name}.expect) but ran to the end; the instability it "
+            "demonstrates is gone")
+        print(f"pvi-cosim: {label}: {scenario.where}: case {bad.name}: {what} "
+              f"({'partial ' if bad.metrics.get('partial') else ''}results in {out_dir})", file=sys.stderr)
     if status == "interrupted":
         return EXIT_INTERRUPTED
     return EXIT_OK if status == "ok" else EXIT_SIMULATION_FAILED

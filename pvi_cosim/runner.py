@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from . import disturbances
+from . import disturbances, saturation
 from .checks import check_system, fmu_info, load_infos
 from .engines import ENGINES, simulate_with
 from .errors import BadInput, OutputError
@@ -34,6 +34,11 @@ class CaseRun:
     result: RunResult
     metrics: dict[str, Any]
     csv: Path | None = None
+    expect: str = "ok"  # the scenario's `expect` for the case: "unstable" demonstrates an instability
+
+    @property
+    def as_expected(self) -> bool:
+        return self.result.status == self.expect or (self.result.ok and self.expect == "ok")
 
 
 @dataclass
@@ -44,9 +49,12 @@ class ScenarioRun:
 
     @property
     def status(self) -> str:
+        """"ok" when every case ended as its scenario expects (an `expect: unstable` case that went
+        unstable is ok); else the first unexpected status ("interrupted" always counts;
+        "unexpected" for an `expect: unstable` case that ran to the end)."""
         for c in self.cases:
-            if not c.result.ok:
-                return c.result.status
+            if c.result.status == "interrupted" or not c.as_expected:
+                return "unexpected" if c.result.ok else c.result.status
         return "ok"
 
     def metrics_doc(self) -> dict[str, Any]:
@@ -127,7 +135,10 @@ def run_scenario(scenario: Scenario, out_dir: Path, *, cases: list[str] | None =
     timeout = step_timeout if step_timeout is not None else m.experiment.step_timeout
 
     def finish(case: str, result: RunResult, metrics: dict[str, Any]) -> CaseRun:
-        cr = CaseRun(case, result, metrics, write_csv(out_dir / f"{case}.csv", result))
+        expect = m.cases[case].expect
+        if expect != "ok":
+            metrics["expect"] = expect
+        cr = CaseRun(case, result, metrics, write_csv(out_dir / f"{case}.csv", result), expect)
         run.cases.append(cr)
         write_json(out_dir / "metrics.json", run.metrics_doc())
         return cr
@@ -169,6 +180,7 @@ def run_case(scenario: Scenario, system: System, sources: dict[str, object], sig
                            record=list(m.record.variables) if record is None else record,
                            output_interval=m.record.interval, limits=dict(m.limits), progress=progress,
                            **watchdog)
+    result = saturation.check(result, m.saturation)
     return result, result_metrics(scenario, system, sources, result)
 
 
@@ -185,14 +197,18 @@ def result_metrics(scenario: Scenario, system: System, sources: dict[str, object
         controller_params={tde_ref.mbar_p.partition(".")[2]: _param(system, tde_ref.mbar_p, 0.04)}
         if tde_ref else None,
         tde_enabled=enabled)
-    metrics.update(_completion(result))
+    exp = m.experiment
+    n_steps = round((exp.stop - exp.start) / exp.step)
+    stride = max(1, round((m.record.interval or exp.step) / exp.step))
+    metrics.update(_completion(result, n_steps // stride + 1))
     return metrics
 
 
-def _completion(result: RunResult) -> dict[str, Any]:
+def _completion(result: RunResult, full_rows: int) -> dict[str, Any]:
     """How far a case got: `partial` is true when the rows end before the stop time (failed, unstable or
-    interrupted runs), so a reader of metrics.json never mistakes a cut-off record for a full one."""
-    out: dict[str, Any] = {"partial": not result.ok, "rows": int(len(result.time))}
+    interrupted runs), so a reader of metrics.json never mistakes a cut-off record for a full one. A
+    run reclassified unstable after it ran to the end (`saturation`) is not partial."""
+    out: dict[str, Any] = {"partial": int(len(result.time)) < full_rows, "rows": int(len(result.time))}
     if len(result.time):
         out["last_time"] = float(result.time[-1])
     if result.message:

@@ -153,8 +153,16 @@ class AnalysisModel(_Strict):
     tde: TdeModel | None = Field(default_factory=TdeModel)
 
 
+class SaturationModel(_Strict):
+    limit: Finite = Field(gt=0, description="the actuator's limit; |value| >= limit counts as saturated")
+    max_fraction: Finite = Field(gt=0, le=1, description="largest share of a window it may sit at its limit")
+    window: Finite = Field(gt=0, description="s, length of the sliding window")
+
+
 class CaseModel(_Strict):
     description: str | None = None
+    expect: Literal["ok", "unstable"] = Field(
+        default="ok", description="'unstable': the case demonstrates an instability; that outcome is not an error")
     components: dict[str, CaseComponentModel] = Field(default_factory=dict)
     record: list[str] | None = Field(default=None, description="replaces record.variables for this case")
 
@@ -171,6 +179,7 @@ class ScenarioModel(_Strict):
     experiment: ExperimentModel
     record: RecordModel = Field(default_factory=RecordModel)
     limits: dict[str, tuple[Finite, Finite]] = Field(default_factory=dict)
+    saturation: dict[str, SaturationModel] = Field(default_factory=dict)
     analysis: AnalysisModel = Field(default_factory=AnalysisModel)
     cases: dict[str, CaseModel] = Field(default_factory=lambda: {"default": CaseModel()})
 
@@ -431,6 +440,11 @@ class Scenario:
             low, high = m.limits[key]
             if low >= high:
                 raise BadInput(f"{self.where}: limits.{key}: low {low:g} must be below high {high:g}")
+        for key, sat in m.saturation.items():
+            _check_ref(key)
+            if sat.window < (m.record.interval or m.experiment.step):
+                raise BadInput(f"{self.where}: saturation.{key}.window: {sat.window:g} s is shorter than one "
+                               "recorded sample; give at least the record interval")
         interval, step = m.record.interval, m.experiment.step
         if interval is not None:
             stride = round(interval / step)
@@ -466,9 +480,11 @@ class Scenario:
         return path
 
     def record_variables(self, case: str) -> list[str]:
-        """The variables recorded in `case`: the case's own `record` list, else `record.variables`."""
+        """The variables recorded in `case`: the case's own `record` list, else `record.variables`,
+        plus the variables `saturation` watches (the check reads them from the record)."""
         own = self.model.cases[case].record
-        return list(self.model.record.variables if own is None else own)
+        names = list(self.model.record.variables if own is None else own)
+        return names + [k for k in self.model.saturation if k not in names]
 
     def check_roles(self, case: str, infos: dict[str, FmuInfo]) -> None:
         """Check each component that declares a role against it (BadInput naming file, component, variables)."""

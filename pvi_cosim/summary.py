@@ -27,7 +27,8 @@ def _fmt(v: object) -> str:
 def print_summary(run: ScenarioRun) -> None:
     cols = [(k, h) for k, h in COLUMNS if any(k in c.metrics for c in run.cases)]
     header = ["case", "status", *[h for _, h in cols]]
-    rows = [[c.name, c.result.status, *[_fmt(c.metrics.get(k)) for k, _ in cols]] for c in run.cases]
+    rows = [[c.name, c.result.status + (" (expected)" if c.expect != "ok" and c.as_expected else ""),
+             *[_fmt(c.metrics.get(k)) for k, _ in cols]] for c in run.cases]
     widths = [max(len(str(x)) for x in col) for col in zip(header, *rows, strict=True)]
     print(f"scenario {run.scenario}: results in {run.out_dir}")
     print("  ".join(h.ljust(w) for h, w in zip(header, widths, strict=True)))

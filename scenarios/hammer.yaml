@@ -50,6 +50,9 @@ limits:
   plant.P_chamber: [0.0, 2.0e6]   # Pa: a chamber below vacuum or far above supply means the loop diverged
   plant.x_p: [-0.02, 0.02]        # m: the isolator's stroke
 
+saturation:                       # a valve held at its limit is a limit cycle, not control (docs/master.md)
+  controller.V_valve: {limit: 10.0, max_fraction: 0.2, window: 1.0}
+
 cases:
   passive:
     description: controller off, the pneumatic spring alone
@@ -61,6 +64,7 @@ cases:
       controller: {parameters: {enabled: true}}
   tdc_literal:
     description: the paper's gains with f_n = 22 Hz as printed (outside the sampled loop's stable range)
+    expect: unstable         # a ~17 Hz limit cycle held by the valve limit (docs/stability.md)
     components:
       controller: {parameters: {enabled: true, f_n: 22.0}}
   pid:

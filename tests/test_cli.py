@@ -32,7 +32,10 @@ def test_every_shipped_scenario_runs(tmp_path, name, stop, hammer_at):
     assert p.returncode == 0, p.stderr
     doc = json.loads((tmp_path / "metrics.json").read_text())
     assert doc["scenario"] == name and set(doc["cases"]) == set(SHIPPED_CASES)
-    assert {c: doc["cases"][c]["status"] for c in SHIPPED_CASES} == dict.fromkeys(SHIPPED_CASES, "ok")
+    # The printed gains are a demonstrated instability (cases.tdc_literal.expect: unstable): the valve
+    # limit holds a limit cycle, caught by the scenario's saturation check; every row is still written.
+    expected = {**dict.fromkeys(SHIPPED_CASES, "ok"), "tdc_literal": "unstable"}
+    assert {c: doc["cases"][c]["status"] for c in SHIPPED_CASES} == expected
     for case in SHIPPED_CASES:
         data = read_csv(tmp_path / f"{case}.csv")
         assert data["time"][-1] == pytest.approx(float(stop))
