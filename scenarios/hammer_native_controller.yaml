@@ -52,6 +52,9 @@ limits:
   plant.P_chamber: [0.0, 2.0e6]   # Pa: a chamber below vacuum or far above supply means the loop diverged
   plant.x_p: [-0.02, 0.02]        # m: the isolator's stroke
 
+saturation:                       # as hammer.yaml, under the native controller's name
+  controller.u_valve_V: {limit: 10.0, max_fraction: 0.2, window: 1.0}
+
 analysis:                    # hammer.yaml uses the defaults (plant.a_p, ...); here the FMUs' own names
   settling_signal: plant.a_p
   payload_acceleration: plant.a_p
