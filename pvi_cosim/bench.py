@@ -230,8 +230,9 @@ def _call_costs(n: int = 20000) -> list[dict[str, Any]]:
     """Cost of each FMI call of a step against the Python it runs inside the FMU.
 
     The FMUs run in this interpreter, so their slave objects can be found and their methods timed
-    directly; the difference is the FMI layer (ctypes and pythonfmu's C++: GIL, argument lists, the
-    method lookup, the log-buffer check). Minimum of 5 repeats of n calls each, process CPU time.
+    directly; the difference is the FMI layer (ctypes and the FMUs' export layer, pvi_cosim.lean or
+    pythonfmu's C++: GIL, argument lists, the method call, the log-queue check). Minimum of 5 repeats
+    of n calls each, process CPU time.
     """
     import ctypes
     import gc
@@ -377,7 +378,7 @@ def _profile(stop: float) -> list[tuple[str, float, float]]:
     """Where a step of (a) goes: cProfile of one run, grouped; (group, share, profiled us per step).
 
     The master's loop runs in its C kernel, which cProfile cannot see into: the kernel's own work and
-    the FMI calls it makes (ctypes, pythonfmu's C++ layer) are the time of the Python function that
+    the FMI calls it makes (ctypes, the FMUs' export layer) are the time of the Python function that
     calls the kernel (`pvi_cosim.kernel.run`), less the FMUs' Python, which runs in this interpreter
     and thread and is profiled as usual. The FMI layer alone is measured separately (`_call_costs`).
     Time in built-ins (sum, setattr, numpy) goes to the group of the function that called it.
@@ -418,7 +419,7 @@ _SETUP = "set-up (extract, instantiate, initialize)"
 def _group(filename: str, func: str) -> str:
     name = Path(filename).name
     if func == "run" and Path(filename).parent.name == "kernel":
-        return "master's C kernel + the FMI calls it makes (ctypes, pythonfmu's C++ layer; not Python)"
+        return "master's C kernel + the FMI calls it makes (ctypes, the FMUs' export layer; not Python)"
     if name in ("pvi_plant_model.py", "tdc_law.py", "sample_clock.py"):
         return "FMU physics and control law (the FMUs' own Python, as in the plain loop)"
     if name in ("PviPlant.py", "TdcController.py", "sampled_controller.py", "fast_reals.py", "fmi2slave.py",
@@ -553,6 +554,9 @@ def run_bench(*, quick: bool = False, stop: float | None = None, json_path: Path
     load0 = os.getloadavg()[0]
     log(f"pvi-cosim bench: hammer scenario, TDC case, L = 1 ms, {stop:g} s simulated; "
         f"{os.cpu_count()} CPUs ({cpu}), Python {platform.python_version()}; load average {load0:.2f}")
+    from . import lean
+
+    log(f"  pythonfmu FMUs' linux64 export layer: {lean.layer()} (${lean.ENV}; docs/fmu-hosts.md)")
     log(f"  each row: fresh process, best of {repeat}; us/step = median over 200 chunks of the loop (wall); "
         "cpu us = process CPU time per step; setup = extract + instantiate + initialize")
     log(HEADER)
@@ -588,7 +592,7 @@ def run_bench(*, quick: bool = False, stop: float | None = None, json_path: Path
                            "notes": notes, "profile": [{"group": g, "share": s} for g, s, _ in prof],
                            "fmi_calls": calls["calls"],
                            "simulated_s": stop, "cpus": os.cpu_count(), "cpu_model": cpu,
-                           "load_average_start": load0}
+                           "load_average_start": load0, "export_layer": lean.layer()}
     if not quick:
         log("cost of the seismic scenario:")
         doc["seismic"] = seismic_cost(log=log)

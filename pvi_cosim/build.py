@@ -30,7 +30,7 @@ from xml.etree import ElementTree as ET
 import pythonfmu
 from pythonfmu.builder import FmuBuilder
 
-from . import shim
+from . import lean, shim
 from .errors import BadInput
 from .units import UNITS
 
@@ -46,7 +46,7 @@ BUILTIN: dict[str, str] = {
 }
 
 # Bump when the post-processing below changes, so cached FMUs are rebuilt.
-_BUILD_RECIPE = "4"
+_BUILD_RECIPE = "5"
 
 
 def build_dir() -> Path:
@@ -72,7 +72,8 @@ def source_files(name: str) -> list[Path]:
 def source_hash(name: str) -> str:
     """Hash of everything that determines the built FMU's content."""
     digest = hashlib.sha256()
-    digest.update(f"{_BUILD_RECIPE}:{pythonfmu.__version__}:{sys.version_info[:2]}:{shim.recipe()}".encode())
+    recipe = f"{_BUILD_RECIPE}:{pythonfmu.__version__}:{sys.version_info[:2]}:{shim.recipe()}:{lean.recipe()}"
+    digest.update(recipe.encode())
     for path in source_files(name):
         digest.update(path.name.encode())
         digest.update(path.read_bytes())
@@ -133,6 +134,7 @@ def build_script(script: Path, target: Path, project_files: Sequence[Path] = ())
         built = FmuBuilder.build_FMU(script, dest=tmp, project_files=list(project_files),
                                      canGetAndSetFMUstate=True, canSerializeFMUstate=True)
         _add_units(Path(built), _declared_units(script, script.stem))
+        _use_export_layer(Path(built))
         _add_c_host_support(Path(built))
         target.parent.mkdir(parents=True, exist_ok=True)
         partial = target.parent / f".{target.name}.partial"
@@ -152,6 +154,22 @@ def builtin_path(name: str) -> Path:
 
 
 _warned_no_c_host = False
+_warned_no_lean = False
+
+
+def _use_export_layer(fmu: Path) -> bool:
+    """Swap in the lean export layer unless $PVI_COSIM_EXPORT_LAYER=pythonfmu; warn once if it cannot be built."""
+    global _warned_no_lean
+    if lean.layer() != "lean":
+        return False
+    reason = lean.unavailable_reason()
+    if reason is None:
+        return lean.apply(fmu)
+    if not _warned_no_lean:
+        _warned_no_lean = True
+        warnings.warn(f"FMUs keep pythonfmu's export layer (slower, same results): {reason}",
+                      RuntimeWarning, stacklevel=3)
+    return False
 
 
 def _add_c_host_support(fmu: Path) -> bool:

@@ -21,7 +21,7 @@ import pytest
 from fmpy import read_model_description
 from fmpy.fmi2 import FMU2Slave
 
-from pvi_cosim import build, shim
+from pvi_cosim import build, lean, shim
 
 HOST_SOURCE = Path(__file__).parent / "c_host" / "host.c"
 FMI_HEADERS = Path(fmpy.__file__).parent / "c-code"
@@ -129,6 +129,12 @@ def test_controller_on_fixed_sensor_sequence(host: Path, fmus: dict[str, Path], 
     outputs = ["V_valve", "v_est", "a_est"]
     rows = _compare(host, fmus[name], {}, ["acc_sensor"], _sensor_signal(), outputs, tmp_path)
     assert np.any(rows[:, 1] != 0.0)
+
+
+def test_c_host_fmus_have_the_lean_export_layer(fmus: dict[str, Path]) -> None:
+    # The default layer is the lean one; where it cannot be built the FMUs keep pythonfmu's (warned).
+    expected = "lean" if lean.layer() == "lean" and lean.unavailable_reason() is None else "pythonfmu"
+    assert {lean.layer_of(p) for p in fmus.values()} == {expected}
 
 
 def test_host_has_no_python_and_fmu_binary_needs_shim(host: Path, fmus: dict[str, Path]) -> None:
