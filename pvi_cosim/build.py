@@ -153,35 +153,33 @@ def builtin_path(name: str) -> Path:
     return build_fmu(name)
 
 
-_warned_no_c_host = False
-_warned_no_lean = False
+_warned: set[str] = set()
+
+
+def _warn_once(key: str, text: str) -> None:
+    """A build-environment limitation, said once per process however many FMUs are built."""
+    if key not in _warned:
+        _warned.add(key)
+        warnings.warn(text, RuntimeWarning, stacklevel=4)
 
 
 def _use_export_layer(fmu: Path) -> bool:
     """Swap in the lean export layer unless $PVI_COSIM_EXPORT_LAYER=pythonfmu; warn once if it cannot be built."""
-    global _warned_no_lean
     if lean.layer() != "lean":
         return False
     reason = lean.unavailable_reason()
     if reason is None:
         return lean.apply(fmu)
-    if not _warned_no_lean:
-        _warned_no_lean = True
-        warnings.warn(f"FMUs keep pythonfmu's export layer (slower, same results): {reason}",
-                      RuntimeWarning, stacklevel=3)
+    _warn_once("lean", f"FMUs keep pythonfmu's export layer (slower, same results): {reason}")
     return False
 
 
 def _add_c_host_support(fmu: Path) -> bool:
     """Patch `fmu`'s linux64 binary for C hosts if possible here; warn once per process if not."""
-    global _warned_no_c_host
     reason = shim.unavailable_reason()
     if reason is None:
         return shim.patch_fmu(fmu)
-    if not _warned_no_c_host:
-        _warned_no_c_host = True
-        warnings.warn(f"FMUs are built without C-host support (they still run in Python hosts): {reason}",
-                      RuntimeWarning, stacklevel=3)
+    _warn_once("c-host", f"FMUs are built without C-host support (they still run in Python hosts): {reason}")
     return False
 
 

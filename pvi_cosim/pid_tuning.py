@@ -40,13 +40,14 @@ from typing import Any
 import numpy as np
 from scipy import optimize
 
-from . import analysis, signals
+from . import analysis, calibrate, signals
 from .loops import make_law, run_loop
 
-STEP = 1e-3  # s
-BLOW_TIME = 1.0  # s
-BLOW_AMPLITUDE = -200.0  # N
-BLOW_WIDTH = 0.008  # s
+# The hammer scenario's blow and grid, as the calibration uses them.
+STEP = calibrate.STEP
+BLOW_TIME = calibrate.HAMMER_TIME
+BLOW_AMPLITUDE = calibrate.HAMMER_AMPLITUDE
+BLOW_WIDTH = calibrate.HAMMER_WIDTH
 GAIN_MARGIN_FACTOR = 2.0  # 6 dB
 GAINS = ("kp", "ki", "kd")
 LSB_ACC = 20.0 / 2**16 / (10.0 / 9.80665)  # m/s2 per ADC code: 16 bits over ±10 V at 10 V/g

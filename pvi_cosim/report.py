@@ -25,10 +25,10 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from . import analysis, signals, stability  # noqa: E402
+from . import analysis, disturbances, signals, stability  # noqa: E402
 from .errors import EXIT_INTERRUPTED, EXIT_OK, EXIT_SIMULATION_FAILED, BadInput  # noqa: E402
 from .plots import CASE_STYLE  # noqa: E402
-from .runner import CaseRun, run_scenario, write_json  # noqa: E402
+from .runner import CaseRun, param_value, run_scenario, write_json  # noqa: E402
 from .scenario import Scenario  # noqa: E402
 
 SCENARIOS = ("hammer", "seismic", "combined")
@@ -97,6 +97,7 @@ class Report:
     figures: list[tuple[str, Path]] = field(default_factory=list)
     rows: list[dict[str, Any]] = field(default_factory=list)
     wall_s: float = 0.0
+    _tde: dict[tuple[str, str], dict[str, np.ndarray] | None] = field(default_factory=dict, repr=False)
 
     @property
     def status(self) -> str:
@@ -164,7 +165,6 @@ def _cases(rep: Report, scen: str) -> list[str]:
     return [c for c in CASES if c in rep.runs.get(scen, {})]
 
 
-_STYLE = CASE_STYLE
 
 
 def _save(fig: Any, path: Path) -> Path:
@@ -192,7 +192,7 @@ def fig7(rep: Report, path: Path) -> Path | None:
             fc, lv = analysis.third_octave_levels(c["base_velocity"][keep], fs, 1.0, 100.0)
             ax.loglog(fc, lv * 1e6, "k-o", ms=3, label="ground")
         fc, lv = analysis.third_octave_levels(c["plant.v_p"][keep], fs, 1.0, 100.0)
-        ax.loglog(fc, lv * 1e6, marker=".", label=f"payload, {case}", **_STYLE.get(case, {}))
+        ax.loglog(fc, lv * 1e6, marker=".", label=f"payload, {case}", **CASE_STYLE.get(case, {}))
     fc = analysis.third_octave_centers(1.0, 100.0)
     for name in ("VC-A", "VC-B", "VC-C", "VC-D", "VC-E"):
         ax.loglog(fc, signals.vc_curve(name, fc) * 1e6, color="0.6", lw=0.8)
@@ -231,8 +231,8 @@ def fig8(rep: Report, path: Path) -> Path | None:
             continue
         f, T = ft
         sel = (f > 0) & (f <= 50)
-        ax1.plot(f[sel], np.abs(T[sel]), label=case, **_STYLE.get(case, {}))
-        ax2.loglog(f[sel], np.abs(T[sel]), label=case, **_STYLE.get(case, {}))
+        ax1.plot(f[sel], np.abs(T[sel]), label=case, **CASE_STYLE.get(case, {}))
+        ax2.loglog(f[sel], np.abs(T[sel]), label=case, **CASE_STYLE.get(case, {}))
         drawn = True
     if not drawn:
         plt.close(fig)
@@ -259,8 +259,8 @@ def _time_figure(rep: Report, scen: str, path: Path, title: str, windows: Sequen
             sel = (c["time"] >= lo) & (c["time"] <= hi)
             if base and i == 0 and "base_acceleration" in c:
                 ax.plot(c["time"][sel], c["base_acceleration"][sel], color="k", lw=0.6, ls="-.", label="ground")
-            ax.plot(c["time"][sel], c["plant.a_p"][sel], lw=0.8, label=case, **{k: v for k, v in
-                                                                             _STYLE.get(case, {}).items()})
+            ax.plot(c["time"][sel], c["plant.a_p"][sel], lw=0.8, label=case,
+                    **CASE_STYLE.get(case, {}))
         ax.set(xlabel="time [s]", ylabel="payload acceleration [m/s²]", title=f"{title} ({lo:g}-{hi:g} s)")
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=7, loc="upper right")
@@ -281,9 +281,9 @@ def fig9(rep: Report, path: Path) -> Path | None:
 
 
 def _force_time(rep: Report, scen: str) -> float:
-    d = rep.scenarios[scen].model.disturbances
-    times = [float(t) for spec in d.values() if spec.get("kind") == "hammer" for t in spec.get("times", [])]
-    return min(times) if times else 0.0
+    sc = rep.scenarios[scen]
+    t0 = disturbances.first_force_time(disturbances.build_sources(sc.model.disturbances, sc.where, sc.path.parent))
+    return 0.0 if t0 is None else t0
 
 
 def fig10(rep: Report, path: Path) -> Path | None:
@@ -309,7 +309,7 @@ def fig11(rep: Report, path: Path) -> Path | None:
         res = max(0.25, fs / len(x) * 1.01)
         f, p = analysis.psd(x, fs, res)
         sel = (f > 0) & (f <= 100)
-        ax.semilogy(f[sel], p[sel], label=case, **_STYLE.get(case, {}))
+        ax.semilogy(f[sel], p[sel], label=case, **CASE_STYLE.get(case, {}))
     ax.set(xlabel="frequency [Hz]", ylabel="PSD of a_p [(m/s²)²/Hz]", title="Fig. 11: hammer blow, PSD")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8)
@@ -326,7 +326,15 @@ def fig12(rep: Report, path: Path) -> Path | None:
 
 
 def tde_signals(rep: Report, scen: str, case: str = "tdc") -> dict[str, np.ndarray] | None:
-    """t, H (eq. 30, off line), Hhat (recorded), as ``pvi-cosim run`` computes the TDE error."""
+    """t, H (eq. 30, off line), Hhat (recorded), as ``pvi-cosim run`` computes the TDE error.
+
+    Computed once per scenario and case: the figures and the table's notes share it."""
+    if (scen, case) not in rep._tde:
+        rep._tde[scen, case] = _tde_signals(rep, scen, case)
+    return rep._tde[scen, case]
+
+
+def _tde_signals(rep: Report, scen: str, case: str) -> dict[str, np.ndarray] | None:
     sc = rep.scenarios.get(scen)
     c = _cols(rep, scen, case)
     if sc is None or c is None or sc.model.analysis.tde is None:
@@ -335,8 +343,7 @@ def tde_signals(rep: Report, scen: str, case: str = "tdc") -> dict[str, np.ndarr
     if tde.hhat not in c or tde.vc_prime not in c or tde.acceleration not in c:
         return None
     fs = 1.0 / float(c["time"][1] - c["time"][0])
-    comp, _, var = tde.mbar_p.partition(".")
-    mbar_p = float(sc.system(case).component(comp).parameters.get(var, 0.04))
+    mbar_p = float(param_value(sc.system(case), tde.mbar_p, 0.04))  # as the runner's metrics take it
     H = analysis.offline_H(c[tde.vc_prime], c[tde.acceleration], fs, mbar_p)
     return {"time": c["time"], "H": H, "Hhat": c[tde.hhat], "v_base": c.get("base_velocity")}
 

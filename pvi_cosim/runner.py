@@ -22,7 +22,7 @@ from . import disturbances, saturation
 from .checks import check_system, fmu_info, load_infos
 from .engines import ENGINES, simulate_with
 from .errors import BadInput, OutputError
-from .master import RunResult
+from .master import RunResult, step_count
 from .metrics import case_metrics
 from .scenario import Scenario
 from .system import System, VarRef
@@ -97,7 +97,8 @@ def case_signals(scenario: Scenario, sources: dict[str, object]) -> dict[str, An
     return disturbances.evaluate_streams(sources, exp.start, exp.step, n, scenario.where)
 
 
-def _param(system: System, ref: str, default: Any = None) -> Any:
+def param_value(system: System, ref: str, default: Any = None) -> Any:
+    """Value of parameter `ref` ("component.variable") in `system`: the scenario's, else the FMU's start value."""
     r = VarRef.parse(ref)
     try:
         comp = system.component(r.component)
@@ -189,16 +190,16 @@ def result_metrics(scenario: Scenario, system: System, sources: dict[str, object
     """metrics.json entry of one case's (possibly partial) result."""
     m = scenario.model
     tde_ref = m.analysis.tde
-    enabled = tde_ref is not None and bool(_param(system, "controller.enabled", False)) \
+    enabled = tde_ref is not None and bool(param_value(system, "controller.enabled", False)) \
         and tde_ref.hhat in result.columns
     metrics = case_metrics(
         result, m.analysis, force_time=disturbances.first_force_time(sources),
         has_base=disturbances.has_base_motion(m.disturbances),
-        controller_params={tde_ref.mbar_p.partition(".")[2]: _param(system, tde_ref.mbar_p, 0.04)}
+        controller_params={tde_ref.mbar_p.partition(".")[2]: param_value(system, tde_ref.mbar_p, 0.04)}
         if tde_ref else None,
         tde_enabled=enabled)
     exp = m.experiment
-    n_steps = round((exp.stop - exp.start) / exp.step)
+    n_steps = step_count(exp.start, exp.stop, exp.step)
     stride = max(1, round((m.record.interval or exp.step) / exp.step))
     metrics.update(_completion(result, n_steps // stride + 1))
     return metrics

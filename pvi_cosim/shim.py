@@ -104,28 +104,20 @@ def recipe() -> str:
     return f"c-host:{digest}:{lib.path}:{lib.home}:{lib.executable}"
 
 
-def _c_string(text: str) -> str:
+def _c_string(text: str, *, wide: bool = False) -> str:
+    """A C string literal of `text`: non-ASCII as UTF-8 hex bytes, or (`wide`) a wchar_t literal with
+    universal character names."""
     out = []
     for ch in text:
         if ch in '"\\':
             out.append("\\" + ch)
         elif " " <= ch < "\x7f":
             out.append(ch)
+        elif wide:
+            out.append(f"\\U{ord(ch):08x}")
         else:
             out.extend(f"\\x{b:02x}\"\"" for b in ch.encode())  # "" ends the hex escape
-    return '"' + "".join(out) + '"'
-
-
-def _c_wide_string(text: str) -> str:
-    out = []
-    for ch in text:
-        if ch in '"\\':
-            out.append("\\" + ch)
-        elif " " <= ch < "\x7f":
-            out.append(ch)
-        else:
-            out.append(f"\\U{ord(ch):08x}")
-    return 'L"' + "".join(out) + '"'
+    return ('L"' if wide else '"') + "".join(out) + '"'
 
 
 def build_shim(dest: Path, lib: PythonLib, cc: str) -> Path:
@@ -137,8 +129,9 @@ def build_shim(dest: Path, lib: PythonLib, cc: str) -> Path:
             f"#define PVI_LIBPYTHON_SONAME {_c_string(lib.soname)}\n"
             f"#define PVI_LIBPYTHON_PATH {_c_string(str(lib.path))}\n"
             f"#define PVI_PYTHON_HOME {_c_string(str(lib.home))}\n"
-            f"#define PVI_PYTHON_HOME_W {_c_wide_string(str(lib.home))}\n"
-            + (f"#define PVI_PYTHON_EXECUTABLE_W {_c_wide_string(str(lib.executable))}\n" if lib.executable else "")
+            f"#define PVI_PYTHON_HOME_W {_c_string(str(lib.home), wide=True)}\n"
+            + (f"#define PVI_PYTHON_EXECUTABLE_W {_c_string(str(lib.executable), wide=True)}\n"
+               if lib.executable else "")
         )
         cmd = [cc, "-std=c11", "-O2", "-Wall", "-fPIC", "-shared", f"-I{tmp}", "-o", str(dest),
                str(SHIM_SOURCE), "-ldl"]

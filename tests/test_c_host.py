@@ -152,7 +152,7 @@ def test_unpatched_fmu_fails_in_c_host(host: Path, tmp_path: Path, monkeypatch: 
     if shim.unavailable_reason() is not None:
         pytest.skip(shim.unavailable_reason())
     monkeypatch.setattr(shim, "unavailable_reason", lambda: "disabled by the test")
-    monkeypatch.setattr(build, "_warned_no_c_host", False)
+    monkeypatch.setattr(build, "_warned", set())
     script = build.FMU_SOURCES / build.BUILTIN["PviPlant"] / "PviPlant.py"
     with pytest.warns(RuntimeWarning, match="disabled by the test"):
         fmu = build.build_script(script, tmp_path / "PviPlant.fmu", build.source_files("PviPlant")[1:])
