@@ -10,8 +10,6 @@ import pytest
 
 from pvi_cosim.cli import main
 
-pytest.importorskip("libcosimpy")
-
 
 def test_bench_quick_writes_json(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "bench.json"

@@ -27,3 +27,12 @@ def test_cache_reuses_and_rebuilds_on_source_change(tmp_path, monkeypatch):
         assert "resources/sample_clock.py" in z.namelist()  # shared helpers are packed too
         md = z.read("modelDescription.xml").decode()
     assert 'unit="V/(m/s3)"' in md and "<UnitDefinitions>" in md
+
+
+def test_hard_dependencies_are_installed() -> None:
+    # Both are in pyproject's dependencies: a missing one is a broken install, not a reason to skip.
+    import libcosimpy  # noqa: F401
+
+    from pvi_cosim import shim
+
+    assert shim.patchelf() is not None

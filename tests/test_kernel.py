@@ -26,8 +26,11 @@ from pvi_cosim.system import Component, Connection, System, VarRef
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIOS = ROOT / "scenarios"
 
-pytestmark = pytest.mark.skipif(kernel.library() is None,
-                                reason="the step kernel is off (PVI_COSIM_KERNEL=0) or cannot be built (no gcc)")
+# No compiler is a skip (CI installs gcc, so CI fails on it); a compiler that fails on our
+# step_kernel.c is a failure of every test here (the `kernel_built` fixture), never a skip.
+pytestmark = [pytest.mark.skipif(native.compiler() is None or not kernel.enabled(),
+                                 reason="no C compiler for the step kernel, or PVI_COSIM_KERNEL=0"),
+              pytest.mark.usefixtures("kernel_built")]
 
 
 @pytest.fixture
@@ -192,6 +195,7 @@ def test_environment_switch_and_a_missing_compiler_fall_back(test_fmus, kernel_r
     monkeypatch.setenv("CC", str(tmp_path / "no-such-compiler"))
     monkeypatch.setenv("PVI_COSIM_BUILD_DIR", str(tmp_path / "build"))
     assert kernel.library() is None
+    assert "no-such-compiler" in str(kernel.unavailable_reason())
     r = simulate(loop(test_fmus), stop=0.1, step=0.01, signals={"kick": np.zeros(11)}, record=["plant.x"])
     assert not kernel_runs
     assert_same(r, ref)

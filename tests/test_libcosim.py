@@ -9,14 +9,12 @@ import pytest
 
 from pvi_cosim import disturbances
 from pvi_cosim.engines import simulate_with
+from pvi_cosim.engines.libcosim import simulate_libcosim
 from pvi_cosim.errors import BadInput
 from pvi_cosim.master import simulate
 from pvi_cosim.runner import prepare, signal_grid
 from pvi_cosim.scenario import Scenario
 from pvi_cosim.system import Component, Connection, System, VarRef
-
-pytest.importorskip("libcosimpy")
-from pvi_cosim.engines.libcosim import simulate_libcosim  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pvi_cosim import disturbances, kernel, native, signals, streams
+from pvi_cosim import disturbances, native, signals, streams
 from pvi_cosim.master import simulate
 from pvi_cosim.runner import case_signals, prepare, signal_grid
 from pvi_cosim.scenario import Scenario
@@ -82,7 +82,8 @@ def test_non_finite_hammer_is_refused_as_before():
     assert str(lazy.value) == str(whole.value)
 
 
-@pytest.mark.skipif(native.compiler() is None or kernel.library() is None, reason="needs gcc")
+@pytest.mark.skipif(native.compiler() is None, reason="needs gcc")
+@pytest.mark.usefixtures("kernel_built")
 def test_memory_does_not_grow_with_the_length_for_a_fixed_record():
     # hammer with the native FMUs, 10 vs 200 s, 201 rows either way: numpy allocations (traced)
     native.build_native()

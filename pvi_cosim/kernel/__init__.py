@@ -95,6 +95,7 @@ class Kernel:
 
 
 _LOADED: dict[str, Kernel | None] = {}
+_WHY: dict[str, str] = {}  # why a key's build failed: tests turn it into a failure, not a skip
 
 
 def enabled() -> bool:
@@ -112,9 +113,21 @@ def library() -> Kernel | None:
     if key not in _LOADED:
         try:
             _LOADED[key] = Kernel(_build(cc, key))
-        except (OSError, subprocess.SubprocessError):
+        except (OSError, subprocess.SubprocessError) as exc:
             _LOADED[key] = None
+            _WHY[key] = f"building {SOURCE.name} with {cc} failed: {exc}"
     return _LOADED[key]
+
+
+def unavailable_reason() -> str | None:
+    """Why `library()` is None here (None if the kernel loads)."""
+    if not enabled():
+        return "the step kernel is off (PVI_COSIM_KERNEL=0)"
+    if not sys.platform.startswith("linux"):
+        return f"the step kernel is built for Linux only; this platform is {sys.platform}"
+    if library() is not None:
+        return None
+    return _WHY.get(_hash(os.environ.get("CC") or "gcc"), "the step kernel could not be loaded")
 
 
 def _hash(cc: str) -> str:
