@@ -11,12 +11,18 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+import numpy as np
 import pytest
+from scipy import signal
 
 from pvi_cosim import kernel
 from pvi_cosim.build import build_script
 
 TEST_FMUS = Path(__file__).parent / "fmus"
+
+# The passive isolator, linear: Table 2 of the paper (pneumatic stiffness n A^2 P0 / V_t) plus the
+# diaphragm defaults k_d, c_d of fmus/pvi_plant; written out here, not read from the plant.
+M_P, K_PASSIVE, C_PASSIVE = 87.0, 1.4 * 2.518e-3**2 * 3.51e5 / 2.978e-4 + 26100.0, 89.0
 
 pytest_plugins = ["pytester"]
 
@@ -65,3 +71,36 @@ def test_fmus(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     """The small test FMUs of tests/fmus, built once per session."""
     out = tmp_path_factory.mktemp("test_fmus")
     return {p.stem: build_script(p, out / f"{p.stem}.fmu") for p in sorted(TEST_FMUS.glob("*.py"))}
+
+
+def passive_hammer_reference(t: np.ndarray, blow: float = 1.0, amplitude: float = -200.0,
+                             width: float = 0.008) -> tuple[np.ndarray, np.ndarray]:
+    """x_p, v_p of m x'' + c x' + k x = F for the hammer's half-sine held as its step average
+    (the master feeds the mean force of each step), discretised exactly (zero-order hold)."""
+    h = float(t[1] - t[0])
+    a, b = np.clip(t - blow, 0.0, width), np.clip(t + h - blow, 0.0, width)
+    force = amplitude * width / np.pi * (np.cos(np.pi * a / width) - np.cos(np.pi * b / width)) / h
+    plant = (np.array([[0.0, 1.0], [-K_PASSIVE / M_P, -C_PASSIVE / M_P]]), np.array([[0.0], [1.0 / M_P]]),
+             np.eye(2), np.zeros((2, 1)))
+    _, y, _ = signal.dlsim(signal.cont2discrete(plant, h, method="zoh"), force)  # from rest at t[0]
+    return y[:, 0], y[:, 1]
+
+
+@pytest.fixture(scope="session")
+def passive_hammer():
+    """Check a passive hammer run's payload x_p, v_p against `passive_hammer_reference`.
+
+    The anchor of every chain (kernel, native, lean, libcosim, SSP, CLI): the passive plant is
+    linear and its FMUs integrate it exactly, so the measured difference is rounding, 1.3e-14 of
+    the peak over 1.5 s (hammer.yaml, Python plant); `rel` allows 100x that. The window must
+    contain the blow, or the check would compare zeros.
+    """
+
+    def check(t: np.ndarray, x_p: np.ndarray, v_p: np.ndarray, *, blow: float = 1.0, rel: float = 1e-12) -> None:
+        x_ref, v_ref = passive_hammer_reference(np.asarray(t, dtype=float), blow)
+        assert np.max(np.abs(v_ref)) > 0.01, "the blow is not in the compared window"
+        for name, got, want in (("x_p", x_p, x_ref), ("v_p", v_p, v_ref)):
+            err = float(np.max(np.abs(np.asarray(got) - want)) / np.max(np.abs(want)))
+            assert err <= rel, f"{name}: max error {err:.3g} of the peak against the exact passive response"
+
+    return check

@@ -144,6 +144,27 @@ def test_law_hand_computed(jerk_delay, inversion, hhat, vp, vvalve):
     assert close(r["v_valve"], vvalve)
 
 
+# zeta = 0.5 (everything else as above): K_D = 2 zeta w_n = 100, K_P = w_n^2 = 10000, so
+# u_k = 0.5 (-100 a_k - 10000 v_k) = -50 a_k - 5000 v_k:
+#   u = [0, -50 - 2.5, -50 - 7.5, -25 - 11.25, 0 - 12.5] = [0, -52.5, -57.5, -36.25, -12.5]
+# jerk_delay = 0: Hhat_k = Vp_{k-1} - 0.5 jerk_k, Vp_k = Hhat_k + u_k
+#   k1: Hhat = -500, Vp = -552.5;  k2: Hhat = -552.5, Vp = -610;  k3: Hhat = -610 + 250 = -360,
+#   Vp = -396.25;  k4: Hhat = -396.25 + 250 = -146.25, Vp = -158.75
+# valve inversion 3 Vp_k - 2 Vp_{k-1}: k1 -1657.5; k2 -1830 + 1105 = -725; k3 -1188.75 + 1220 = 31.25;
+#   k4 -476.25 + 792.5 = 316.25
+# (K_D = 2 zeta^2 w_n would give u_1 = -25 - 2.5 = -27.5.)
+U_Z05 = [0.0, -52.5, -57.5, -36.25, -12.5]
+HHAT_Z05 = [0.0, -500.0, -552.5, -360.0, -146.25]
+VC_Z05 = [0.0, -1657.5, -725.0, 31.25, 316.25]
+
+
+def test_law_hand_computed_at_zeta_one_half():
+    r = run_law(ACC, zeta=0.5)
+    assert close(r["u"], U_Z05)
+    assert close(r["hhat"], HHAT_Z05)
+    assert close(r["v_valve"], VC_Z05)
+
+
 def test_saturation_anti_windup_with_inversion():
     r = run_law(ACC, v_limit=900.0)
     assert close(r["hhat"], HHAT_SAT_INV)
@@ -428,30 +449,64 @@ def closed_loop(h: float, t_end: float, a0: float, **params) -> tuple[np.ndarray
     return np.arange(n) * h, vs
 
 
-def desired_error(h: float, a0: float, t: np.ndarray, v: np.ndarray, f_n: float = 22.0) -> float:
-    """Max deviation from the critically damped desired response, relative to its peak.
+def desired_error(h: float, a0: float, t: np.ndarray, v: np.ndarray, f_n: float = 22.0, zeta: float = 1.0) -> float:
+    """Max deviation from the desired response w'' + 2 zeta w_n w' + w_n^2 w = 0, relative to its peak.
 
     The controller's velocity estimate starts at v_est_0 = h a0 (Tustin over [-h, 0] with
-    a_{-1} = a_0), so the desired dynamics act on w = v + c, c = h a0: w(0) = c, w'(0) = a0,
-    w(t) = (c + (a0 + w_n c) t) exp(-w_n t).
+    a_{-1} = a_0), so the desired dynamics act on w = v + c, c = h a0: w(0) = c, w'(0) = a0;
+    critically damped, w(t) = (c + (a0 + w_n c) t) exp(-w_n t). Any zeta: the 2x2 matrix exponential.
     """
     w = 2 * math.pi * f_n
     c = h * a0
-    desired = (c + (a0 + w * c) * t) * np.exp(-w * t) - c
-    return float(np.max(np.abs(v - desired)) / (a0 / (w * math.e)))
+    step = expm(np.array([[0.0, 1.0], [-w * w, -2.0 * zeta * w]]) * (t[1] - t[0]))
+    state, desired = np.array([c, a0]), np.empty(len(t))
+    for k in range(len(t)):
+        desired[k] = state[0] - c
+        state = step @ state
+    return float(np.max(np.abs(v - desired)) / np.max(np.abs(desired)))
 
 
-def test_mbar_prime_of_table2():
-    # M = ((A_p/m_p)(nRT/V_t))^-1 = 8.892e-5 kg/s per m/s3; M' = M/K = 0.889 V/(m/s3)
-    assert math.isclose(M_PLANT / K_VALVE, 0.889, rel_tol=2e-3)
+#: The closed loop's largest measured deviation from the desired response is 0.027 (zeta = 2).
+DESIRED_TOL = 0.035
+
+
+def test_desired_response_at_zeta_one_is_the_closed_form():
+    h, a0, w = 1e-4, 0.01, 2 * math.pi * 22.0
+    t = np.arange(1000) * h
+    closed = (h * a0 + (a0 + w * h * a0) * t) * np.exp(-w * t) - h * a0
+    assert desired_error(h, a0, t, closed) < 1e-9
+
+
+def test_mbar_prime_of_table2_is_the_plant_models():
+    # M = ((A_p/m_p)(nRT/V_t))^-1 = 8.892e-5 kg/s per m/s3; M' = M/K = 0.889 V/(m/s3) (paper, section 4).
+    # The loop below uses the Table 2 numbers; the plant FMU's model must have the same M, B and K.
+    sys.path.insert(0, str(REPO / "fmus" / "pvi_plant"))
+    import pvi_plant_model as pm
+
+    plant = pm.PlantModel()
+    assert math.isclose(1.0 / (plant.Ap / plant.m * plant.Cq), M_PLANT, rel_tol=1e-12)
+    assert math.isclose(plant.Bp * plant.Ap / plant.m, B_PLANT, rel_tol=1e-12)
+    assert (plant.K, plant.tau) == (K_VALVE, TAU)
+    assert math.isclose(M_PLANT / K_VALVE, 0.889, rel_tol=2e-3)  # the paper's rounding
 
 
 @pytest.mark.parametrize("jerk_delay, ratio", [(0, 1.0), (0, 0.5), (0, 1.5), (1, 0.5)])
 def test_closed_loop_follows_desired_dynamics(jerk_delay, ratio):
-    # Mbar = ratio * M; small L = 1e-4: jerk + K_D a + K_P v = 0 within 5 % of the peak.
+    # Mbar = ratio * M; small L = 1e-4: jerk + K_D a + K_P v = 0 up to the time-delay estimate's one-sample
+    # lag, measured 0.012-0.017 of the peak here and 0.006-0.027 at the other dampings below.
     h, a0 = 1e-4, 0.01
     t, v = closed_loop(h, 0.1, a0, Mbar_p=ratio * M_PLANT / K_VALVE, jerk_delay=jerk_delay)
-    assert desired_error(h, a0, t, v) < 0.05
+    assert desired_error(h, a0, t, v) < DESIRED_TOL
+
+
+@pytest.mark.parametrize("zeta, ratio", [(0.5, 1.0), (2.0, 1.0), (0.7, 0.5)])
+def test_closed_loop_follows_desired_dynamics_at_other_damping(zeta, ratio):
+    # The same check away from zeta = 1, where K_D = 2 zeta w_n and 2 zeta^2 w_n differ; and the
+    # response is not the zeta = 1 one (so the check sees zeta at all).
+    h, a0 = 1e-4, 0.01
+    t, v = closed_loop(h, 0.1, a0, Mbar_p=ratio * M_PLANT / K_VALVE, zeta=zeta)
+    assert desired_error(h, a0, t, v, zeta=zeta) < DESIRED_TOL
+    assert desired_error(h, a0, t, v, zeta=1.0) > 0.1  # measured 0.27-0.52; with 2 zeta^2 w_n: 0.23-0.50
 
 
 @pytest.mark.parametrize("params", [{"enabled": False}, {"f_n": 15.0}, {"valve_inversion": False}])

@@ -86,6 +86,14 @@ def test_test_fmus_loop(test_fmus, kernel_runs, algorithm, interval):
     r, _ = both(kernel_runs, loop(test_fmus), stop=25.0, step=0.01, algorithm=algorithm, signals={"kick": kick},
                 record=["plant.x", "ctrl.y"], output_interval=interval)
     assert r.ok and len(r.time) == (2501 if interval is None else 834)
+    # the hand recurrence (test_master.py): x_{k+1} = x_k + h u + kick_k, u = y_k (sampled) or y_{k-1}
+    x, y_prev, hand = 1.0, 0.0, [1.0]
+    for k in range(2500):
+        y = -10.0 * x
+        x = x + 0.01 * (y if algorithm == "sampled" else y_prev) + kick[k]
+        y_prev = y
+        hand.append(x)
+    np.testing.assert_allclose(r.columns["plant.x"], hand[::1 if interval is None else 3], rtol=1e-9, atol=1e-12)
 
 
 def test_progress_marks_are_the_same(test_fmus, kernel_runs):
@@ -99,8 +107,15 @@ def test_progress_marks_are_the_same(test_fmus, kernel_runs):
 @pytest.mark.parametrize("algorithm", ["sampled", "jacobi"])
 def test_fmu_failures_and_errors(test_fmus, kernel_runs, algorithm):
     # an Accumulator returning a failed step (discard) with a log message
-    both(kernel_runs, loop(test_fmus, fail_at=0.05), stop=0.2, step=0.01, algorithm=algorithm,
-         signals={"kick": np.zeros(21)}, record=["plant.x"])
+    r, _ = both(kernel_runs, loop(test_fmus, fail_at=0.05), stop=0.2, step=0.01, algorithm=algorithm,
+                signals={"kick": np.zeros(21)}, record=["plant.x"])
+    # Not only the same as the Python loop: the status, time, message and the rows up to the
+    # failure are the hand values (x_{k+1} = 0.9 x_k sampled; 1, 1, 0.9, 0.8, ... Jacobi; test_master.py).
+    assert (r.status, r.failed_at, r.steps) == ("failed", pytest.approx(0.05), 5)
+    assert r.message.startswith("plant: fmi2DoStep(0.05, 0.01) returned discard")
+    assert r.log["plant"] == ["[error] deliberate failure at t=0.05"]
+    hand = [0.9**k for k in range(6)] if algorithm == "sampled" else [1.0, 1.0, 0.9, 0.8, 0.71, 0.63]
+    np.testing.assert_allclose(r.columns["plant.x"], hand, rtol=1e-12)
 
 
 @pytest.mark.parametrize("mode", [1, 2, 3])
@@ -132,7 +147,7 @@ def test_interrupt_between_steps(test_fmus, kernel_runs):
 
 
 def scenario_run(kernel_runs: list[int], path: Path, stop: float, overrides: list[str] = (),
-                 cases: list[str] | None = None) -> list[RunResult]:
+                 cases: list[str] | None = None) -> list[tuple[str, RunResult]]:
     """Every case of the scenario on the runner's signals (streams) and on whole-grid arrays."""
     sc = Scenario.load(path, [f"experiment.stop={stop}", *overrides])
     systems = prepare(sc, cases)
@@ -140,23 +155,35 @@ def scenario_run(kernel_runs: list[int], path: Path, stop: float, overrides: lis
     sources = disturbances.build_sources(m.disturbances, sc.where, sc.path.parent)
     out = []
     for sigs in (case_signals(sc, sources), disturbances.evaluate(sources, signal_grid(sc), sc.where)):
-        for system in systems.values():
+        for case, system in systems.items():
             r, _ = both(kernel_runs, system, start=m.experiment.start, stop=m.experiment.stop,
                         step=m.experiment.step, algorithm=m.experiment.algorithm, signals=sigs,
                         record=list(m.record.variables), output_interval=m.record.interval, limits=dict(m.limits))
-            out.append(r)
+            out.append((case, r))
     return out
 
 
+def assert_anchored(runs: list[tuple[str, RunResult]], passive_hammer, blow: float = 1.0) -> None:  # noqa: ANN001
+    """Equal to the Python loop is not enough (both could be wrong): every run is ok, and the passive
+    runs are the exact passive response (tests/conftest.py)."""
+    assert all(r.ok for _, r in runs), [r.message for _, r in runs]
+    passive = [r for case, r in runs if case == "passive"]
+    assert passive
+    for r in passive:
+        x, v = (r.columns[c] for c in ("plant.x_p", "plant.v_p"))
+        passive_hammer(r.time, x, v, blow=blow)
+
+
 @pytest.mark.parametrize("algorithm", ["sampled", "jacobi"])
-def test_hammer_scenario(kernel_runs, algorithm):
+def test_hammer_scenario(kernel_runs, algorithm, passive_hammer):
     # the blow at 0.2 s, TDC and passive, streams (the runner's signals) and whole-grid arrays
-    scenario_run(kernel_runs, SCENARIOS / "hammer.yaml", 0.5,
-                 [f"experiment.algorithm={algorithm}", "disturbances.blow.times=[0.2]"], ["passive", "tdc"])
+    runs = scenario_run(kernel_runs, SCENARIOS / "hammer.yaml", 0.5,
+                        [f"experiment.algorithm={algorithm}", "disturbances.blow.times=[0.2]"], ["passive", "tdc"])
+    assert_anchored(runs, passive_hammer, blow=0.2)
 
 
 def test_seismic_scenario(kernel_runs):
-    assert all(r.ok for r in scenario_run(kernel_runs, SCENARIOS / "seismic.yaml", 1.0, [], ["tdc"]))
+    assert all(r.ok for _, r in scenario_run(kernel_runs, SCENARIOS / "seismic.yaml", 1.0, [], ["tdc"]))
 
 
 def test_unstable_tdc_loop(kernel_runs):
@@ -164,14 +191,19 @@ def test_unstable_tdc_loop(kernel_runs):
     runs = scenario_run(kernel_runs, SCENARIOS / "hammer.yaml", 2.0,
                         ["components.controller.parameters.Mbar_p=2.0", "components.controller.parameters.v_limit=1e6",
                          "components.plant.parameters.valve_limit=1e6"], ["tdc"])
-    assert all(r.status == "unstable" and "plant.P_chamber" in r.message for r in runs)
+    assert all(r.status == "unstable" and "plant.P_chamber" in r.message for _, r in runs)
 
 
 @pytest.mark.skipif(native.compiler() is None, reason="no C compiler for the native FMUs")
 @pytest.mark.parametrize("algorithm", ["sampled", "jacobi"])
-def test_native_scenario(kernel_runs, algorithm):
+def test_native_scenario(kernel_runs, algorithm, passive_hammer):
     native.build_native()
-    scenario_run(kernel_runs, SCENARIOS / "hammer_native.yaml", 3.0, [f"experiment.algorithm={algorithm}"])
+    runs = scenario_run(kernel_runs, SCENARIOS / "hammer_native.yaml", 3.0, [f"experiment.algorithm={algorithm}"])
+    assert {case for case, _ in runs} >= {"passive", "tdc"}
+    for case, r in runs:
+        assert r.status == ("unstable" if case == "tdc_literal" else "ok"), (case, r.message)
+        if case == "passive":  # the native plant's names (hammer_native.yaml's map)
+            passive_hammer(r.time, r.columns["plant.z_payload"], r.columns["plant.vel_payload"])
 
 
 def test_observers_use_the_python_loop(test_fmus, kernel_runs):

@@ -8,7 +8,6 @@ default layer, which is the lean one.
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import fmpy
@@ -18,7 +17,9 @@ from fmpy.validation import validate_fmu
 
 from pvi_cosim import build, lean
 from pvi_cosim.cli import main
+from pvi_cosim.errors import BadInput
 from pvi_cosim.master import simulate
+from pvi_cosim.runner import read_csv
 from pvi_cosim.system import Component, Connection, System, VarRef
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -36,16 +37,19 @@ def _build_builtins(tmp: Path, monkeypatch: pytest.MonkeyPatch, layer: str) -> d
     return fmus
 
 
-def test_both_layers_give_byte_identical_hammer_csvs(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+def test_both_layers_give_byte_identical_hammer_csvs(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                    passive_hammer) -> None:  # noqa: ANN001
     outputs = {}
     for layer in lean.LAYERS:
         _build_builtins(tmp_path, monkeypatch, layer)
         out = tmp_path / f"out-{layer}"
         rc = main(["run", str(ROOT / "scenarios" / "hammer.yaml"), "--out", str(out), "--quiet", "--no-plots",
-                   "--set", "experiment.stop=1.2", "--case", "tdc", "--case", "pid"])
+                   "--set", "experiment.stop=1.2", "--case", "tdc", "--case", "pid", "--case", "passive"])
         assert rc == 0
         outputs[layer] = {p.name: p.read_bytes() for p in sorted(out.glob("*.csv"))}
-    assert set(outputs["lean"]) == {"tdc.csv", "pid.csv"}
+        d = read_csv(out / "passive.csv")  # the anchor: each layer gives the exact passive response
+        passive_hammer(d["time"], d["plant.x_p"], d["plant.v_p"])
+    assert set(outputs["lean"]) == {"tdc.csv", "pid.csv", "passive.csv"}
     assert outputs["lean"] == outputs["pythonfmu"]
 
 
@@ -55,7 +59,7 @@ def test_switching_layer_rebuilds(tmp_path: Path, monkeypatch: pytest.MonkeyPatc
     monkeypatch.setenv(lean.ENV, "pythonfmu")
     assert build.source_hash("PviPlant") != lean_hash
     monkeypatch.setenv(lean.ENV, "cpp")
-    with pytest.raises(Exception, match="PVI_COSIM_EXPORT_LAYER"):
+    with pytest.raises(BadInput, match=r"\$PVI_COSIM_EXPORT_LAYER='cpp': use one of lean, pythonfmu"):
         lean.layer()
 
 
@@ -94,7 +98,6 @@ def test_lean_fmus_validate_and_round_trip_their_state(tmp_path: Path, monkeypat
     md = fmpy.read_model_description(str(path))
     vr = {v.name: v.valueReference for v in md.modelVariables}
     unzipped = fmpy.extract(str(path), str(tmp_path / "plant"))
-    logged: list[tuple[int, bytes]] = []
     fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzipped, modelIdentifier=md.coSimulation.modelIdentifier,
                     instanceName="plant")
     fmu.instantiate(loggingOn=True, callbacks=None)
@@ -112,6 +115,7 @@ def test_lean_fmus_validate_and_round_trip_their_state(tmp_path: Path, monkeypat
         for k in range(20, 40):
             fmu.doStep(k * 1e-3, 1e-3)
             first.append(fmu.getReal(out))
+        assert first[-1][0] > first[0][0] > 0.0  # the valve is filling the chamber: not a resting state
         restored = fmu.deSerializeFMUstate(blob)
         fmu.setFMUstate(restored)
         again = []
@@ -124,5 +128,3 @@ def test_lean_fmus_validate_and_round_trip_their_state(tmp_path: Path, monkeypat
         fmu.terminate()
     finally:
         fmu.freeInstance()
-    assert not logged
-    assert sys.modules  # the interpreter is still alive after fmi2FreeInstance

@@ -27,7 +27,7 @@ def _hammer(stop: float) -> tuple[Scenario, dict[str, System], dict[str, np.ndar
 
 
 @pytest.mark.parametrize("case", ["passive", "tdc"])
-def test_hammer_equals_our_jacobi_master(case: str) -> None:
+def test_hammer_equals_our_jacobi_master(case: str, passive_hammer) -> None:  # noqa: ANN001
     sc, systems, sigs = _hammer(2.0)
     m = sc.model
     kw = dict(stop=2.0, step=m.experiment.step, algorithm="jacobi", signals=sigs, record=list(m.record.variables),
@@ -44,6 +44,8 @@ def test_hammer_equals_our_jacobi_master(case: str) -> None:
         assert np.max(np.abs(x - y)) <= 1e-10 * max(1.0, float(np.max(np.abs(x)))), name
     # The blow must be in the compared window, or equality would be trivial.
     assert np.max(np.abs(ours.columns["plant.a_p"])) > 1.0
+    if case == "passive":  # the chain's anchor: libcosim's run is the exact passive response
+        passive_hammer(peer.time, peer.columns["plant.x_p"], peer.columns["plant.v_p"])
 
 
 def test_discrete_loop_matches_hand_sequence(test_fmus: dict[str, Path]) -> None:
@@ -92,17 +94,19 @@ def test_sampled_algorithm_is_refused(test_fmus: dict[str, Path]) -> None:
         simulate_with("openmodelica", system, stop=0.1, step=0.01)
 
 
-def test_cli_engine_libcosim(tmp_path: Path) -> None:
+def test_cli_engine_libcosim(tmp_path: Path, passive_hammer) -> None:  # noqa: ANN001
     from pvi_cosim.cli import main
     from pvi_cosim.runner import read_csv
 
+    # Past the blow at 1 s (the disturbance inputs must reach libcosim's plant), both cases.
     args = ["run", str(ROOT / "scenarios" / "hammer.yaml"), "--quiet", "--no-plots", "--case", "tdc",
-            "--set", "experiment.stop=0.3", "--out", str(tmp_path)]
+            "--case", "passive", "--set", "experiment.stop=1.1", "--out", str(tmp_path)]
     assert main([*args, "--engine", "libcosim"]) == 2  # sampled is not libcosim's algorithm
     assert main([*args, "--engine", "libcosim", "--set", "experiment.algorithm=jacobi"]) == 0
-    peer = read_csv(tmp_path / "tdc.csv")
+    peer, passive = read_csv(tmp_path / "tdc.csv"), read_csv(tmp_path / "passive.csv")
+    passive_hammer(passive["time"], passive["plant.x_p"], passive["plant.v_p"])
     assert main([*args, "--set", "experiment.algorithm=jacobi"]) == 0
     ours = read_csv(tmp_path / "tdc.csv")
-    assert len(peer["time"]) == 301
+    assert len(peer["time"]) == 1101 and np.max(np.abs(peer["plant.a_p"])) > 1.0
     for name, x in ours.items():
         assert np.max(np.abs(x - peer[name])) <= 1e-10 * max(1.0, float(np.max(np.abs(x)))), name

@@ -102,6 +102,15 @@ def test_native_scenarios_agree_with_python(runs, name: str, case: str) -> None:
         assert settle_ref is not None and 2.0 < settle_ref < 4.0
 
 
+@pytest.mark.parametrize("name", ["hammer_native_plant", "hammer_native"])
+def test_native_plant_is_the_exact_passive_response(name: str, passive_hammer, tmp_path: Path) -> None:  # noqa: ANN001
+    # The anchor of the native chain: agreeing with the Python runs is not enough, both could be wrong.
+    scenario = Scenario.load(SCENARIOS / f"{name}.yaml", ["experiment.stop=1.5"])
+    run = run_scenario(scenario, tmp_path, progress=False, plots=False, cases=["passive"])
+    r = run.cases[0].result
+    passive_hammer(r.time, r.columns["plant.z_payload"], r.columns["plant.vel_payload"])
+
+
 def _slave(fmu: Path, tmp: Path, name: str) -> tuple[FMU2Slave, dict[str, int]]:
     md = read_model_description(str(fmu))
     unzip = tmp / name
@@ -244,3 +253,18 @@ def test_fixed_parameter_cannot_change_after_init(native_fmus: dict[str, Path]) 
         inst.do_step(0.0, 1e-3)
         with pytest.raises(SimulationError, match="acc_meas_V is an output"):
             inst.set_values({"acc_meas_V": 1.0})
+
+
+def test_native_tdc_hand_sequence_at_zeta_one_half(native_fmus: dict[str, Path]) -> None:
+    # tests/test_controller.py's hand sequence at zeta = 0.5 (K_D = 2 zeta w_n = 100, K_P = 10^4):
+    # the native chain on its own reference, not only equal to the Python FMU.
+    acc = [2.0 * a for a in (0.0, 1.0, 1.0, 0.5, 0.0)]
+    times = np.arange(len(acc) + 1) * 1e-3
+    signal = np.array(list(zip(times, [*acc, acc[-1]], strict=True)), dtype=[("time", float), ("acc_meas_V", float)])
+    res = fmpy.simulate_fmu(str(native_fmus["NativeTdc"]), stop_time=times[-1], step_size=1e-3, output_interval=1e-3,
+                            input=signal, output=["u_valve_V", "u_dyn_V", "H_hat_V"],
+                            start_values={"M_bar_prime": 0.5, "zeta_des": 0.5, "f_des": 100.0 / (2 * math.pi),
+                                          "f_leak": 0.0, "tau_valve": 0.002, "acc_sens": 2.0, "u_max": 1e4})
+    np.testing.assert_allclose(res["u_dyn_V"][1:], [0.0, -52.5, -57.5, -36.25, -12.5], rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(res["H_hat_V"][1:], [0.0, -500.0, -552.5, -360.0, -146.25], rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(res["u_valve_V"][1:], [0.0, -1657.5, -725.0, 31.25, 316.25], rtol=1e-9, atol=1e-9)

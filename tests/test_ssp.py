@@ -79,11 +79,20 @@ def test_exported_ssd_validates_and_describes_the_system(hammer_ssp):
                       "controller.a_leak": 0.1, "controller.enabled": True}
 
 
-def test_passive_case_binds_enabled_false_as_a_python_bool(tmp_path):
-    path = export_ssp(Scenario.load(HAMMER, SHORT_JACOBI), "passive", tmp_path / "p.ssp")
+def test_passive_case_binds_enabled_false_as_a_python_bool(tmp_path, passive_hammer):
+    scenario = Scenario.load(HAMMER, SHORT_JACOBI)
+    path = export_ssp(scenario, "passive", tmp_path / "p.ssp")
     params = {p.name: p.value for p in fmpy_parameter_set(path).parameters}
     # fmpy sets a Boolean as value != 0.0: the string "false" would switch the controller on.
     assert params["controller.enabled"] is False
+    # The anchor of the SSP chain: fmpy's master on our export gives the exact passive response.
+    sigs, _ = our_jacobi(scenario, "passive")
+    exp = scenario.model.experiment
+    res = simulate_ssp(str(path), start_time=exp.start, stop_time=exp.stop, step_size=exp.step,
+                       parameter_set=fmpy_parameter_set(path), input=fmpy_ssp_inputs(sigs, exp.start, exp.step))
+    n = round((exp.stop - exp.start) / exp.step)
+    t_after = exp.start + (np.arange(n) + 1) * exp.step  # fmpy's row i: the values after step i
+    passive_hammer(t_after, res["plant.x_p"][:n], res["plant.v_p"][:n])
 
 
 def test_fmpy_simulate_ssp_equals_our_jacobi_master(hammer_ssp):
@@ -100,8 +109,8 @@ def test_fmpy_simulate_ssp_equals_our_jacobi_master(hammer_ssp):
         assert_same(r.columns[name][1:], res[name][:n], name)
 
 
-@pytest.mark.parametrize("case", ["tdc", "pid"])  # pid: a replaced FMU with the case's own record list
-def test_run_ssp_reproduces_the_scenario_run(tmp_path, case):
+@pytest.mark.parametrize("case", ["tdc", "pid", "passive"])  # pid: a replaced FMU with its own record list
+def test_run_ssp_reproduces_the_scenario_run(tmp_path, case, passive_hammer):
     ssp = tmp_path / "h.ssp"
     assert main(["export-ssp", str(HAMMER), "--case", case, "--set", "experiment.stop=1.2", "-o", str(ssp)]) == 0
     assert main(["run", str(ssp), "--out", str(tmp_path / "a"), "--quiet", "--no-plots"]) == 0
@@ -112,6 +121,8 @@ def test_run_ssp_reproduces_the_scenario_run(tmp_path, case):
     for k in a:
         np.testing.assert_array_equal(a[k], b[k], err_msg=k)
     assert np.max(np.abs(a["plant.a_p"])) > 0.1  # the blow at 1 s is in the run
+    if case == "passive":
+        passive_hammer(a["time"], a["plant.x_p"], a["plant.v_p"])
     assert (tmp_path / "a" / "metrics.json").read_text() == (tmp_path / "b" / "metrics.json").read_text()
 
 
@@ -281,3 +292,13 @@ def test_container_fmu_validates_and_equals_our_jacobi_master(tmp_path, name, st
     np.testing.assert_array_equal(res["time"], r.time)
     for name in COMPARED:
         assert_same(r.columns[name], res[name.split(".")[1]], name)
+
+
+def test_passive_container_fmu_is_the_exact_passive_response(tmp_path, passive_hammer):
+    scenario = Scenario.load(HAMMER, ["experiment.stop=1.5", "experiment.algorithm=jacobi"])
+    fmu = export_container_fmu(scenario, "passive", tmp_path / "passive.fmu")
+    sigs, _ = our_jacobi(scenario, "passive")
+    exp = scenario.model.experiment
+    res = fmpy.simulate_fmu(str(fmu), start_time=exp.start, stop_time=exp.stop, output_interval=exp.step,
+                            input=zoh_input(signal_grid(scenario), sigs), output=["x_p", "v_p"])
+    passive_hammer(res["time"], res["x_p"], res["v_p"])
