@@ -87,6 +87,12 @@ def passive_hammer_reference(t: np.ndarray, blow: float = 1.0, amplitude: float 
 
 
 @pytest.fixture(scope="session")
+def passive_isolator() -> tuple[float, float, float]:
+    """(m_p [kg], k [N/m], c [N s/m]) of the linear passive isolator, from Table 2 and fmus/pvi_plant."""
+    return M_P, K_PASSIVE, C_PASSIVE
+
+
+@pytest.fixture(scope="session")
 def passive_hammer():
     """Check a passive hammer run's payload x_p, v_p against `passive_hammer_reference`.
 

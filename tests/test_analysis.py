@@ -53,10 +53,26 @@ def test_transmissibility_peak_read_in_0p2hz_bins(isolator_record):
     fs, base, payload = isolator_record
     f, T = analysis.transmissibility(base, payload, fs)
     m = analysis.transmissibility_metrics(f, T)
-    assert m["transmissibility_peak_freq"] == pytest.approx(FN, abs=0.2 + 1e-9)
+    assert m["transmissibility_peak_freq"] == pytest.approx(FN, abs=1e-9)  # the bin on the resonance
     true_peak = np.abs(_T_analytic(np.linspace(3.5, 4.5, 10001))).max()  # about 1/(2 zeta)
-    # A 0.2 Hz Hann resolution smears a 0.4 Hz wide resonance: the peak reads low, not high.
-    assert 0.75 * true_peak < m["transmissibility_peak"] <= 1.02 * true_peak
+    # A 0.2 Hz Hann resolution smears a 0.4 Hz wide resonance: the peak reads low (0.81 of the true one).
+    # With a white base, the estimate's expected value is T averaged with the window's spectral
+    # kernel |W(f - nu)|^2; what is left is the 50-average scatter, measured 7e-4.
+    assert m["transmissibility_peak"] < 0.85 * true_peak
+    assert m["transmissibility_peak"] == pytest.approx(abs(_hann_smeared_T(FN, 1000.0, 5000)), rel=3e-3)
+
+
+def _hann_smeared_T(f0: float, fs: float, n: int) -> complex:
+    """T around f0 weighted with |W|^2 of an n-point periodic Hann window (Dirichlet kernels D)."""
+    nu = np.linspace(f0 - 3.0, f0 + 3.0, 60001)
+    b = (nu - f0) * n / fs  # offset in bins
+
+    def dirichlet(x: np.ndarray) -> np.ndarray:
+        den = np.sin(np.pi * x / n)
+        return np.where(np.abs(den) < 1e-15, float(n), np.sin(np.pi * x) / np.where(np.abs(den) < 1e-15, 1.0, den))
+
+    kernel = (0.5 * dirichlet(b) + 0.25 * dirichlet(b - 1) + 0.25 * dirichlet(b + 1)) ** 2
+    return complex(np.sum(kernel * _T_analytic(nu)) / np.sum(kernel))
 
 
 def test_transmissibility_uses_last_segments(isolator_record):

@@ -16,6 +16,40 @@ ROOT = Path(__file__).resolve().parent.parent
 SHIPPED_CASES = ("passive", "tdc", "tdc_literal", "pid", "tdc_tuned")
 
 
+sys.path[:0] = [str(ROOT / "fmus" / d) for d in ("pvi_plant", "tdc_controller", "pid_controller")]
+import pvi_plant_model  # noqa: E402
+from pid_law import PidLaw, PidParams  # noqa: E402
+from tdc_law import TdcLaw, TdcParams  # noqa: E402
+
+#: hammer.yaml's laws, written out (its cases tdc, tdc_tuned, pid).
+LAWS = {"tdc": lambda: TdcLaw(TdcParams(Mbar_p=0.04, zeta=1.0, f_n=3.50141, a_leak=0.1)),
+        "tdc_tuned": lambda: TdcLaw(TdcParams(Mbar_p=0.45, zeta=1.5, f_n=22.0, a_leak=0.1)),
+        "pid": lambda: PidLaw(PidParams(kp=9365.0, ki=238.0, kd=333.5, a_leak=0.1))}
+
+
+def _plain_loop(case: str, stop: float = 2.5, h: float = 1e-3) -> tuple[np.ndarray, np.ndarray]:
+    """a_p of hammer.yaml's `case` as a plain loop: the law samples the sensor at t_k, the plant
+    model steps over [t_k, t_k + h] holding the command and the blow's mean force over the step."""
+    plant, law = pvi_plant_model.PlantModel(), LAWS[case]()
+    t = np.arange(round(stop / h) + 1) * h
+    lo, hi = np.clip(t - 1.0, 0.0, 0.008), np.clip(t + h - 1.0, 0.0, 0.008)
+    force = -200.0 * 0.008 / np.pi * (np.cos(np.pi * lo / 0.008) - np.cos(np.pi * hi / 0.008)) / h
+    a = [plant.a_p]
+    for k in range(len(t) - 1):
+        plant.step(t[k], h, (law.sample(plant.acc_sensor, h), 0.0, 0.0, 0.0, float(force[k])))
+        a.append(plant.a_p)
+    return t, np.array(a)
+
+
+def _settling(t: np.ndarray, a: np.ndarray, blow: float = 1.0) -> float:
+    """The 2 % settling time after the blow, interpolated (the paper's footnote 4), written out here."""
+    after = t >= blow
+    e, ta = np.abs(a[after]), t[after]
+    band = 0.02 * e.max()
+    k = int(np.flatnonzero(e > band)[-1])
+    return float(ta[k] + (e[k] - band) / (e[k] - e[k + 1]) * (ta[k + 1] - ta[k]) - blow)
+
+
 def cli(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "pvi_cosim.cli", *args], capture_output=True, text=True,
                           cwd=cwd or ROOT, timeout=600)
@@ -50,14 +84,20 @@ def test_every_shipped_scenario_runs(tmp_path, name, stop, hammer_at):
         assert "tde_error_ratio" not in doc["cases"]["passive"]
         assert "tde_error_ratio" not in doc["cases"]["pid"]
         # The passive isolator rings for ~3 s (it has not settled within this short record); the
-        # tuned PID and both TDC designs settle within 0.1 s (docs/findings.md).
+        # tuned PID and both TDC designs settle within 0.1 s (docs/findings.md): the reference
+        # run's values to the record's 1 ms, and exactly those of a plain loop of the plant model
+        # and the control laws, without the master, the FMUs or the runner (measured: the same to
+        # 1e-16 s, a_p to 2e-15 m/s2).
         assert doc["cases"]["passive"]["settling_time_2pct_s"] is None
-        for case in ("tdc", "pid", "tdc_tuned"):
-            assert doc["cases"][case]["settling_time_2pct_s"] < 0.15
+        for case, golden in (("tdc", 0.0973), ("pid", 0.0720), ("tdc_tuned", 0.0855)):
+            settle = doc["cases"][case]["settling_time_2pct_s"]
+            assert settle == pytest.approx(golden, abs=1e-3), case
+            t, a = _plain_loop(case)
+            assert settle == pytest.approx(_settling(t, a), rel=1e-9, abs=1e-12), case
     assert "case" in p.stdout and "passive" in p.stdout
 
 
-def test_passive_hammer_response_is_the_hammer_physics(tmp_path):
+def test_passive_hammer_response_is_the_hammer_physics(tmp_path, passive_hammer):
     # With the controller off, the payload's velocity change right after the blow equals the
     # impulse over the mass: 2*A*w/pi / m_p (the springs act only over the 8 ms pulse).
     p = cli("run", str(ROOT / "scenarios" / "hammer.yaml"), "--out", str(tmp_path), "--quiet", "--no-plots",
@@ -66,7 +106,10 @@ def test_passive_hammer_response_is_the_hammer_physics(tmp_path):
     d = read_csv(tmp_path / "passive.csv")
     i = np.searchsorted(d["time"], 1.008 + 1e-9)
     expected = -200.0 * 2 * 0.008 / np.pi / 87.0
-    assert d["plant.v_p"][i] == pytest.approx(expected, rel=0.05)
+    # The springs act over the 8 ms pulse: measured 1.10 % below the impulse over the mass.
+    assert d["plant.v_p"][i] == pytest.approx(expected, rel=0.015)
+    # ... and exactly the linear passive isolator's response (tests/conftest.py).
+    passive_hammer(d["time"], d["plant.x_p"], d["plant.v_p"])
 
 
 @pytest.mark.parametrize("args, pattern", [
@@ -101,3 +144,28 @@ def test_unstable_run_exits_1_and_keeps_rows(tmp_path):
     d = read_csv(tmp_path / "tdc.csv")
     assert 1.0 < d["time"][-1] < 5.0
     assert "x_p" in doc["cases"]["tdc"]["message"]
+
+
+def test_passive_transmissibility_metrics_are_the_analytic_ones(tmp_path, capsys, passive_isolator):
+    # metrics.json of a short seismic run (0.5 Hz bins, 20 segments) against the linear passive
+    # isolator's T = (k + i c w) / (k - m w^2 + i c w), payload over base (1/T would read 20x too high).
+    from pvi_cosim.cli import main
+
+    M_P, K_PASSIVE, C_PASSIVE = passive_isolator
+
+    assert main(["run", str(ROOT / "scenarios" / "seismic.yaml"), "--out", str(tmp_path), "--quiet", "--no-plots",
+                 "--case", "passive", "--set", "experiment.stop=41", "--set", "analysis.transient=1",
+                 "--set", "analysis.resolution=0.5", "--set", "analysis.averages=null"]) == 0
+    capsys.readouterr()
+    m = json.loads((tmp_path / "metrics.json").read_text())["cases"]["passive"]
+    f = np.arange(0.0, 500.25, 0.5)
+    w = 2 * np.pi * f
+    T = np.abs((K_PASSIVE + 1j * C_PASSIVE * w) / (K_PASSIVE - M_P * w**2 + 1j * C_PASSIVE * w))
+    band = (f >= 10.0) & (f <= 30.0)
+    # Away from the resonance the H1 estimate of this noiseless linear system is off only by the
+    # Hann window's leakage: measured 5.2e-4.
+    assert m["transmissibility_rms_10_30hz"] == pytest.approx(np.sqrt(np.mean(T[band] ** 2)), rel=2e-3)
+    # The 0.16 Hz wide resonance is smeared by 0.5 Hz bins (measured 0.77 of the analytic peak), but
+    # it is read in the right bin, 3.5 Hz (f_n = 3.26 Hz).
+    assert m["transmissibility_peak_freq"] == pytest.approx(f[f >= 0.4][np.argmax(T[f >= 0.4])], abs=1e-9) == 3.5
+    assert 0.6 < m["transmissibility_peak"] / T[f >= 0.4].max() < 0.9

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import ctypes
 import math
 import sys
 from pathlib import Path
@@ -9,7 +10,18 @@ from pathlib import Path
 import numpy as np
 import pytest
 from fmpy import extract, read_model_description, simulate_fmu
-from fmpy.fmi2 import FMU2Slave
+from fmpy.fmi1 import FMICallException, calloc, free
+from fmpy.fmi2 import (
+    FMU2Slave,
+    fmi2CallbackAllocateMemoryTYPE,
+    fmi2CallbackFreeMemoryTYPE,
+    fmi2CallbackFunctions,
+    fmi2CallbackLoggerTYPE,
+    fmi2Discard,
+    fmi2Error,
+    fmi2Fatal,
+)
+from fmpy.logging import addLoggerProxy
 from fmpy.validation import validate_fmu
 
 from pvi_cosim.build import build_fmu
@@ -76,14 +88,16 @@ def test_static_equilibrium_is_exact(fmu, start):
 
 
 def test_pneumatic_natural_frequency(fmu):
-    f_expected = math.sqrt(N * A**2 * P0 / (VT * M)) / (2 * math.pi)
-    assert f_expected == pytest.approx(1.745, abs=1e-3)
+    f_expected = math.sqrt(N * A**2 * P0 / (VT * M)) / (2 * math.pi)  # 1.745 Hz
+    assert pm.PlantModel({"k_d": 0.0}).natural_frequency == pytest.approx(f_expected, rel=1e-12)
     r = sim(fmu, 6.0, start={"k_d": 0.0, "c_d": 0.0, "x_p0": 1e-5})
     f = zero_crossing_frequency(r["time"], r["x_p"])
-    assert f == pytest.approx(f_expected, rel=5e-3)
-    assert f == pytest.approx(f_expected, rel=1e-4)  # exact discretization: much better than 0.5 %
-    # undamped: amplitude stays
-    assert np.max(np.abs(r["x_p"][-1500:])) == pytest.approx(1e-5, rel=1e-4)
+    # Exact discretization: the error is the linear interpolation of the zero crossings between
+    # the 1 ms samples, measured 5.9e-10.
+    assert f == pytest.approx(f_expected, rel=3e-9)
+    # undamped: the amplitude stays; the largest sample misses the crest by at most half a step,
+    # measured 1.8e-6 below it.
+    assert np.max(np.abs(r["x_p"][-1500:])) == pytest.approx(1e-5, rel=1e-5)
 
 
 @pytest.mark.parametrize("integrator", [0, 1])
@@ -91,7 +105,9 @@ def test_natural_frequency_with_diaphragm_stiffness(fmu, integrator):
     kd = 30000.0
     f_expected = math.sqrt((B + kd) / M) / (2 * math.pi)
     r = sim(fmu, 4.0, start={"k_d": kd, "c_d": 0.0, "x_p0": 1e-5, "integrator": integrator})
-    assert zero_crossing_frequency(r["time"], r["x_p"]) == pytest.approx(f_expected, rel=5e-3)
+    # Zero crossings interpolated linearly between 1 ms samples: measured -3.0e-9 for the exact
+    # discretization and for RK4 (its substeps are far below that).
+    assert zero_crossing_frequency(r["time"], r["x_p"]) == pytest.approx(f_expected, rel=1e-8)
 
 
 # 3 ------------------------------------------------------------------------------------------
@@ -108,7 +124,9 @@ def test_free_decay_damping_ratio(fmu, cd):
     assert len(peaks) >= 4
     delta = math.log(x[peaks[0]] / x[peaks[3]]) / 3
     zeta_measured = delta / math.sqrt(4 * math.pi**2 + delta**2)
-    assert zeta_measured == pytest.approx(zeta, rel=0.02)
+    # The peaks are the largest 1 ms samples, not the crests: measured -1.2e-5 (c_d = 200) and
+    # +1.1e-5 (600) relative. A c_d off by 2 % is 2e-2.
+    assert zeta_measured == pytest.approx(zeta, rel=5e-5)
 
 
 # 4 ------------------------------------------------------------------------------------------
@@ -342,7 +360,8 @@ def test_validate_and_units(fmu):
     assert by_name["acc_sensor"].unit == "V" and by_name["sensor_sensitivity"].unit == "V/(m/s2)"
 
 
-def _slave(fmu, tmp_path, reals):
+def _slave(fmu, tmp_path, reals, log=None):
+    """An initializing plant slave; `log` collects the FMU's log messages (loggingOn)."""
     md = read_model_description(fmu)
     vr = {v.name: v.valueReference for v in md.modelVariables}
     s = FMU2Slave(
@@ -351,7 +370,19 @@ def _slave(fmu, tmp_path, reals):
         modelIdentifier=md.coSimulation.modelIdentifier,
         instanceName="plant",
     )
-    s.instantiate()
+    if log is None:
+        s.instantiate()
+    else:
+        def logger(env, instance, status, category, message):  # noqa: ANN001, ANN202
+            log.append(message.decode())
+
+        callbacks = fmi2CallbackFunctions()
+        callbacks.logger = fmi2CallbackLoggerTYPE(logger)
+        callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        addLoggerProxy(ctypes.byref(callbacks))  # formats the printf-style varargs
+        s.instantiate(callbacks=callbacks, loggingOn=True)
+        s._keep_callbacks = callbacks  # ctypes callbacks must outlive the instance
     s.setupExperiment(startTime=0.0)
     s.enterInitializationMode()
     for name, value in reals.items():
@@ -387,9 +418,12 @@ def test_fmu_state_round_trip(fmu, tmp_path):
 
 
 def test_invalid_parameters_are_rejected(fmu, tmp_path):
-    s, vr = _slave(fmu, tmp_path, {"m_p": -1.0})
-    with pytest.raises(Exception, match="ExitInitializationMode"):
+    log: list[str] = []
+    s, vr = _slave(fmu, tmp_path, {"m_p": -1.0}, log)
+    with pytest.raises(FMICallException, match="fmi2ExitInitializationMode failed") as failed:
         s.exitInitializationMode()
+    assert failed.value.status == fmi2Fatal  # pythonfmu reports an exception in the slave as fatal
+    assert any("m_p=-1.0 must be > 0" in line for line in log), log
     with pytest.raises(ValueError, match="integrator=2"):
         pm.PlantModel({"integrator": 2, "nonlinear_chamber": True})
     with pytest.raises(ValueError, match="m_p"):
@@ -439,7 +473,8 @@ def test_tunable_parameter_and_runtime_error(fmu, tmp_path):
         t += 1e-3
     assert s.getReal([vr["mdot"]])[0] == pytest.approx(2e-4, rel=1e-6)
     s.setReal([vr["F_d"]], [float("nan")])
-    with pytest.raises(Exception, match="DoStep"):
+    with pytest.raises(FMICallException, match="fmi2DoStep failed") as failed:
         s.doStep(t, 1e-3)
+    assert failed.value.status in (fmi2Error, fmi2Discard)
     s.terminate()
     s.freeInstance()

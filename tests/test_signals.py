@@ -175,7 +175,8 @@ def test_jumping_ground_rests_before_first_impact_and_peak_velocity():
     assert np.max(np.abs(m.v[before])) < 0.02 * src.peak_velocity
     assert np.max(np.abs(m.v)) == pytest.approx(src.peak_velocity, rel=1e-6)
     times, amps = src.impact_times(t)
-    np.testing.assert_allclose(times, [1.0]) and np.testing.assert_allclose(amps, [1.0])
+    np.testing.assert_allclose(times, [1.0])
+    np.testing.assert_allclose(amps, [1.0])
 
 
 # ---------------------------------------------------------------------------------------------
@@ -254,8 +255,7 @@ def test_vc_curves():
     a = signals.vc_curve("VC-A", f)
     assert math.isnan(a[0]) and math.isnan(a[1])
     # 4-8 Hz: constant acceleration 2 pi 8 Hz * 50 um/s (about 260 micro-g).
-    np.testing.assert_allclose(2 * np.pi * f[2:5] * a[2:5], 2 * np.pi * 8 * 50e-6)
-    assert 2 * np.pi * 8 * 50e-6 / 9.80665 == pytest.approx(260e-6, rel=0.02)
+    np.testing.assert_allclose(2 * np.pi * f[2:5] * a[2:5] / 9.80665, 260e-6, rtol=0.02)  # 256.3 micro-g
     np.testing.assert_allclose(a[4:7], 50e-6)
     np.testing.assert_allclose(signals.vc_curve("vc-b", f, legacy_shape=False)[:7], 25e-6)
     np.testing.assert_allclose(signals.vc_curve("VCE", [10.0]), 3.12e-6)

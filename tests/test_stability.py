@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+from scipy.linalg import expm
 
 from pvi_cosim import stability as st
 
@@ -67,8 +68,7 @@ def test_nyquist_outside_paper_condition() -> None:
 def test_routh_bound() -> None:
     r = st.routh_bound(L, 1.0, W_N, B)
     assert r == pytest.approx(L * (K_P - B) / (K_D + L * K_P))
-    assert r == pytest.approx(0.0642, abs=1e-4)
-    assert L * W_N / 2 == pytest.approx(0.0691, abs=1e-4)  # the cruder L K_P / K_D
+    assert r == pytest.approx(0.0642, abs=1e-4)  # the cruder L K_P / K_D = L w_n / 2 would be 0.0691
     # the 3rd-order polynomial is marginal exactly there
     poly = [L * (1 - r), r, r * K_D + L * B, r * K_P]
     assert np.max(np.roots(poly).real) == pytest.approx(0.0, abs=1e-6)
@@ -157,3 +157,66 @@ def test_nyquist_figure(tmp_path) -> None:
     path = st.nyquist_figure(tmp_path / "fig16.png")
     assert path.stat().st_size > 10_000
     assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+# ---------------------------------------------------------------------- independent sampled loop ----
+# The sampled loop at L = 1 ms written out here from the paper, not from pvi_cosim.stability: plant
+# eq. (7) with the valve lag (22), Table 2 numbers and no diaphragm, v' = a, a' = -B v + q/M,
+# tau q' = -q + K V, held over each sample (ZOH, matrix exponential); the discrete TDC law of
+# fmus/tdc_controller (Tustin velocity with the 0.1 Hz leak, backward-difference jerk, TDE
+# Hhat = Vp_{k-1} - Mbar jerk_k, u = Mbar (-2 zeta w_n a - w_n^2 v), valve inversion with tau/L).
+AP, MP, VT, P0, RG, TG, NP = 2.518e-3, 87.0, 2.978e-4, 3.51e5, 286.9, 288.1, 1.4
+B_HAND = AP / MP * NP * AP * P0 / VT
+M_HAND = MP * VT / (AP * NP * RG * TG)
+K_V, TAU_V, LEAK_HZ = 1e-4, 0.005, 0.1
+
+
+def hand_loop_radius(mbar_p: float, zeta: float = 1.0, f_n: float = 22.0, h: float = 1e-3) -> float:
+    """Largest |z| of the loop's transition matrix, without the accelerometer-invisible drift at z = 1."""
+    cont = np.zeros((4, 4))
+    cont[:3, :3] = [[0.0, 1.0, 0.0], [-B_HAND, 0.0, 1.0 / M_HAND], [0.0, 0.0, -1.0 / TAU_V]]
+    cont[2, 3] = K_V / TAU_V
+    e = expm(cont * h)
+    w = 2 * math.pi * f_n
+    half = math.pi * LEAK_HZ * h
+
+    def step(z: np.ndarray) -> np.ndarray:  # z = [v, a, q, a_prev, v_est_prev, vp_prev]
+        a = z[1]
+        v_est = ((1 - half) * z[4] + 0.5 * h * (a + z[3])) / (1 + half)
+        vp = z[5] - mbar_p * (a - z[3]) / h + mbar_p * (-2 * zeta * w * a - w * w * v_est)
+        volts = vp + TAU_V / h * (vp - z[5])
+        return np.concatenate([e[:3, :3] @ z[:3] + e[:3, 3] * volts, [a, v_est, vp]])
+
+    phi = np.column_stack([step(col) for col in np.eye(6)])
+    z = np.linalg.eigvals(phi)
+    drift = int(np.argmin(np.abs(z - 1.0)))
+    assert abs(z[drift] - 1.0) < 1e-9  # the drift mode is there for every gain
+    return float(np.max(np.abs(np.delete(z, drift))))
+
+
+def hand_crossing(lo: float, hi: float) -> float:
+    """The M-bar' in [lo, hi] where the hand loop's spectral radius crosses 1 (bisection)."""
+    inside = hand_loop_radius(lo) < 1.0
+    assert (hand_loop_radius(hi) < 1.0) != inside
+    while hi / lo - 1 > 1e-8:
+        mid = math.sqrt(lo * hi)
+        lo, hi = (mid, hi) if (hand_loop_radius(mid) < 1.0) == inside else (lo, mid)
+    return lo
+
+
+def test_stable_range_at_1ms_is_the_hand_loops() -> None:
+    Mp = M_HAND / K_V
+    low, high = st.stability_range(T2)
+    # Both bisect, to 1e-6 (stability_range) and 1e-8 (here): the ends agree to that, measured 1.9e-7.
+    assert low == pytest.approx(hand_crossing(0.05 * Mp, 0.09 * Mp), rel=2e-6)
+    assert high == pytest.approx(hand_crossing(1.3 * Mp, 1.6 * Mp), rel=2e-6)
+    assert hand_loop_radius(0.04) > 1.0  # the paper's M-bar' = 0.04 is outside (unstable)
+
+
+@pytest.mark.parametrize("zeta", [0.7, 1.5])
+def test_spectral_radius_is_the_hand_loops_at_other_damping(zeta: float) -> None:
+    # Away from zeta = 1, where 2 zeta w_n and 2 zeta^2 w_n differ; the same eigenvalues up to rounding.
+    Mp = M_HAND / K_V
+    for ratio in (0.1, 0.5, 1.0, 1.4):
+        assert st.spectral_radius(ratio * Mp, T2, {"zeta": zeta}) == pytest.approx(
+            hand_loop_radius(ratio * Mp, zeta=zeta), rel=1e-12)  # measured 2.3e-15: eigenvalue rounding
