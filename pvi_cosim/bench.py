@@ -460,6 +460,7 @@ def measure_rows(stop: float, *, repeat: int = 1, log: Any = print
             raise SimulationError(f"plain loop recorded {d.shape} samples of plant.a_p, the master {a.shape}")
         rel = float(np.max(np.abs(a - d)) / max(float(np.max(np.abs(a))), 1e-300))
         notes["a_vs_d_max_rel_diff_a_p"] = rel
+        notes["a_max_abs_a_p"] = float(np.max(np.abs(a)))  # 0 before the blow: the agreement would be trivial
         log(f"     agreement (a) vs (d): max |a_p diff| / max |a_p| = {rel:.3g} over {a.size} samples")
         if not rel <= 1e-12:
             raise SimulationError(f"the plain loop does not compute what the master computes (rel. diff {rel:.3g})")

@@ -13,7 +13,8 @@ from pvi_cosim.cli import main
 
 def test_bench_quick_writes_json(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "bench.json"
-    assert main(["bench", "--quick", "--stop", "0.5", "--json", str(out)]) == 0
+    # past the blow at 1 s: before it a_p is all zeros and any two loops agree
+    assert main(["bench", "--quick", "--stop", "1.1", "--json", str(out)]) == 0
     doc = json.loads(out.read_text())
     assert set(doc) >= {"rows", "ratios"}
     names = [r["name"] for r in doc["rows"]]
@@ -35,6 +36,7 @@ def test_bench_quick_writes_json(tmp_path: Path, capsys: pytest.CaptureFixture[s
             assert math.isfinite(value) and value > 0, (key, value)
     # the plain loop computes what the master computes
     assert doc["notes"]["a_vs_d_max_rel_diff_a_p"] <= 1e-12
+    assert doc["notes"]["a_max_abs_a_p"] > 1.0  # the blow (peak 2.2 m/s2) is in the compared record
     text = capsys.readouterr().out
     assert "ratios" in text and "where a step of (a) goes" in text
 

@@ -69,7 +69,7 @@ def test_tdc_search_qualification_rules():
     assert tdc_search.TARGETS["transmissibility_rms_10_30hz"] == 0.0445
 
 
-def test_report_writes_every_figure_and_row(tmp_path, capsys):
+def test_report_writes_every_figure_and_row(tmp_path, capsys, passive_isolator):
     out = tmp_path / "rep"
     code = main(["report", "--quick", "--quiet", "--out", str(out)])
     assert code == 0, capsys.readouterr().err
@@ -85,6 +85,20 @@ def test_report_writes_every_figure_and_row(tmp_path, capsys):
     for metric in ("transmissibility_peak", "transmissibility_rms_1_10hz", "transmissibility_rms_10_30hz"):
         for case in report.CASES:
             assert keyed[(metric, case)]["simulation"] > 0
+    # Values, not only presence: the passive isolator's 10-30 Hz RMS is the linear one's,
+    # |T| = |(k + i c w) / (k - m w^2 + i c w)| over the 0.2 Hz bins (leakage: measured 5.6e-4) ...
+    m_p, k, c = passive_isolator
+    f = np.arange(10.0, 30.1, 0.2)
+    w = 2 * np.pi * f
+    rms = np.sqrt(np.mean(np.abs((k + 1j * c * w) / (k - m_p * w**2 + 1j * c * w)) ** 2))
+    assert keyed[("transmissibility_rms_10_30hz", "passive")]["simulation"] == pytest.approx(rms, rel=2e-3)
+    # ... the active designs isolate better than it in 1-10 Hz (the paper's claim, Table 3) ...
+    for case in ("tdc", "pid", "tdc_tuned"):
+        assert (keyed[("transmissibility_rms_1_10hz", case)]["simulation"]
+                < 0.1 * keyed[("transmissibility_rms_1_10hz", "passive")]["simulation"])
+    # ... and the settling times are tests/test_cli.py's (checked there against a plain loop), to 1 ms.
+    for case, golden in (("tdc", 0.0973), ("pid", 0.0720), ("tdc_tuned", 0.0855)):
+        assert keyed[("settling_time_2pct_s", case)]["simulation"] == pytest.approx(golden, abs=1e-3)
     for metric in ("tde_error_ratio_seismic", "tde_error_ratio_hammer", "tde_error_ratio_combined"):
         assert keyed[(metric, "tdc")]["simulation"] > 0
         assert keyed[(metric, "passive")]["simulation"] is None  # no TDE without TDC
