@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from pvi_cosim.build import build_script
+from pvi_cosim.toolchain.build import build_script
 
 TEST_FMUS = Path(__file__).parent / "fmus"
 

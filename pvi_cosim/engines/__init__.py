@@ -1,4 +1,4 @@
-"""Masters that can run a `System`: ours (`pvi_cosim.master.simulate`) and peers used as cross-checks.
+"""Masters that can run a `System`: ours (`pvi_cosim.cosim.master.simulate`) and peers used as cross-checks.
 
 `simulate_with(engine, system, **kwargs)` takes the same keyword arguments as `master.simulate` and
 returns the same `RunResult`, so the runner writes CSVs, metrics and figures the same way.
@@ -8,9 +8,10 @@ from __future__ import annotations
 
 from typing import Any
 
-from ..errors import BadInput
-from ..master import RunResult, simulate
-from ..system import System
+from pvi_cosim.core.errors import BadInput
+from pvi_cosim.core.results import RunResult
+from pvi_cosim.core.system import System
+from pvi_cosim.cosim.master import simulate
 
 ENGINES = ("ours", "libcosim")
 
@@ -20,7 +21,7 @@ def simulate_with(engine: str, system: System, **kwargs: Any) -> RunResult:
     if engine == "ours":
         return simulate(system, **kwargs)
     if engine == "libcosim":
-        from .libcosim import simulate_libcosim
+        from pvi_cosim.engines.libcosim import simulate_libcosim
 
         return simulate_libcosim(system, **kwargs)
     raise BadInput(f"--engine: {engine!r} is not one of {', '.join(ENGINES)}")

@@ -1,7 +1,7 @@
 """Run a `System` in OSP libcosim (libcosimpy): a second, independent master as a cross-check.
 
 libcosim's fixed-step algorithm is Jacobi (every slave steps on the values of t_k, then the
-connections are transferred), so a run here must equal `pvi_cosim.master.simulate(...,
+connections are transferred), so a run here must equal `pvi_cosim.cosim.master.simulate(...,
 algorithm="jacobi")` for the same FMUs. The pieces map onto libcosim's own:
 
 - components -> `CosimLocalSlave`s; parameters -> initial values (applied before initialization);
@@ -28,11 +28,12 @@ from typing import Any
 
 import numpy as np
 
-from ..checks import check_system, load_infos
-from ..errors import BadInput, SimulationError
-from ..fmu import coerce
-from ..master import RunResult, step_count
-from ..system import System, VarRef
+from pvi_cosim.core.errors import BadInput, SimulationError
+from pvi_cosim.core.results import RunResult
+from pvi_cosim.core.system import System, VarRef
+from pvi_cosim.cosim.progress import progress_bar
+from pvi_cosim.cosim.validate import RunSpec, validate
+from pvi_cosim.fmi.fmu import coerce
 
 _CHUNK = 1000  # steps between reads of the time-series observer
 
@@ -83,7 +84,7 @@ def simulate_libcosim(
     logging_on: bool = True,
     observers: Iterable[Any] = (),
 ) -> RunResult:
-    """Run `system` in libcosim; same arguments and result as `pvi_cosim.master.simulate`.
+    """Run `system` in libcosim; same arguments and result as `pvi_cosim.cosim.master.simulate`.
 
     `logging_on` is accepted for symmetry; libcosim routes FMU messages to its own log (level
     WARNING), so `RunResult.log` stays empty.
@@ -93,30 +94,17 @@ def simulate_libcosim(
                        "(its fixed-step algorithm is Jacobi); use --set experiment.algorithm=jacobi")
     if list(observers):
         raise BadInput("observers: the libcosim engine takes no custom observers")
-    n_steps = step_count(start, stop, step)
     if start != 0.0:
         raise BadInput(f"experiment.start: the libcosim engine starts at 0 (got {start:g})")
+    checked = validate(system, RunSpec(stop=stop, start=start, step=step, algorithm=algorithm,
+                                       output_interval=output_interval, limits=dict(limits or {})),
+                       signals, record)
     step_ns = round(step * 1e9)
     if step_ns < 1 or abs(step_ns * 1e-9 - step) > 1e-12 * step:
         raise BadInput(f"experiment.step: {step:g} s is not a whole number of nanoseconds (libcosim's time unit)")
-    stride = 1
-    if output_interval is not None:
-        stride = round(output_interval / step)
-        if stride < 1 or abs(stride * step - output_interval) > 1e-9 * output_interval:
-            raise BadInput(f"record.interval: {output_interval:g} s is not a whole multiple of the step {step:g} s")
-    signals = dict(signals or {})
-    for name in system.inputs:
-        if name not in signals:
-            raise BadInput(f"inputs.{name}: no signal of that name is defined by the disturbances")
-        if len(signals[name]) != n_steps + 1:
-            raise BadInput(f"signal {name}: {len(signals[name])} samples for {n_steps + 1} grid points")
-    record_refs = [r if isinstance(r, VarRef) else VarRef.parse(r) for r in record]
-    infos = load_infos(system)
-    check_system(system, infos)
-    limit_refs = {VarRef.parse(k): v for k, v in (limits or {}).items()}
+    n_steps, stride, infos, signals = checked.grid.n_steps, checked.stride, checked.infos, checked.signals
+    record_refs, limit_refs = checked.record, checked.limits
     for ref in [*record_refs, *limit_refs]:
-        if ref.component not in infos:
-            raise BadInput(f"record.variables / limits: no component named {ref.component!r}")
         if infos[ref.component].variable(ref.variable).type != "Real":
             raise BadInput(f"{ref}: only Real variables can be recorded or limited")
 
@@ -226,7 +214,7 @@ def simulate_libcosim(
         return bad
 
     status, message, failed_at, k = "ok", None, None, 0
-    bar = _progress_bar(progress, n_steps)
+    bar = progress_bar(progress, n_steps)
     bar_every = max(1, n_steps // 200)
     unstable: tuple[int, VarRef, float] | None = None
     unstable_at: int | None = None
@@ -298,9 +286,3 @@ def _last_error(lib: ctypes.CDLL) -> str:
 def _failed(message: str) -> RunResult:
     return RunResult(time=np.zeros(0), columns={}, status="failed", message=message,
                      error=SimulationError(message))
-
-
-def _progress_bar(progress: bool | Callable[[int, int], None], total: int) -> Callable[[int, int], None] | None:
-    from ..master import _progress_bar as bar
-
-    return bar(progress, total)

@@ -1,0 +1,629 @@
+"""`pvi-cosim report`: run the paper's three experiments, write report.md, report.html and
+paper_comparison.json with figures mirroring the paper's Figs. 7-16.
+
+The report runs ``scenarios/{hammer,seismic,combined}.yaml`` through the co-simulation master (the
+FMUs, not the plain-Python loops), collects each case's metrics (the ones ``pvi-cosim run`` writes)
+and compares them with the paper's figures of merit. ``--quick`` shortens every run (tests, a
+first look); its figures are not the paper's (fewer averages), and the report says so.
+"""
+
+from __future__ import annotations
+
+import argparse
+import base64
+import html
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from pvi_cosim.analysis import spectra as analysis  # noqa: E402
+from pvi_cosim.analysis import stability  # noqa: E402
+from pvi_cosim.app.plots import CASE_STYLE  # noqa: E402
+from pvi_cosim.app.runner import run_scenario  # noqa: E402
+from pvi_cosim.core.errors import EXIT_INTERRUPTED, EXIT_OK, EXIT_SIMULATION_FAILED, BadInput  # noqa: E402
+from pvi_cosim.core.results import CaseRun  # noqa: E402
+from pvi_cosim.io.atomic import write_json  # noqa: E402
+from pvi_cosim.scenario.prepare import param_value  # noqa: E402
+from pvi_cosim.scenario.schema import Scenario  # noqa: E402
+from pvi_cosim.signals import disturbances  # noqa: E402
+from pvi_cosim.signals import sources as signals  # noqa: E402
+
+SCENARIOS = ("hammer", "seismic", "combined")
+CASES = ("passive", "tdc", "pid", "tdc_tuned")
+EXTRA_CASES = ("tdc_literal",)
+
+#: (metric, scenario the simulation value comes from, key in that scenario's metrics.json)
+METRICS: tuple[tuple[str, str, str], ...] = (
+    ("transmissibility_peak", "seismic", "transmissibility_peak"),
+    ("transmissibility_rms_1_10hz", "seismic", "transmissibility_rms_1_10hz"),
+    ("transmissibility_rms_10_30hz", "seismic", "transmissibility_rms_10_30hz"),
+    ("settling_time_2pct_s", "hammer", "settling_time_2pct_s"),
+    ("tde_error_ratio_seismic", "seismic", "tde_error_ratio"),
+    ("tde_error_ratio_hammer", "hammer", "tde_error_ratio"),
+    ("tde_error_ratio_combined", "combined", "tde_error_ratio"),
+)
+
+#: The paper's figures (Table 3, section 4.2.2, section 4.3). TDC rows are the paper's TDC.
+PAPER: dict[tuple[str, str], float] = {
+    ("transmissibility_peak", "passive"): 9.8406,
+    ("transmissibility_peak", "tdc"): 0.1932,
+    ("transmissibility_rms_1_10hz", "passive"): 2.8345,
+    ("transmissibility_rms_1_10hz", "tdc"): 0.1291,
+    ("transmissibility_rms_10_30hz", "passive"): 0.0445,
+    ("transmissibility_rms_10_30hz", "tdc"): 0.0618,
+    ("settling_time_2pct_s", "passive"): 3.10,
+    ("settling_time_2pct_s", "tdc"): 0.99,
+    ("tde_error_ratio_seismic", "tdc"): 0.031,
+    ("tde_error_ratio_hammer", "tdc"): 0.050,
+    ("tde_error_ratio_combined", "tdc"): 0.047,
+}
+# The paper's literal reading is compared against the same figures as the adopted one.
+PAPER.update({(m, "tdc_literal"): v for (m, c), v in list(PAPER.items()) if c == "tdc"})
+
+#: Why simulation and paper differ, by (metric, case); shown where they differ by more than 10 %.
+WHY: dict[tuple[str, str], str] = {
+    ("transmissibility_peak", "passive"): "fitted (docs/calibration.md); the 0.2 Hz-bin peak also depends on "
+    "the ground-motion realisation (9.8-11.7 for seeds 1-3)",
+    ("transmissibility_rms_1_10hz", "passive"): "one lightly damped mode cannot meet both band RMS values at "
+    "the decay rate the 3.10 s settling time imposes (docs/calibration.md)",
+    ("transmissibility_rms_10_30hz", "passive"): "as for 1-10 Hz: a compromise of the two-parameter fit",
+    ("transmissibility_peak", "tdc"): "the simulated rig has no sensor noise, no structural modes and an ideal "
+    "converter in the seismic scenario; the peak sits at the desired dynamics' corner",
+    ("transmissibility_rms_1_10hz", "tdc"): "with omega_n = 22 rad/s the desired dynamics' corner is 3.5 Hz: "
+    "|T| in 1-10 Hz is set by it; the paper's rig, with the same printed gains, was somewhat better there",
+    ("transmissibility_rms_10_30hz", "tdc"): "above the corner |T| follows the desired dynamics; close to the paper",
+    ("settling_time_2pct_s", "tdc"): "the simulated loop realises the desired dynamics (critically damped, "
+    "omega_n = 22 rad/s) almost exactly; the rig's 0.99 s is slower, which this model does not explain "
+    "(un-modeled structure, valve nonlinearity and hammer contact are candidates)",
+    ("tde_error_ratio_seismic", "tdc"): "no sensor noise and an ideal converter: the simulated TDE is more "
+    "accurate than the rig's",
+    ("tde_error_ratio_hammer", "tdc"): "H - Ĥ = H(t) - H(t - L) up to the differentiators: the 8 ms blow "
+    "(8 samples, valve saturated) dominates the rms of a noise-free record with one blow",
+    ("tde_error_ratio_combined", "tdc"): "as for the hammer: the blow dominates H - Ĥ",
+}
+LITERAL_WHY = ("the paper's gains as printed (f_n = 22 Hz) are outside the sampled loop's stable range "
+               "(docs/stability.md): the run limit-cycles or leaves its limits")
+
+
+@dataclass
+class Report:
+    out: Path
+    quick: bool
+    runs: dict[str, dict[str, CaseRun]] = field(default_factory=dict)
+    scenarios: dict[str, Scenario] = field(default_factory=dict)
+    figures: list[tuple[str, Path]] = field(default_factory=list)
+    rows: list[dict[str, Any]] = field(default_factory=list)
+    wall_s: float = 0.0
+    _tde: dict[tuple[str, str], dict[str, np.ndarray] | None] = field(default_factory=dict, repr=False)
+
+    @property
+    def status(self) -> str:
+        statuses = {cr.result.status for cases in self.runs.values() for cr in cases.values()}
+        return "interrupted" if "interrupted" in statuses else "ok"
+
+
+QUICK = {
+    "hammer": ["experiment.stop=3.0"],
+    "seismic": ["experiment.stop=25.0", "analysis.transient=5.0", "analysis.averages=null"],
+    "combined": ["experiment.stop=25.0", "analysis.transient=5.0", "analysis.averages=null"],
+}
+
+
+def run_all(scenario_dir: Path, out: Path, *, quick: bool = False, progress: bool = True,
+            cases: Sequence[str] | None = None) -> Report:
+    """Run the three scenarios (all their cases, or ``cases``) and write the report into ``out``."""
+    t0 = time.perf_counter()
+    rep = Report(out, quick)
+    out.mkdir(parents=True, exist_ok=True)
+    for name in SCENARIOS:
+        path = scenario_dir / f"{name}.yaml"
+        if not path.is_file():
+            raise BadInput(f"{path}: scenario file not found (the report needs {', '.join(SCENARIOS)})")
+        sc = Scenario.load(path, QUICK[name] if quick else [])
+        wanted = [c for c in sc.cases if cases is None or c in cases]
+        run = run_scenario(sc, out / "runs" / name, cases=wanted, progress=progress, plots=False)
+        rep.scenarios[name] = sc
+        rep.runs[name] = {cr.name: cr for cr in run.cases}
+        if run.status == "interrupted":
+            break
+    rep.rows = comparison_rows(rep.runs)
+    write_json(out / "paper_comparison.json", rep.rows)  # type: ignore[arg-type]
+    rep.figures = make_figures(rep)
+    rep.wall_s = time.perf_counter() - t0
+    write_documents(rep)
+    return rep
+
+
+def comparison_rows(runs: dict[str, dict[str, CaseRun]]) -> list[dict[str, Any]]:
+    """Rows {metric, case, paper, simulation} for every metric and case (None where not available)."""
+    rows = []
+    case_names = list(CASES) + [c for c in EXTRA_CASES if any(c in r for r in runs.values())]
+    for metric, scen, key in METRICS:
+        for case in case_names:
+            cr = runs.get(scen, {}).get(case)
+            value = cr.metrics.get(key) if cr is not None else None
+            rows.append({"metric": metric, "case": case, "paper": PAPER.get((metric, case)),
+                         "simulation": None if value is None else float(value)})
+    return rows
+
+
+# ---------------------------------------------------------------------------------------------
+# Figures
+
+
+def _cols(rep: Report, scen: str, case: str) -> dict[str, np.ndarray] | None:
+    cr = rep.runs.get(scen, {}).get(case)
+    if cr is None or len(cr.result.time) < 2:
+        return None
+    return {"time": cr.result.time, **cr.result.columns}
+
+
+def _cases(rep: Report, scen: str) -> list[str]:
+    return [c for c in CASES if c in rep.runs.get(scen, {})]
+
+
+
+
+def _save(fig: Any, path: Path) -> Path:
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def fig7(rep: Report, path: Path) -> Path | None:
+    """1/3-octave velocity spectra of the ground and the payload against the VC curves."""
+    sc = rep.scenarios.get("seismic")
+    cases = _cases(rep, "seismic")
+    if sc is None or not cases:
+        return None
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    skip = sc.model.analysis.transient
+    for i, case in enumerate(cases):
+        c = _cols(rep, "seismic", case)
+        if c is None or "plant.v_p" not in c:
+            continue
+        keep = c["time"] >= c["time"][0] + skip
+        fs = 1.0 / float(c["time"][1] - c["time"][0])
+        if i == 0 and "base_velocity" in c:
+            fc, lv = analysis.third_octave_levels(c["base_velocity"][keep], fs, 1.0, 100.0)
+            ax.loglog(fc, lv * 1e6, "k-o", ms=3, label="ground")
+        fc, lv = analysis.third_octave_levels(c["plant.v_p"][keep], fs, 1.0, 100.0)
+        ax.loglog(fc, lv * 1e6, marker=".", label=f"payload, {case}", **CASE_STYLE.get(case, {}))
+    fc = analysis.third_octave_centers(1.0, 100.0)
+    for name in ("VC-A", "VC-B", "VC-C", "VC-D", "VC-E"):
+        ax.loglog(fc, signals.vc_curve(name, fc) * 1e6, color="0.6", lw=0.8)
+        ax.text(fc[-1], float(signals.vc_curve(name, fc[-1:])[0]) * 1e6, name, fontsize=7, color="0.4")
+    ax.set(xlabel="1/3-octave band centre [Hz]", ylabel="rms velocity [µm/s]",
+           title="Fig. 7: 1/3-octave spectra (seismic) against the BBN VC curves")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=7)
+    return _save(fig, path)
+
+
+def _transmissibility(rep: Report, case: str) -> tuple[np.ndarray, np.ndarray] | None:
+    sc = rep.scenarios["seismic"]
+    c = _cols(rep, "seismic", case)
+    a = sc.model.analysis
+    if c is None or a.payload_acceleration not in c or "base_acceleration" not in c:
+        return None
+    keep = c["time"] >= c["time"][0] + a.transient
+    fs = 1.0 / float(c["time"][1] - c["time"][0])
+    try:
+        return analysis.transmissibility(c["base_acceleration"][keep], c[a.payload_acceleration][keep], fs,
+                                         resolution=a.resolution, averages=a.averages)
+    except ValueError:
+        return None
+
+
+def fig8(rep: Report, path: Path) -> Path | None:
+    """Transmissibility |T| (eq. 27), linear and log."""
+    if "seismic" not in rep.scenarios:
+        return None
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 4))
+    drawn = False
+    for case in _cases(rep, "seismic"):
+        ft = _transmissibility(rep, case)
+        if ft is None:
+            continue
+        f, T = ft
+        sel = (f > 0) & (f <= 50)
+        ax1.plot(f[sel], np.abs(T[sel]), label=case, **CASE_STYLE.get(case, {}))
+        ax2.loglog(f[sel], np.abs(T[sel]), label=case, **CASE_STYLE.get(case, {}))
+        drawn = True
+    if not drawn:
+        plt.close(fig)
+        return None
+    ax1.set(xlabel="frequency [Hz]", ylabel="|T|", title="Fig. 8(a): transmissibility, linear")
+    ax2.set(xlabel="frequency [Hz]", ylabel="|T|", title="Fig. 8(b): transmissibility, log")
+    for ax in (ax1, ax2):
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=8)
+    return _save(fig, path)
+
+
+def _time_figure(rep: Report, scen: str, path: Path, title: str, windows: Sequence[tuple[float, float]],
+                 base: bool) -> Path | None:
+    cases = _cases(rep, scen)
+    if not cases:
+        return None
+    fig, axes = plt.subplots(len(windows), 1, figsize=(9, 3.2 * len(windows)), squeeze=False)
+    for ax, (lo, hi) in zip(axes[:, 0], windows, strict=True):
+        for i, case in enumerate(cases):
+            c = _cols(rep, scen, case)
+            if c is None or "plant.a_p" not in c:
+                continue
+            sel = (c["time"] >= lo) & (c["time"] <= hi)
+            if base and i == 0 and "base_acceleration" in c:
+                ax.plot(c["time"][sel], c["base_acceleration"][sel], color="k", lw=0.6, ls="-.", label="ground")
+            ax.plot(c["time"][sel], c["plant.a_p"][sel], lw=0.8, label=case,
+                    **CASE_STYLE.get(case, {}))
+        ax.set(xlabel="time [s]", ylabel="payload acceleration [m/s²]", title=f"{title} ({lo:g}-{hi:g} s)")
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=7, loc="upper right")
+    return _save(fig, path)
+
+
+def _stop(rep: Report, scen: str) -> float:
+    return rep.scenarios[scen].model.experiment.stop
+
+
+def fig9(rep: Report, path: Path) -> Path | None:
+    if "seismic" not in rep.scenarios:
+        return None
+    stop = _stop(rep, "seismic")
+    zoom = (27.0, 28.0) if stop >= 28.0 else (stop - 1.0, stop)
+    return _time_figure(rep, "seismic", path, "Fig. 9: seismic, time response", [(0.0, min(50.0, stop)), zoom],
+                        base=True)
+
+
+def _force_time(rep: Report, scen: str) -> float:
+    sc = rep.scenarios[scen]
+    t0 = disturbances.first_force_time(disturbances.build_sources(sc.model.disturbances, sc.where, sc.path.parent))
+    return 0.0 if t0 is None else t0
+
+
+def fig10(rep: Report, path: Path) -> Path | None:
+    if "hammer" not in rep.scenarios:
+        return None
+    t0 = _force_time(rep, "hammer")
+    return _time_figure(rep, "hammer", path, "Fig. 10: hammer blow, time response",
+                        [(t0 - 0.2, min(_stop(rep, "hammer"), t0 + 4.0)), (t0 - 0.02, t0 + 0.4)], base=False)
+
+
+def fig11(rep: Report, path: Path) -> Path | None:
+    """PSD of the payload acceleration after the blow."""
+    cases = _cases(rep, "hammer")
+    if not cases:
+        return None
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for case in cases:
+        c = _cols(rep, "hammer", case)
+        if c is None:
+            continue
+        fs = 1.0 / float(c["time"][1] - c["time"][0])
+        x = c["plant.a_p"]
+        res = max(0.25, fs / len(x) * 1.01)
+        f, p = analysis.psd(x, fs, res)
+        sel = (f > 0) & (f <= 100)
+        ax.semilogy(f[sel], p[sel], label=case, **CASE_STYLE.get(case, {}))
+    ax.set(xlabel="frequency [Hz]", ylabel="PSD of a_p [(m/s²)²/Hz]", title="Fig. 11: hammer blow, PSD")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    return _save(fig, path)
+
+
+def fig12(rep: Report, path: Path) -> Path | None:
+    if "combined" not in rep.scenarios:
+        return None
+    t0 = _force_time(rep, "combined")
+    stop = _stop(rep, "combined")
+    return _time_figure(rep, "combined", path, "Fig. 12: seismic + hammer, time response",
+                        [(0.0, stop), (t0 - 0.5, min(stop, t0 + 3.0))], base=True)
+
+
+def tde_signals(rep: Report, scen: str, case: str = "tdc") -> dict[str, np.ndarray] | None:
+    """t, H (eq. 30, off line), Hhat (recorded), as ``pvi-cosim run`` computes the TDE error.
+
+    Computed once per scenario and case: the figures and the table's notes share it."""
+    if (scen, case) not in rep._tde:
+        rep._tde[scen, case] = _tde_signals(rep, scen, case)
+    return rep._tde[scen, case]
+
+
+def _tde_signals(rep: Report, scen: str, case: str) -> dict[str, np.ndarray] | None:
+    sc = rep.scenarios.get(scen)
+    c = _cols(rep, scen, case)
+    if sc is None or c is None or sc.model.analysis.tde is None:
+        return None
+    tde = sc.model.analysis.tde
+    if tde.hhat not in c or tde.vc_prime not in c or tde.acceleration not in c:
+        return None
+    fs = 1.0 / float(c["time"][1] - c["time"][0])
+    mbar_p = float(param_value(sc.system(case), tde.mbar_p, 0.04))  # as the runner's metrics take it
+    H = analysis.offline_H(c[tde.vc_prime], c[tde.acceleration], fs, mbar_p)
+    return {"time": c["time"], "H": H, "Hhat": c[tde.hhat], "v_base": c.get("base_velocity")}
+
+
+BLOW_WINDOW = 0.02  # s after a hammer blow in which the TDE error is concentrated
+
+
+def tde_split(rep: Report, scen: str, case: str) -> tuple[float, float] | None:
+    """TDE error ratio inside [blow, blow + BLOW_WINDOW] and over the rest (after the start-up)."""
+    s = tde_signals(rep, scen, case)
+    if s is None:
+        return None
+    t, e, H = s["time"], s["H"] - s["Hhat"], s["H"]
+    t0 = _force_time(rep, scen)
+    # The off-line differentiator is centred (Savitzky-Golay, 11 samples): H feels the blow 5 samples early.
+    lead = 6 * float(t[1] - t[0])
+    inside = (t >= t0 - lead) & (t < t0 + BLOW_WINDOW)
+    rest = ~inside & (t >= t[0] + 0.05)
+    if not inside.any() or not rest.any():
+        return None
+
+    def ratio(sel: np.ndarray) -> float:
+        return float(np.sqrt(np.mean(e[sel] ** 2) / np.mean(H[sel] ** 2)))
+
+    return ratio(inside), ratio(rest)
+
+
+def _tde_figure(rep: Report, scen: str, path: Path, title: str, d_seismic: bool) -> Path | None:
+    s = tde_signals(rep, scen)
+    if s is None:
+        return None
+    t, H, Hhat = s["time"], s["H"], s["Hhat"]
+    n = 3 if d_seismic and s["v_base"] is not None else 2
+    fig, axes = plt.subplots(n, 1, figsize=(9, 2.8 * n), sharex=True)
+    axes[0].plot(t, H, "k--", lw=0.7, label="H (off line, eq. 30)")
+    axes[0].plot(t, H - Hhat, "b-", lw=0.7, label="H - Ĥ")
+    axes[1].plot(t, Hhat, "r:", lw=0.8, label="Ĥ (controller, eq. 29)")
+    axes[1].plot(t, H - Hhat, "b-", lw=0.7, label="H - Ĥ")
+    if n == 3:
+        # eq. (31): d_seismic = -(M/(K m_p)) (n A_p^2 P0 / V_t) dv_b = -M' B v_b  [V]
+        d = -stability.plant_M_prime() * stability.plant_B() * s["v_base"]
+        axes[2].plot(t, H - d, "b:", lw=0.7, label="H - d_seismic")
+        axes[2].plot(t, d, "r-", lw=0.7, label="d_seismic (eq. 31)")
+    for ax in axes:
+        ax.set_ylabel("[V]")
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=7, loc="upper right")
+    axes[-1].set_xlabel("time [s]")
+    axes[0].set_title(title)
+    return _save(fig, path)
+
+
+def make_figures(rep: Report) -> list[tuple[str, Path]]:
+    """Every figure that the runs allow; returns (caption, path) pairs."""
+    out = rep.out
+    plan: list[tuple[str, str, Callable[[Path], Path | None]]] = [
+        ("fig07_third_octave.png", "Fig. 7: 1/3-octave spectra of ground and payload velocity, VC curves",
+         lambda p: fig7(rep, p)),
+        ("fig08_transmissibility.png", "Fig. 8: transmissibility (eq. 27), linear and log", lambda p: fig8(rep, p)),
+        ("fig09_seismic_time.png", "Fig. 9: seismic time response", lambda p: fig9(rep, p)),
+        ("fig10_hammer_time.png", "Fig. 10: hammer blow time response", lambda p: fig10(rep, p)),
+        ("fig11_hammer_psd.png", "Fig. 11: PSD of the hammer response", lambda p: fig11(rep, p)),
+        ("fig12_combined_time.png", "Fig. 12: seismic + hammer time response", lambda p: fig12(rep, p)),
+        ("fig13_tde_seismic.png", "Fig. 13: TDE, seismic (H, H - Ĥ, d_seismic)",
+         lambda p: _tde_figure(rep, "seismic", p, "Fig. 13: TDE under seismic vibration (tdc)", True)),
+        ("fig14_tde_hammer.png", "Fig. 14: TDE, hammer (H, Ĥ, H - Ĥ)",
+         lambda p: _tde_figure(rep, "hammer", p, "Fig. 14: TDE under the hammer blow (tdc)", False)),
+        ("fig15_tde_combined.png", "Fig. 15: TDE, seismic + hammer",
+         lambda p: _tde_figure(rep, "combined", p, "Fig. 15: TDE, seismic + hammer (tdc)", False)),
+        ("fig16_nyquist.png", "Fig. 16: Nyquist plot of g(jω), eq. (34), for M̄ = 0.5M ... 2.2M",
+         lambda p: stability.nyquist_figure(p)),
+    ]
+    figures = []
+    for name, caption, make in plan:
+        path = make(out / name)
+        if path is not None:
+            figures.append((caption, Path(path)))
+    return figures
+
+
+# ---------------------------------------------------------------------------------------------
+# Documents
+
+
+def _fmt(x: float | None) -> str:
+    if x is None or (isinstance(x, float) and not math.isfinite(x)):
+        return "—"
+    return f"{x:.4g}"
+
+
+def _diff(paper: float | None, sim: float | None) -> float | None:
+    if paper is None or sim is None or paper == 0:
+        return None
+    return 100.0 * (sim - paper) / paper
+
+
+def _note(row: dict[str, Any], rep: Report) -> str:
+    metric, case = row["metric"], row["case"]
+    scen = next(s for m, s, _ in METRICS if m == metric)
+    cr = rep.runs.get(scen, {}).get(case)
+    if cr is None:
+        return "not run"
+    if cr.result.status != "ok":
+        why = LITERAL_WHY if case == "tdc_literal" else ""
+        return f"run {cr.result.status}: {cr.metrics.get('message', '')} {why}".strip()
+    d = _diff(row["paper"], row["simulation"])
+    if row["paper"] is None:
+        return {"pid": "the paper reports no PID figure (ref. [7]: about 65 % shorter settling than passive)",
+                "tdc_tuned": "beyond the paper (targets: the paper's TDC, and passive in 10-30 Hz)"}.get(case, "")
+    if d is None:
+        return "not computable from this run"
+    if abs(d) <= 10.0:
+        return "agrees within 10 %"
+    why = WHY.get((metric, case), LITERAL_WHY if case == "tdc_literal" else "")
+    if metric in ("tde_error_ratio_hammer", "tde_error_ratio_combined") and case != "tdc_literal":
+        split = tde_split(rep, scen, case)
+        if split is not None:
+            why += (f"; measured: {split[0]:.3g} from 6 ms before to {1e3 * BLOW_WINDOW:g} ms after the blow, "
+                    f"{split[1]:.3g} over the rest of the record")
+    return why
+
+
+def _stability_lines(rep: Report) -> list[str]:
+    lines = []
+    m_prime = stability.plant_M_prime()
+    for case in ("tdc", "tdc_literal", "tdc_tuned"):
+        sc = rep.scenarios.get("hammer")
+        if sc is None or case not in sc.cases:
+            continue
+        p = sc.system(case).component("controller").parameters
+        law = {k: p[k] for k in ("zeta", "f_n") if k in p}
+        mbar = float(p.get("Mbar_p", 0.04))
+        low, high = stability.stability_range(None, law, 1e-3, rel_tol=1e-4)
+        inside = low < mbar < high
+        margin = (f"{20 * math.log10(high / mbar):.1f} dB below the upper end"
+                  + (f", {20 * math.log10(mbar / low):.1f} dB above the lower end" if low > 0 else ", no lower end")
+                  if inside else "OUTSIDE the stable range")
+        lines.append(f"`{case}` (M̄' = {mbar:g}, ζ = {law.get('zeta', 1.0):g}, f_n = {law.get('f_n', 22.0):g} Hz): "
+                     f"sampled loop stable for {low:.4g} < M̄' < {high:.4g} V/(m/s³) "
+                     f"(M̄/M {low / m_prime:.3g}-{high / m_prime:.3g}); {margin}.")
+    return lines
+
+
+def _blocks(rep: Report) -> list[tuple[str, Any]]:
+    """Document content as blocks, rendered to both Markdown and HTML."""
+    b: list[tuple[str, Any]] = [("h1", "pvi-cosim: reproduction of the PVI-TDC paper")]
+    mode = ("QUICK mode: shortened runs (hammer 3 s, seismic/combined 25 s, all segments averaged): "
+            "the figures are NOT comparable with the paper's." if rep.quick else
+            "Full runs: hammer 8 s, seismic 260 s (10 s transient + 50 averages of 5 s), combined 60 s.")
+    b.append(("p", f"{mode} Wall time {rep.wall_s:.0f} s. Cases: `passive` (controller off), `tdc` (the paper's "
+                    "gains M̄' = 0.04, ζ = 1, ω_n = 22 rad/s, L = 1 ms, a = 0.1 Hz: the adopted reading of eq. (24), "
+                    "see docs/findings.md), `tdc_literal` (ω_n = 2π·22 rad/s, as printed), `pid` (tuned baseline, "
+                    "docs/pid.md), `tdc_tuned` (beyond the paper, `pvi-cosim tune-tdc`)."))
+    b.append(("h2", "Paper vs simulation"))
+    header = ["metric", "case", "paper", "simulation", "difference", "why"]
+    body = []
+    for row in rep.rows:
+        d = _diff(row["paper"], row["simulation"])
+        body.append([row["metric"], row["case"], _fmt(row["paper"]), _fmt(row["simulation"]),
+                     "—" if d is None else f"{d:+.0f} %", _note(row, rep)])
+    b.append(("table", (header, body)))
+    b.append(("h2", "Run status"))
+    status = [[scen, case, cr.result.status, cr.metrics.get("message", "")]
+              for scen, cases in rep.runs.items() for case, cr in cases.items()]
+    b.append(("table", (["scenario", "case", "status", "message"], status)))
+    b.append(("h2", "Stability (Appendix A and the sampled loop)"))
+    b.append(("p", "The paper's bound is 0 < M̄ < 2M with gain margin -20 log|1 - M̄/M|; the exact sampled loop "
+                   "(valve, ZOH, leaky integrator, backward differences; pvi_cosim/stability.py) is narrower:"))
+    for line in _stability_lines(rep):
+        b.append(("li", line))
+    gm = ", ".join(f"{r:g}M: {float(stability.gain_margin_db(r)):.2f} dB" for r in (0.5, 0.8, 1.3, 1.9, 2.0, 2.2))
+    b.append(("p", f"Paper's gain margins: {gm}."))
+    b.append(("h2", "Figures"))
+    for caption, path in rep.figures:
+        b.append(("figure", (caption, path)))
+    return b
+
+
+def _md_cell(x: str) -> str:
+    return str(x).replace("|", "\\|").replace("\n", " ")
+
+
+def render_markdown(blocks: list[tuple[str, Any]]) -> str:
+    out = []
+    for kind, val in blocks:
+        if kind == "h1":
+            out.append(f"# {val}\n")
+        elif kind == "h2":
+            out.append(f"## {val}\n")
+        elif kind == "p":
+            out.append(f"{val}\n")
+        elif kind == "li":
+            out.append(f"- {val}")
+        elif kind == "table":
+            header, body = val
+            out.append("| " + " | ".join(header) + " |")
+            out.append("|" + "---|" * len(header))
+            out.extend("| " + " | ".join(_md_cell(c) for c in row) + " |" for row in body)
+            out.append("")
+        elif kind == "figure":
+            caption, path = val
+            out.append(f"![{caption}]({path.name})\n\n*{caption}*\n")
+    return "\n".join(out) + "\n"
+
+
+def render_html(blocks: list[tuple[str, Any]]) -> str:
+    """A self-contained page: figures embedded as base64 PNG data URIs."""
+    e = html.escape
+    out = ["<!DOCTYPE html><html><head><meta charset='utf-8'><title>pvi-cosim report</title>",
+           "<style>body{font-family:sans-serif;max-width:1100px;margin:auto}table{border-collapse:collapse;"
+           "font-size:13px}td,th{border:1px solid #ccc;padding:3px 6px}img{max-width:100%}</style></head><body>"]
+    in_list = False
+    for kind, val in blocks:
+        if kind != "li" and in_list:
+            out.append("</ul>")
+            in_list = False
+        if kind in ("h1", "h2", "p"):
+            out.append(f"<{kind}>{e(str(val))}</{kind}>")
+        elif kind == "li":
+            if not in_list:
+                out.append("<ul>")
+                in_list = True
+            out.append(f"<li>{e(val)}</li>")
+        elif kind == "table":
+            header, body = val
+            out.append("<table><tr>" + "".join(f"<th>{e(h)}</th>" for h in header) + "</tr>")
+            out.extend("<tr>" + "".join(f"<td>{e(str(c))}</td>" for c in row) + "</tr>" for row in body)
+            out.append("</table>")
+        elif kind == "figure":
+            caption, path = val
+            data = base64.b64encode(Path(path).read_bytes()).decode("ascii")
+            out.append(f"<figure><img alt='{e(caption)}' src='data:image/png;base64,{data}'>"
+                       f"<figcaption>{e(caption)}</figcaption></figure>")
+    if in_list:
+        out.append("</ul>")
+    out.append("</body></html>")
+    return "\n".join(out)
+
+
+def write_documents(rep: Report) -> tuple[Path, Path]:
+    blocks = _blocks(rep)
+    md = rep.out / "report.md"
+    page = rep.out / "report.html"
+    md.write_text(render_markdown(blocks), encoding="utf-8")
+    page.write_text(render_html(blocks), encoding="utf-8")
+    return md, page
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``pvi-cosim report``: returns the exit status (0 written, also with unstable cases, which the report
+    lists; 1 a case failed with an FMU error; 130 interrupted)."""
+    parser = argparse.ArgumentParser(prog="pvi-cosim report", description="Run the paper's experiments and write "
+                                     "report.md, report.html and paper_comparison.json.")
+    parser.add_argument("--out", default="results/report", metavar="DIR", help="output folder (default %(default)s)")
+    parser.add_argument("--scenarios", default="scenarios", metavar="DIR",
+                        help="folder with hammer.yaml, seismic.yaml, combined.yaml (default %(default)s)")
+    parser.add_argument("--quick", action="store_true", help="short runs (not comparable with the paper)")
+    parser.add_argument("--case", action="append", default=None, metavar="NAME", help="run only this case")
+    parser.add_argument("--quiet", action="store_true", help="no progress bars")
+    args = parser.parse_args(None if argv is None else list(argv))
+    rep = run_all(Path(args.scenarios), Path(args.out), quick=args.quick, progress=not args.quiet, cases=args.case)
+    print(f"report: {rep.out / 'report.md'}, {rep.out / 'report.html'}, {rep.out / 'paper_comparison.json'} "
+          f"({len(rep.figures)} figures, {rep.wall_s:.0f} s)")
+    width = max(len(m) for m, _, _ in METRICS)
+    for row in rep.rows:
+        if row["paper"] is not None or row["simulation"] is not None:
+            print(f"  {row['metric']:<{width}} {row['case']:<12} paper {_fmt(row['paper']):>8}  "
+                  f"simulation {_fmt(row['simulation']):>8}")
+    if rep.status == "interrupted":
+        return EXIT_INTERRUPTED
+    # An unstable case (the literal gains; a drift out of the stroke) is a finding the report shows,
+    # not a failure of the report; an FMU that failed is.
+    failed = [c for cases in rep.runs.values() for c in cases.values() if c.result.status == "failed"]
+    return EXIT_SIMULATION_FAILED if failed else EXIT_OK
+
+
+__all__ = ["CASES", "METRICS", "PAPER", "Report", "comparison_rows", "main", "run_all"]

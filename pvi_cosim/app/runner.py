@@ -1,0 +1,134 @@
+"""Run every case of a scenario and write its CSVs, metrics.json and figures.
+
+Everything that can be checked before a run is checked for all cases first, so a typo in the last
+case does not cost the user the first case's minutes. Results are written case by case and
+atomically: a failed or interrupted case still leaves its rows (and the cases before it) on disk.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from pvi_cosim.analysis import saturation
+from pvi_cosim.analysis.metrics import case_metrics
+from pvi_cosim.core.errors import BadInput
+from pvi_cosim.core.results import CaseRun, RunResult, ScenarioRun
+from pvi_cosim.core.system import System
+from pvi_cosim.core.timegrid import TimeGrid, stride
+from pvi_cosim.engines import ENGINES, simulate_with
+from pvi_cosim.io.atomic import check_output_dir, write_csv, write_json
+from pvi_cosim.scenario.prepare import case_signals, param_value, prepare
+from pvi_cosim.scenario.schema import Scenario
+from pvi_cosim.signals import disturbances
+
+
+def run_scenario(scenario: Scenario, out_dir: Path, *, cases: list[str] | None = None,
+                 progress: bool = True, plots: bool = True,
+                 on_case: Callable[[CaseRun], None] | None = None,
+                 step_timeout: float | None = None, engine: str = "ours") -> ScenarioRun:
+    """Run the scenario's cases in order, writing results into `out_dir` as each case ends.
+
+    `step_timeout` [s] (default: the scenario's `experiment.step_timeout`) arms the master's step
+    watchdog: a step that does not complete in time writes this case's rows as a partial result and
+    ends the process with exit code 1 (see pvi_cosim.cosim.watchdog). `engine` names the master
+    (`pvi_cosim.engines`): "ours" or "libcosim" (no watchdog there)."""
+    if engine not in ENGINES:
+        raise BadInput(f"--engine: {engine!r} is not one of {', '.join(ENGINES)}")
+    if engine != "ours" and (step_timeout is not None or scenario.model.experiment.step_timeout is not None):
+        raise BadInput(f"{scenario.where}: step timeout: only our master has a step watchdog, not --engine {engine}")
+    systems = prepare(scenario, cases)
+    m = scenario.model
+    sources = disturbances.build_sources(m.disturbances, scenario.where, scenario.path.parent)
+    sigs = case_signals(scenario, sources)
+    check_output_dir(out_dir)
+    run = ScenarioRun(scenario.name, out_dir)
+    timeout = step_timeout if step_timeout is not None else m.experiment.step_timeout
+
+    def finish(case: str, result: RunResult, metrics: dict[str, Any]) -> CaseRun:
+        expect = m.cases[case].expect
+        if expect != "ok":
+            metrics["expect"] = expect
+        cr = CaseRun(case, result, metrics, write_csv(out_dir / f"{case}.csv", result), expect)
+        run.cases.append(cr)
+        write_json(out_dir / "metrics.json", run.metrics_doc())
+        return cr
+
+    for case, system in systems.items():
+        def timed_out(partial: RunResult, case: str = case, system: System = system) -> None:
+            # Runs on the watchdog thread just before the process exits: keep it to writing files.
+            finish(case, partial, result_metrics(scenario, system, sources, partial))
+
+        result, metrics = run_case(scenario, system, sources, sigs, progress=progress,
+                                   record=scenario.record_variables(case), step_timeout=timeout,
+                                   on_timeout=timed_out, engine=engine)
+        cr = finish(case, result, metrics)
+        if on_case:
+            on_case(cr)
+        if result.status == "interrupted":
+            break
+    if plots and run.cases:
+        from pvi_cosim.app.plots import scenario_figures
+
+        scenario_figures(run, scenario, out_dir)
+    return run
+
+
+def run_case(scenario: Scenario, system: System, sources: dict[str, object], sigs: dict[str, Any], *,
+             progress: bool | Callable[[int, int], None] = False, record: list[str] | None = None,
+             step_timeout: float | None = None, on_timeout: Callable[[RunResult], None] | None = None,
+             engine: str = "ours") -> tuple[RunResult, dict[str, Any]]:
+    """Simulate one prepared case (`prepare`) on the signals `sigs` of `sources`; its result and metrics.
+
+    `record`: the variables to record (`Scenario.record_variables(case)`; default `record.variables`).
+    `step_timeout`, `on_timeout`: the master's step watchdog (see `pvi_cosim.cosim.watchdog`; ours only).
+    `engine`: the master (`pvi_cosim.engines`).
+    """
+    m = scenario.model
+    watchdog = {"step_timeout": step_timeout, "on_timeout": on_timeout} if engine == "ours" else {}
+    result = simulate_with(engine, system, start=m.experiment.start, stop=m.experiment.stop, step=m.experiment.step,
+                           algorithm=m.experiment.algorithm, signals=sigs,
+                           record=list(m.record.variables) if record is None else record,
+                           output_interval=m.record.interval, limits=dict(m.limits), progress=progress,
+                           **watchdog)
+    result = saturation.check(result, m.saturation)
+    return result, result_metrics(scenario, system, sources, result)
+
+
+def result_metrics(scenario: Scenario, system: System, sources: dict[str, object],
+                   result: RunResult) -> dict[str, Any]:
+    """metrics.json entry of one case's (possibly partial) result."""
+    m = scenario.model
+    tde_ref = m.analysis.tde
+    enabled = tde_ref is not None and bool(param_value(system, "controller.enabled", False)) \
+        and tde_ref.hhat in result.columns
+    metrics = case_metrics(
+        result, m.analysis, force_time=disturbances.first_force_time(sources),
+        has_base=disturbances.has_base_motion(m.disturbances),
+        controller_params={tde_ref.mbar_p.partition(".")[2]: param_value(system, tde_ref.mbar_p, 0.04)}
+        if tde_ref else None,
+        tde_enabled=enabled)
+    exp = m.experiment
+    rows = TimeGrid.of(exp.start, exp.stop, exp.step).n_steps // stride(m.record.interval, exp.step) + 1
+    metrics.update(_completion(result, rows))
+    return metrics
+
+
+def _completion(result: RunResult, full_rows: int) -> dict[str, Any]:
+    """How far a case got: `partial` is true when the rows end before the stop time (failed, unstable or
+    interrupted runs), so a reader of metrics.json never mistakes a cut-off record for a full one. A
+    run reclassified unstable after it ran to the end (`saturation`) is not partial."""
+    out: dict[str, Any] = {"partial": int(len(result.time)) < full_rows, "rows": int(len(result.time))}
+    if len(result.time):
+        out["last_time"] = float(result.time[-1])
+    if result.message:
+        out["message"] = result.message
+    if not result.ok:
+        if result.failed_at is not None:
+            out["stopped_at"] = float(result.failed_at)
+        if result.error is not None and getattr(result.error, "component", None):
+            out["component"] = result.error.component
+    return out
+
+

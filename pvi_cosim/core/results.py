@@ -1,0 +1,63 @@
+"""What runs produce: one system run (`RunResult`), one scenario case (`CaseRun`), a scenario (`ScenarioRun`)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pvi_cosim.core.errors import PviCosimError
+
+
+@dataclass
+class RunResult:
+    """What a run produced. `columns` maps "component.variable" (or a signal name) to its samples."""
+
+    time: np.ndarray
+    columns: dict[str, np.ndarray]
+    status: str = "ok"  # "ok", "failed", "unstable", "interrupted"
+    message: str | None = None
+    error: PviCosimError | None = None
+    failed_at: float | None = None
+    wall_time_s: float = 0.0
+    steps: int = 0
+    log: dict[str, list[str]] = field(default_factory=dict)
+
+    @property
+    def ok(self) -> bool:
+        return self.status == "ok"
+
+
+@dataclass
+class CaseRun:
+    name: str
+    result: RunResult
+    metrics: dict[str, Any]
+    csv: Path | None = None
+    expect: str = "ok"  # the scenario's `expect` for the case: "unstable" demonstrates an instability
+
+    @property
+    def as_expected(self) -> bool:
+        return self.result.status == self.expect or (self.result.ok and self.expect == "ok")
+
+
+@dataclass
+class ScenarioRun:
+    scenario: str
+    out_dir: Path
+    cases: list[CaseRun] = field(default_factory=list)
+
+    @property
+    def status(self) -> str:
+        """"ok" when every case ended as its scenario expects (an `expect: unstable` case that went
+        unstable is ok); else the first unexpected status ("interrupted" always counts;
+        "unexpected" for an `expect: unstable` case that ran to the end)."""
+        for c in self.cases:
+            if c.result.status == "interrupted" or not c.as_expected:
+                return "unexpected" if c.result.ok else c.result.status
+        return "ok"
+
+    def metrics_doc(self) -> dict[str, Any]:
+        return {"scenario": self.scenario, "cases": {c.name: c.metrics for c in self.cases}}

@@ -1,0 +1,93 @@
+"""The step plan: from a validated system and its instances, the buffers and copies one macro step
+works through — ports, connection copies, signal feeds, the recorder and the guards.
+
+Both executors (the Python loop in `loop.py`, the C kernel in `kernel/`) take a `StepPlan` and make
+the same FMI calls in the same order.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from pvi_cosim.core.system import VarRef
+from pvi_cosim.core.timegrid import TimeGrid
+from pvi_cosim.cosim.manipulators import SignalFeed, is_stream
+from pvi_cosim.cosim.observers import Observer
+from pvi_cosim.cosim.observers.guards import FiniteGuard, RangeGuard
+from pvi_cosim.cosim.observers.recorder import Recorder
+from pvi_cosim.cosim.validate import Checked
+from pvi_cosim.fmi.fmu import FmuInstance, RealPort
+
+#: (destination port values, index, source port values, index): one connection's copy
+Copy = tuple[object, int, object, int]
+
+
+@dataclass
+class StepPlan:
+    algorithm: str
+    order: list[str]
+    grid: TimeGrid
+    inst: dict[str, FmuInstance]
+    in_port: dict[str, RealPort]  # per component: the inputs written every step
+    out_port: dict[str, RealPort]  # per component: the outputs read every step
+    copies: dict[str, list[Copy]]  # per destination component
+    feeds: dict[str, list[SignalFeed]]  # per destination component
+    recorder: Recorder
+    finite: FiniteGuard
+    ranges: RangeGuard | None
+
+    @property
+    def guards(self) -> list[Observer]:
+        return [self.finite] if self.ranges is None else [self.finite, self.ranges]
+
+
+def _add(names: list[str], name: str) -> None:
+    if name not in names:
+        names.append(name)
+
+
+def build_plan(checked: Checked, inst: dict[str, FmuInstance], *, streams: bool) -> StepPlan:
+    """The plan for `inst` (instantiated from `checked`). With `streams` a stream signal stays a
+    stream (the C kernel evaluates it chunk by chunk); else every signal becomes an array."""
+    system_inputs = checked.inputs
+    in_names: dict[str, list[str]] = {c: [] for c in inst}
+    out_names: dict[str, list[str]] = {c: [] for c in inst}
+    for conn in checked.connections:
+        _add(in_names[conn.target.component], conn.target.variable)
+        _add(out_names[conn.source.component], conn.source.variable)
+    for refs in system_inputs.values():
+        for ref in refs:
+            _add(in_names[ref.component], ref.variable)
+    for ref in [*checked.record, *checked.limits]:
+        _add(out_names[ref.component], ref.variable)
+    in_port = {c: inst[c].port(in_names[c]) for c in inst}
+    out_port = {c: inst[c].port(out_names[c]) for c in inst}
+
+    def slot(ports: dict[str, RealPort], ref: VarRef) -> tuple[RealPort, int]:
+        p = ports[ref.component]
+        return p, p.names.index(ref.variable)
+
+    copies: dict[str, list[Copy]] = {c: [] for c in inst}
+    for conn in checked.connections:
+        dp, di = slot(in_port, conn.target)
+        sp, si = slot(out_port, conn.source)
+        copies[conn.target.component].append((dp.values, di, sp.values, si))
+    feeds: dict[str, list[SignalFeed]] = {c: [] for c in inst}
+    signals = checked.signals
+    for name, refs in system_inputs.items():
+        values = signals[name] if streams and is_stream(signals[name]) \
+            else np.ascontiguousarray(signals[name], dtype=float)
+        for ref in refs:
+            p, i = slot(in_port, ref)
+            feeds[ref.component].append(SignalFeed(name, values, p, i))
+    grid = checked.grid
+    recorder = Recorder([(str(r), *slot(out_port, r)) for r in checked.record],
+                        [(n, v if is_stream(v) else np.asarray(v, dtype=float)) for n, v in signals.items()],
+                        grid.n_steps, checked.stride, grid.start, grid.step)
+    finite = FiniteGuard([(c, out_port[c]) for c in checked.order])
+    ranges = RangeGuard([(str(r), *slot(out_port, r), lo, hi) for r, (lo, hi) in checked.limits.items()]) \
+        if checked.limits else None
+    return StepPlan(checked.spec.algorithm, checked.order, grid, inst, in_port, out_port, copies, feeds,
+                    recorder, finite, ranges)

@@ -1,0 +1,92 @@
+"""Validate a run before anything is instantiated: the one check every engine shares.
+
+`validate(system, spec, signals, record)` refuses a bad grid, algorithm, signal, record or limit
+with BadInput (one line naming the key) and returns what the run needs: the time grid, the record
+stride, the FMUs' model descriptions and the parsed variable references.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+from pvi_cosim.core.errors import BadInput
+from pvi_cosim.core.system import System, VarRef
+from pvi_cosim.core.timegrid import TimeGrid, stride
+from pvi_cosim.fmi.checks import check_system, load_infos
+from pvi_cosim.fmi.fmu import FmuInfo
+
+ALGORITHMS = ("sampled", "jacobi")
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """How to run a system: the grid [s], the coupling algorithm, what to record and watch."""
+
+    stop: float
+    start: float = 0.0
+    step: float = 1e-3
+    algorithm: str = "sampled"
+    #: seconds between recorded rows; a whole multiple of `step` (None: every step)
+    output_interval: float | None = None
+    #: "component.variable" -> (low, high): leaving the range ends the run as "unstable"
+    limits: dict[str, tuple[float, float]] = field(default_factory=dict)
+    #: seconds a macro step may take before the watchdog ends the process (None: no watchdog)
+    step_timeout: float | None = None
+
+
+@dataclass
+class Checked:
+    """A validated run: everything later stages need, computed once."""
+
+    spec: RunSpec
+    grid: TimeGrid
+    stride: int
+    infos: dict[str, FmuInfo]
+    order: list[str]
+    signals: dict[str, Any]
+    record: list[VarRef]
+    limits: dict[VarRef, tuple[float, float]]
+    system: System
+
+    @property
+    def connections(self) -> list:
+        return self.system.connections
+
+    @property
+    def inputs(self) -> dict[str, list[VarRef]]:
+        return self.system.inputs
+
+
+def _check_refs(refs: Sequence[VarRef], infos: dict[str, FmuInfo], key: str) -> None:
+    for ref in refs:
+        if ref.component not in infos:
+            raise BadInput(f"{key}: no component named {ref.component!r}")
+        infos[ref.component].variable(ref.variable)
+
+
+def validate(system: System, spec: RunSpec, signals: dict[str, Any] | None = None,
+             record: Sequence[VarRef | str] = ()) -> Checked:
+    """Check `system` and `spec` against the FMUs' model descriptions; BadInput on the first problem."""
+    if spec.step_timeout is not None and not (math.isfinite(spec.step_timeout) and spec.step_timeout > 0):
+        raise BadInput(f"experiment.step_timeout: must be a positive number of seconds, got {spec.step_timeout!r}")
+    if spec.algorithm not in ALGORITHMS:
+        raise BadInput(f"experiment.algorithm: {spec.algorithm!r} is not one of {', '.join(ALGORITHMS)}")
+    grid = TimeGrid.of(spec.start, spec.stop, spec.step)
+    rows_stride = stride(spec.output_interval, spec.step)
+    signals = dict(signals or {})
+    for name in system.inputs:
+        if name not in signals:
+            raise BadInput(f"inputs.{name}: no signal of that name is defined by the disturbances")
+        if len(signals[name]) != grid.n_steps + 1:
+            raise BadInput(f"signal {name}: {len(signals[name])} samples for {grid.n_steps + 1} grid points")
+    record_refs = [r if isinstance(r, VarRef) else VarRef.parse(r) for r in record]
+    infos = load_infos(system)
+    check_system(system, infos)
+    _check_refs(record_refs, infos, "record.variables")
+    limit_refs = {VarRef.parse(k): v for k, v in spec.limits.items()}
+    _check_refs(list(limit_refs), infos, "limits")
+    order = system.order or [c.name for c in system.components]
+    return Checked(spec, grid, rows_stride, infos, order, signals, record_refs, limit_refs, system)

@@ -1,0 +1,66 @@
+"""Prepare a scenario's cases for a run: resolve and check each case's system against its FMUs, and
+make the disturbance signals on the scenario's grid."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from pvi_cosim.core.errors import BadInput
+from pvi_cosim.core.system import System, VarRef
+from pvi_cosim.core.timegrid import TimeGrid
+from pvi_cosim.fmi.checks import check_system, fmu_info, load_infos
+from pvi_cosim.scenario.schema import Scenario
+from pvi_cosim.signals import disturbances
+
+
+def prepare(scenario: Scenario, cases: list[str] | None = None) -> dict[str, System]:
+    """Validate and resolve every case's system against its FMUs' model descriptions."""
+    names = cases or scenario.cases
+    systems: dict[str, System] = {}
+    for case in names:
+        system = scenario.system(case)
+        infos = load_infos(system)
+        check_system(system, infos, where=scenario.where)
+        scenario.check_roles(case, infos)
+        key = "record.variables" if scenario.model.cases[case].record is None else f"cases.{case}.record"
+        for ref in scenario.record_variables(case):
+            r = VarRef.parse(ref)
+            if r.component not in infos:
+                raise BadInput(f"{scenario.where}: {key}: no component named {r.component!r}")
+            try:
+                infos[r.component].variable(r.variable)
+            except BadInput as exc:
+                raise BadInput(f"{scenario.where}: {key}: {r.component}: {exc}") from None
+        systems[case] = system
+    return systems
+
+
+def signal_grid(scenario: Scenario) -> np.ndarray:
+    exp = scenario.model.experiment
+    return TimeGrid.of(exp.start, exp.stop, exp.step).points()
+
+
+def case_signals(scenario: Scenario, sources: dict[str, object]) -> dict[str, Any]:
+    """The disturbance signals of the scenario's grid, as arrays or streams (`disturbances.evaluate_streams`:
+    the same values as `disturbances.evaluate(sources, signal_grid(scenario), ...)`, less memory)."""
+    exp = scenario.model.experiment
+    grid = TimeGrid.of(exp.start, exp.stop, exp.step)
+    return disturbances.evaluate_streams(sources, grid.start, grid.step, grid.n_steps, scenario.where)
+
+
+def param_value(system: System, ref: str, default: Any = None) -> Any:
+    """Value of parameter `ref` ("component.variable") in `system`: the scenario's, else the FMU's start value."""
+    r = VarRef.parse(ref)
+    try:
+        comp = system.component(r.component)
+    except KeyError:
+        return default
+    if r.variable in comp.parameters:
+        return comp.parameters[r.variable]
+    info = fmu_info(comp.fmu)
+    var = info.variables.get(r.variable)
+    if var is None or var.start is None:
+        return default
+    return {"true": True, "false": False}.get(str(var.start), var.start)

@@ -1,0 +1,518 @@
+"""Scenario files: YAML -> validated `Scenario` -> one `System` and run settings per case.
+
+Validation happens in layers, all before any FMU binary is loaded: YAML syntax (duplicate keys
+refused), the pydantic schema (unknown keys, types, ranges), files, then the FMUs' model
+descriptions (variables, causalities, units; see checks.py). Every failure is a `BadInput` whose
+message is one line: `<file>: <key path>: <what is wrong>`.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import re
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import yaml
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+from pvi_cosim.core.errors import BadInput
+from pvi_cosim.core.system import Component, Connection, System, VarRef
+from pvi_cosim.fmi.fmu import FmuInfo
+from pvi_cosim.fmi.roles import check_role
+from pvi_cosim.toolchain.build import BUILTIN, builtin_path
+from pvi_cosim.toolchain.native import NATIVE, native_path
+
+#: External signal names a scenario can route to FMU inputs (see disturbances.py).
+SIGNALS = ("force", "base_displacement", "base_velocity", "base_acceleration")
+
+MAX_FILE_BYTES = 5_000_000
+#: Nodes a scenario may hold once every YAML alias is expanded: anchors let a 1 kB file stand for
+#: 10^9 nodes ("billion laughs"), which any code walking the document would then visit.
+MAX_EXPANDED_NODES = 1_000_000
+#: Deepest nesting accepted (a scenario needs 6); deeper documents would exhaust Python's recursion
+#: limit in the code that copies and validates them.
+MAX_DEPTH = 64
+#: Largest magnitude of any number in a scenario. Nothing in a PVI scenario comes near it (the
+#: largest shipped value is the chamber-pressure limit, 2e6 Pa); beyond it a value is a typo or a
+#: unit slip, and it could overflow inside an FMU instead of failing here with its key.
+MAX_MAGNITUDE = 1e15
+
+def _not_bool(value: Any) -> Any:
+    # YAML 1.1 reads yes/no/on/off as booleans, and pydantic would take True as 1.0: refuse it.
+    if isinstance(value, bool):
+        raise ValueError(f"expected a number, got the boolean {value}")
+    return value
+
+
+Finite = Annotated[float, BeforeValidator(_not_bool), Field(allow_inf_nan=False)]
+Count = Annotated[int, BeforeValidator(_not_bool)]
+Scalar = bool | int | float | str
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+
+
+def _check_ref(value: str) -> str:
+    try:
+        VarRef.parse(value)
+    except ValueError as exc:
+        raise ValueError(str(exc)) from None
+    return value
+
+
+class ComponentModel(_Strict):
+    fmu: str = Field(min_length=1, description="built-in FMU name or path to a .fmu (relative to the file)")
+    role: Literal["plant", "controller"] | None = Field(default=None, description="checked by roles.check_role")
+    map: dict[str, str] = Field(default_factory=dict, description="role variable name -> the FMU's name")
+    parameters: dict[str, Scalar] = Field(default_factory=dict)
+
+    @field_validator("parameters")
+    @classmethod
+    def _finite(cls, params: dict[str, Scalar]) -> dict[str, Scalar]:
+        for k, v in params.items():
+            if isinstance(v, float) and not math.isfinite(v):
+                raise ValueError(f"{k}: value must be finite")
+        return params
+
+
+class CaseComponentModel(_Strict):
+    fmu: str | None = Field(default=None, min_length=1)
+    map: dict[str, str] | None = None  # replaces the component's map (for a replacement FMU)
+    parameters: dict[str, Scalar] = Field(default_factory=dict)
+
+
+class ConnectionModel(_Strict):
+    model_config = ConfigDict(extra="forbid", populate_by_name=True)
+    source: str = Field(alias="from")
+    to: str
+
+    _v_source = field_validator("source", "to")(lambda cls, v: _check_ref(v))
+
+
+class InputsModel(_Strict):
+    force: list[str] = Field(default_factory=list)
+    base_displacement: list[str] = Field(default_factory=list)
+    base_velocity: list[str] = Field(default_factory=list)
+    base_acceleration: list[str] = Field(default_factory=list)
+
+    @field_validator("*", mode="before")
+    @classmethod
+    def _one_or_many(cls, v: Any) -> Any:
+        return [v] if isinstance(v, str) else v
+
+    @field_validator("*")
+    @classmethod
+    def _refs(cls, v: list[str]) -> list[str]:
+        return [_check_ref(x) for x in v]
+
+
+class ExperimentModel(_Strict):
+    start: Finite = 0.0
+    stop: Finite
+    step: Finite = Field(default=1e-3, gt=0)
+    algorithm: Literal["sampled", "jacobi"] = "sampled"
+    order: list[str] | None = None
+    step_timeout: Finite | None = Field(default=None, gt=0, le=86400,
+                                        description="seconds a macro step may take before the run is aborted")
+
+    @model_validator(mode="after")
+    def _span(self) -> ExperimentModel:
+        if self.stop <= self.start:
+            raise ValueError(f"stop ({self.stop:g}) must be after start ({self.start:g})")
+        n = round((self.stop - self.start) / self.step)
+        if n > 50_000_000:
+            raise ValueError(f"{n} steps is more than the 50 million a run may take")
+        if n < 1 or abs(n * self.step - (self.stop - self.start)) > 1e-9 * max(1.0, self.stop - self.start):
+            raise ValueError(f"step {self.step:g} s does not divide [{self.start:g}, {self.stop:g}] into whole steps")
+        return self
+
+
+class RecordModel(_Strict):
+    interval: Finite | None = Field(default=None, gt=0)
+    variables: list[str] = Field(default_factory=list)
+
+    _v = field_validator("variables")(lambda cls, v: [_check_ref(x) for x in v])
+
+
+class TdeModel(_Strict):
+    hhat: str = "controller.Hhat"
+    vc_prime: str = "controller.Vc_prime"
+    acceleration: str = "plant.a_p"
+    mbar_p: str = "controller.Mbar_p"
+
+
+class AnalysisModel(_Strict):
+    payload_acceleration: str = "plant.a_p"
+    settling_signal: str = "plant.a_p"
+    transient: Finite = Field(default=10.0, ge=0, description="seconds discarded before spectra")
+    resolution: Finite = Field(default=0.2, gt=0)
+    averages: Count | None = Field(default=50, gt=0)
+    tde: TdeModel | None = Field(default_factory=TdeModel)
+
+
+class SaturationModel(_Strict):
+    limit: Finite = Field(gt=0, description="the actuator's limit; |value| >= limit counts as saturated")
+    max_fraction: Finite = Field(gt=0, le=1, description="largest share of a window it may sit at its limit")
+    window: Finite = Field(gt=0, description="s, length of the sliding window")
+
+
+class CaseModel(_Strict):
+    description: str | None = None
+    expect: Literal["ok", "unstable"] = Field(
+        default="ok", description="'unstable': the case demonstrates an instability; that outcome is not an error")
+    components: dict[str, CaseComponentModel] = Field(default_factory=dict)
+    record: list[str] | None = Field(default=None, description="replaces record.variables for this case")
+
+    _v_record = field_validator("record")(lambda cls, v: None if v is None else [_check_ref(x) for x in v])
+
+
+class ScenarioModel(_Strict):
+    name: str = Field(min_length=1, pattern=r"^[A-Za-z0-9_.-]+$")
+    description: str | None = None
+    components: dict[str, ComponentModel] = Field(min_length=1)
+    connections: list[ConnectionModel] = Field(default_factory=list)
+    disturbances: dict[str, dict[str, Any]] = Field(default_factory=dict)
+    inputs: InputsModel = Field(default_factory=InputsModel)
+    experiment: ExperimentModel
+    record: RecordModel = Field(default_factory=RecordModel)
+    limits: dict[str, tuple[Finite, Finite]] = Field(default_factory=dict)
+    saturation: dict[str, SaturationModel] = Field(default_factory=dict)
+    analysis: AnalysisModel = Field(default_factory=AnalysisModel)
+    cases: dict[str, CaseModel] = Field(default_factory=lambda: {"default": CaseModel()})
+
+    @field_validator("cases")
+    @classmethod
+    def _case_names(cls, cases: dict[str, CaseModel]) -> dict[str, CaseModel]:
+        import re
+
+        for name in cases:
+            if not re.fullmatch(r"[A-Za-z0-9_-]+", name):
+                raise ValueError(f"case name {name!r} may hold only letters, digits, _ and -")
+        if not cases:
+            raise ValueError("at least one case is needed")
+        return cases
+
+    @field_validator("disturbances")
+    @classmethod
+    def _kinds(cls, d: dict[str, dict[str, Any]]) -> dict[str, dict[str, Any]]:
+        for name, spec in d.items():
+            if not isinstance(spec, dict) or "kind" not in spec:
+                raise ValueError(f"{name}: each disturbance needs a 'kind'")
+        return d
+
+
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """SafeLoader that refuses duplicate mapping keys instead of silently keeping the last."""
+
+
+def _construct_mapping(loader: _UniqueKeyLoader, node: yaml.MappingNode, deep: bool = False) -> dict:
+    seen: set[Any] = set()
+    for key_node, _ in node.value:
+        if key_node.tag == "tag:yaml.org,2002:merge":
+            continue  # `<<: *anchor` is merged by SafeLoader.construct_mapping; it has no constructor
+        key = loader.construct_object(key_node, deep=deep)
+        try:
+            hash(key)
+        except TypeError:
+            raise yaml.constructor.ConstructorError(
+                None, None, f"a mapping key must be a plain value, not a {type(key).__name__} "
+                "", key_node.start_mark) from None
+        if key in seen:
+            raise yaml.constructor.ConstructorError(
+                None, None, f"duplicate key {key!r}", key_node.start_mark)
+        seen.add(key)
+    return yaml.SafeLoader.construct_mapping(loader, node, deep=deep)
+
+
+_UniqueKeyLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
+
+
+class RefusedYaml(yaml.YAMLError):
+    """Well-formed YAML that pvi-cosim will not expand or walk (too large, recursive, too deep)."""
+
+    def __init__(self, key: str, problem: str, mark: yaml.Mark) -> None:
+        super().__init__(f"{key or 'top level'}: {problem}")
+        self.key = key  # where in the document, e.g. "disturbances.blow.times[3]"
+        self.problem = problem
+        self.problem_mark = mark
+
+
+def _check_expansion(root: yaml.Node, limit: int = MAX_EXPANDED_NODES) -> None:
+    """Refuse a node graph whose alias expansion exceeds `limit` nodes, refers to itself or nests
+    deeper than MAX_DEPTH; the message starts with the key path where it happens.
+
+    Counts on the composed graph (aliases are shared node objects), once per distinct node, so the
+    check itself is linear in the file however large the expansion would be."""
+    size: dict[int, int] = {}
+    active: set[int] = set()
+
+    def refuse(path: str, problem: str, node: yaml.Node) -> None:
+        path = re.sub(r"(\[\d+\]){4,}$", "[...]", path)  # a deep index chain says nothing more
+        raise RefusedYaml(path, problem, node.start_mark)
+
+    def count(node: yaml.Node, depth: int, path: str) -> int:
+        if depth > MAX_DEPTH:
+            refuse(path, f"nests deeper than {MAX_DEPTH} levels", node)
+        key = id(node)
+        if key in size:
+            return size[key]
+        if key in active:
+            refuse(path, "an alias refers to the node that contains it", node)
+        active.add(key)
+        total = 1
+        if isinstance(node, yaml.SequenceNode):
+            for i, child in enumerate(node.value):
+                total += count(child, depth + 1, f"{path}[{i}]")
+        elif isinstance(node, yaml.MappingNode):
+            for k, v in node.value:
+                name = k.value if isinstance(k, yaml.ScalarNode) else "?"
+                total += count(k, depth + 1, path) + count(v, depth + 1, f"{path}.{name}" if path else name)
+        if total > limit:
+            refuse(path, f"aliases expand to more than {limit} values; write the values out instead", node)
+        active.discard(key)
+        size[key] = total
+        return total
+
+    count(root, 0, "")
+
+
+def _parse(text: str) -> Any:
+    loader = _UniqueKeyLoader(text)
+    try:
+        node = loader.get_single_node()
+        if node is None:
+            return None
+        _check_expansion(node)
+        return loader.construct_document(node)
+    finally:
+        loader.dispose()
+
+
+def load_yaml(path: Path) -> dict[str, Any]:
+    """Read a YAML mapping; BadInput naming the file for every way it can be unreadable."""
+    if not path.exists():
+        raise BadInput(f"{path}: scenario file not found")
+    if not path.is_file():
+        raise BadInput(f"{path}: is not a file")
+    raw = path.read_bytes()
+    if len(raw) > MAX_FILE_BYTES:
+        raise BadInput(f"{path}: {len(raw)} bytes is larger than a scenario may be ({MAX_FILE_BYTES})")
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = raw[:exc.start].count(b"\n") + 1
+        raise BadInput(f"{path}: not UTF-8 text (line {line}, byte {exc.start}); save the file as UTF-8") from None
+    try:
+        doc = _parse(text)
+    except RefusedYaml as exc:
+        mark = exc.problem_mark
+        raise BadInput(f"{path}: {exc} (line {mark.line + 1}, column {mark.column + 1})") from None
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" (line {mark.line + 1}, column {mark.column + 1})" if mark else ""
+        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        raise BadInput(f"{path}: invalid YAML{where}: {problem}") from None
+    except RecursionError:
+        raise BadInput(f"{path}: YAML nests too deeply") from None
+    if doc is None:
+        raise BadInput(f"{path}: the file is empty; a scenario needs at least name, components and experiment")
+    if not isinstance(doc, dict):
+        raise BadInput(f"{path}: a scenario is a YAML mapping, got {type(doc).__name__}")
+    return doc
+
+
+def check_numbers(node: Any, where: str, path: str = "") -> None:
+    """BadInput naming the key of the first NaN, infinity or absurdly large number in `node`."""
+    if isinstance(node, dict):
+        for k, v in node.items():
+            check_numbers(v, where, f"{path}.{k}" if path else str(k))
+    elif isinstance(node, list | tuple):
+        for i, v in enumerate(node):
+            check_numbers(v, where, f"{path}[{i}]")
+    elif isinstance(node, int | float) and not isinstance(node, bool):
+        key = path or "top level"
+        if isinstance(node, float) and not math.isfinite(node):
+            raise BadInput(f"{where}: {key}: must be a finite number, got {node}")
+        if abs(node) > MAX_MAGNITUDE:
+            raise BadInput(f"{where}: {key}: {node:.6g} is beyond +-{MAX_MAGNITUDE:g}; check the value and its unit")
+
+
+def apply_overrides(doc: dict[str, Any], overrides: list[str], where: str) -> dict[str, Any]:
+    """Apply `key.path=value` overrides (value parsed as YAML) to a copy of `doc`."""
+    doc = copy.deepcopy(doc)
+    for item in overrides:
+        key, sep, text = item.partition("=")
+        if not sep or not key:
+            raise BadInput(f"--set {item!r}: expected key.path=value")
+        try:
+            value = _parse(text) if text.strip() else ""
+        except RefusedYaml as exc:  # expansion, recursion or depth: refuse, do not guess
+            inner = exc.key if exc.key.startswith("[") or not exc.key else f".{exc.key}"
+            raise BadInput(f"{where}: --set {key}{inner}: {exc.problem}") from None
+        except (yaml.YAMLError, RecursionError):
+            value = text
+        parts = key.split(".")
+        node: Any = doc
+        for i, part in enumerate(parts):
+            last = i == len(parts) - 1
+            if isinstance(node, list):
+                if not part.isdigit() or int(part) >= len(node):
+                    raise BadInput(f"{where}: --set {key}: {'.'.join(parts[:i]) or 'top level'} "
+                                   f"is a list; {part!r} is not an index in it")
+                if last:
+                    node[int(part)] = value
+                else:
+                    node = node[int(part)]
+            elif isinstance(node, dict):
+                if last:
+                    node[part] = value
+                else:
+                    if part not in node or node[part] is None:
+                        node[part] = {}
+                    node = node[part]
+            else:
+                raise BadInput(f"{where}: --set {key}: {'.'.join(parts[:i])} is a value, not a mapping")
+    return doc
+
+
+def format_validation(where: str, exc: ValidationError, reference: str = "docs/scenarios.md") -> BadInput:
+    """One line for a pydantic error: the file, the key path, what is wrong (first error + a count)."""
+    err = exc.errors()[0]
+    loc = ".".join(str(p) for p in err["loc"] if not (isinstance(p, str) and p.startswith("function-")))
+    msg = err["msg"].removeprefix("Value error, ")
+    if err["type"] == "extra_forbidden":
+        msg = f"unknown key; check its spelling against {reference}"
+    elif err["type"] == "missing":
+        msg = "required key is missing"
+    more = f" (and {len(exc.errors()) - 1} more)" if len(exc.errors()) > 1 else ""
+    return BadInput(f"{where}: {loc or 'top level'}: {msg}{more}")
+
+
+class Scenario:
+    """A validated scenario file. `system(case)` gives the system each case runs."""
+
+    def __init__(self, model: ScenarioModel, path: Path) -> None:
+        self.model = model
+        self.path = path
+        self.where = str(path)
+
+    @classmethod
+    def load(cls, path: Path | str, overrides: list[str] | None = None) -> Scenario:
+        path = Path(path)
+        return cls.from_doc(load_yaml(path), path, overrides)
+
+    @classmethod
+    def from_doc(cls, doc: dict[str, Any], path: Path, overrides: list[str] | None = None) -> Scenario:
+        """Validate an already parsed scenario file `doc` (of `path`) with `overrides` applied."""
+        doc = apply_overrides(doc, overrides or [], str(path))
+        check_numbers(doc, str(path))
+        try:
+            model = ScenarioModel.model_validate(doc)
+        except ValidationError as exc:
+            raise format_validation(str(path), exc) from None
+        scenario = cls(model, path)
+        scenario._check_structure()
+        return scenario
+
+    @property
+    def name(self) -> str:
+        return self.model.name
+
+    @property
+    def cases(self) -> list[str]:
+        return list(self.model.cases)
+
+    def _check_structure(self) -> None:
+        m = self.model
+        names = set(m.components)
+        for case_name, case in m.cases.items():
+            for comp in case.components:
+                if comp not in names:
+                    raise BadInput(f"{self.where}: cases.{case_name}.components.{comp}: no such component "
+                                   f"(components: {', '.join(names)})")
+        if m.experiment.order is not None and sorted(m.experiment.order) != sorted(names):
+            raise BadInput(f"{self.where}: experiment.order: must list each component once ({', '.join(names)})")
+        for key in m.limits:
+            _check_ref(key)
+            low, high = m.limits[key]
+            if low >= high:
+                raise BadInput(f"{self.where}: limits.{key}: low {low:g} must be below high {high:g}")
+        for key, sat in m.saturation.items():
+            _check_ref(key)
+            if sat.window < (m.record.interval or m.experiment.step):
+                raise BadInput(f"{self.where}: saturation.{key}.window: {sat.window:g} s is shorter than one "
+                               "recorded sample; give at least the record interval")
+        interval, step = m.record.interval, m.experiment.step
+        if interval is not None:
+            stride = round(interval / step)
+            if stride < 1 or abs(stride * step - interval) > 1e-9 * interval:
+                raise BadInput(f"{self.where}: record.interval: {interval:g} s is not a whole multiple of "
+                               f"experiment.step ({step:g} s)")
+        for signal in SIGNALS:
+            for ref in getattr(m.inputs, signal):
+                if VarRef.parse(ref).component not in names:
+                    raise BadInput(f"{self.where}: inputs.{signal}: no component named {VarRef.parse(ref).component!r}")
+
+    def resolve_fmu(self, value: str, key: str) -> Path:
+        """A built-in name (built on first use) or a path relative to the scenario file."""
+        if value in BUILTIN:
+            return builtin_path(value)
+        if value in NATIVE:
+            return native_path(value)
+        path = Path(value)
+        if not path.is_absolute():
+            path = self.path.parent / path
+        if path.suffix != ".fmu":
+            raise BadInput(f"{self.where}: {key}: {value!r} is neither a built-in FMU "
+                           f"({', '.join(sorted([*BUILTIN, *NATIVE]))}) nor a path to an .fmu file")
+        if not path.is_file():
+            what = "is a folder, not an FMU file" if path.is_dir() else "not found"
+            raise BadInput(f"{self.where}: {key}: FMU file {path} {what}")
+        from pvi_cosim.fmi.checks import fmu_info
+
+        try:
+            fmu_info(path)  # read (and cache) the model description now, so its errors name the key
+        except BadInput as exc:
+            raise BadInput(f"{self.where}: {key}: {exc}") from None
+        return path
+
+    def record_variables(self, case: str) -> list[str]:
+        """The variables recorded in `case`: the case's own `record` list, else `record.variables`,
+        plus the variables `saturation` watches (the check reads them from the record)."""
+        own = self.model.cases[case].record
+        names = list(self.model.record.variables if own is None else own)
+        return names + [k for k in self.model.saturation if k not in names]
+
+    def check_roles(self, case: str, infos: dict[str, FmuInfo]) -> None:
+        """Check each component that declares a role against it (BadInput naming file, component, variables)."""
+        overlay = self.model.cases[case].components
+        for name, comp in self.model.components.items():
+            if comp.role is None:
+                continue
+            mapping, key = comp.map, f"components.{name}"
+            if name in overlay and overlay[name].map is not None:
+                mapping, key = overlay[name].map, f"cases.{case}.components.{name}"
+            check_role(infos[name], comp.role, mapping, f"{self.where}: {key}")
+
+    def system(self, case: str) -> System:
+        """The system of `case`: the scenario's components with the case's replacements and parameters."""
+        m = self.model
+        if case not in m.cases:
+            raise BadInput(f"{self.where}: no case {case!r} (cases: {', '.join(m.cases)})")
+        overlay = m.cases[case].components
+        components = []
+        for name, comp in m.components.items():
+            fmu_value, key = comp.fmu, f"components.{name}.fmu"
+            params = dict(comp.parameters)
+            if name in overlay:
+                if overlay[name].fmu is not None:
+                    fmu_value, key = overlay[name].fmu, f"cases.{case}.components.{name}.fmu"
+                    params = {}  # a replaced FMU does not inherit parameters meant for another
+                params.update(overlay[name].parameters)
+            components.append(Component(name, self.resolve_fmu(fmu_value, key), params))
+        connections = [Connection(VarRef.parse(c.source), VarRef.parse(c.to)) for c in m.connections]
+        inputs = {s: [VarRef.parse(r) for r in getattr(m.inputs, s)] for s in SIGNALS if getattr(m.inputs, s)}
+        return System(components, connections, inputs, order=m.experiment.order)

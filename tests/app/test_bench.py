@@ -1,0 +1,46 @@
+"""`pvi-cosim bench` runs end to end and writes its JSON (no timing is asserted: the machine is shared)."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import pytest
+
+from pvi_cosim.app.cli import main
+
+pytest.importorskip("libcosimpy")
+
+
+def test_bench_quick_writes_json(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "bench.json"
+    assert main(["bench", "--quick", "--stop", "0.5", "--json", str(out)]) == 0
+    doc = json.loads(out.read_text())
+    assert set(doc) >= {"rows", "ratios"}
+    names = [r["name"] for r in doc["rows"]]
+    for prefix in ("a) ours, pythonfmu, [controller, plant]", "a) ours, pythonfmu, [plant, controller]",
+                   "b) libcosim", "d) plain Python loop"):
+        assert any(n.startswith(prefix) for n in names), (prefix, names)
+    for row in doc["rows"]:
+        assert set(row) == {"name", "us_per_step", "realtime_factor", "peak_rss_mb"}
+        for key in ("us_per_step", "realtime_factor", "peak_rss_mb"):
+            assert math.isfinite(row[key]) and row[key] > 0, (row["name"], key, row[key])
+        # the realtime factor is the step (1 ms) over the time per step
+        assert row["realtime_factor"] == pytest.approx(1e3 / row["us_per_step"], rel=1e-9)
+    assert set(doc["ratios"]) == {"ours_vs_libcosim", "ours_vs_plain_loop", "native_vs_ours"}
+    has_native = any(n.startswith("e)") for n in names)
+    for key, value in doc["ratios"].items():
+        if key == "native_vs_ours" and not has_native:
+            assert value is None
+        else:
+            assert math.isfinite(value) and value > 0, (key, value)
+    # the plain loop computes what the master computes
+    assert doc["notes"]["a_vs_d_max_rel_diff_a_p"] <= 1e-12
+    text = capsys.readouterr().out
+    assert "ratios" in text and "where a step of (a) goes" in text
+
+
+def test_bench_rejects_bad_stop(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["bench", "--stop", "-1"]) == 2
+    assert "--stop" in capsys.readouterr().err
