@@ -1,18 +1,67 @@
-"""Figures of merit of one finished case, from its recorded columns (names as in metrics.json)."""
+"""Figures of merit of one finished case: a registry of metric groups, and `case_metrics`.
+
+A group computes one or more metrics.json keys from a case's recorded columns when it applies
+(a force disturbance, base motion, an enabled TDC). The summary table, the sweep tables and the
+report read the registry's keys and labels, so a new figure of merit is one module with a
+`MetricGroup` plus one `register(...)` line (docs/architecture.md).
+"""
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
-import numpy as np
-
-from pvi_cosim.analysis import spectra as analysis
 from pvi_cosim.core.results import RunResult
 from pvi_cosim.scenario.schema import AnalysisModel
 
 
-def _finite_or_none(x: float) -> float | None:
+@dataclass(frozen=True)
+class Metric:
+    key: str  # the metrics.json key
+    label: str  # a short column header
+    summary: bool = True  # shown in `pvi-cosim run`'s table
+
+
+@dataclass(frozen=True)
+class CaseData:
+    """What a metric group may read of one case."""
+
+    result: RunResult
+    config: AnalysisModel
+    force_time: float | None  # when the first force disturbance starts [s], None without one
+    has_base: bool  # the case has base motion
+    controller_params: dict[str, Any] | None
+    tde_enabled: bool
+
+    @property
+    def fs(self) -> float:
+        """Sampling rate of the record [Hz]."""
+        return 1.0 / float(self.result.time[1] - self.result.time[0])
+
+
+@dataclass(frozen=True)
+class MetricGroup:
+    name: str
+    metrics: tuple[Metric, ...]
+    applies: Callable[[CaseData], bool]
+    compute: Callable[[CaseData], dict[str, Any]]
+
+
+_GROUPS: list[MetricGroup] = []
+
+
+def register(group: MetricGroup) -> None:
+    _GROUPS.append(group)
+
+
+def metrics() -> list[Metric]:
+    """Every registered metric, in the order of metrics.json."""
+    return [m for g in _GROUPS for m in g.metrics]
+
+
+def finite_or_none(x: float | None) -> float | None:
     return float(x) if x is not None and math.isfinite(x) else None
 
 
@@ -21,38 +70,21 @@ def case_metrics(result: RunResult, analysis_cfg: AnalysisModel, *, force_time: 
                  tde_enabled: bool) -> dict[str, Any]:
     """Metrics of one case: settling time with a force disturbance, transmissibility with base
     motion, the TDE error ratio when a TDC controller ran. Non-computable values are None."""
-    cols = result.columns
-    t = result.time
     out: dict[str, Any] = {"status": result.status}
-    if len(t) < 2:
+    if len(result.time) < 2:
         return out
-    dt = float(t[1] - t[0])
-    fs = 1.0 / dt
-    if force_time is not None and analysis_cfg.settling_signal in cols:
-        y = cols[analysis_cfg.settling_signal]
-        out["settling_time_2pct_s"] = _finite_or_none(
-            analysis.settling_time(t, y, fraction=0.02, event_time=force_time, final_value=0.0))
-        after = t >= force_time
-        out["peak_response"] = _finite_or_none(float(np.max(np.abs(y[after])))) if after.any() else None
-    if has_base and analysis_cfg.payload_acceleration in cols and "base_acceleration" in cols:
-        keep = t >= t[0] + analysis_cfg.transient
-        base, payload = cols["base_acceleration"][keep], cols[analysis_cfg.payload_acceleration][keep]
-        try:
-            f, T = analysis.transmissibility(base, payload, fs, resolution=analysis_cfg.resolution,
-                                             averages=analysis_cfg.averages)
-        except ValueError as exc:
-            out["transmissibility_note"] = str(exc)
-        else:
-            out.update({k: _finite_or_none(v) for k, v in analysis.transmissibility_metrics(f, T).items()})
-    tde = analysis_cfg.tde
-    if tde_enabled and tde is not None and tde.hhat in cols and tde.vc_prime in cols and tde.acceleration in cols:
-        mbar_p = float((controller_params or {}).get(tde.mbar_p.partition(".")[2], 0.04))
-        hhat = cols[tde.hhat]
-        skip = max(1, int(0.05 * fs))  # the estimator's start-up samples carry no TDE yet
-        try:
-            H = analysis.offline_H(cols[tde.vc_prime], cols[tde.acceleration], fs, mbar_p)
-            out["tde_error_ratio"] = _finite_or_none(analysis.tde_error_ratio(H[skip:], hhat[skip:]))
-        except ValueError as exc:  # e.g. a run that went unstable after a few samples
-            out["tde_error_ratio"] = None
-            out["tde_note"] = str(exc)
+    data = CaseData(result, analysis_cfg, force_time, has_base, controller_params, tde_enabled)
+    for group in _GROUPS:
+        if group.applies(data):
+            out.update(group.compute(data))
     return out
+
+
+def _register_builtins() -> None:
+    from pvi_cosim.analysis.figures import SETTLING, TDE, TRANSMISSIBILITY
+
+    for group in (SETTLING, TRANSMISSIBILITY, TDE):
+        register(group)
+
+
+_register_builtins()

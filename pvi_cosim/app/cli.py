@@ -11,6 +11,7 @@ import sys
 from collections.abc import Callable
 from pathlib import Path
 
+from pvi_cosim import engines
 from pvi_cosim.core.errors import (
     EXIT_BAD_INPUT,
     EXIT_INTERRUPTED,
@@ -176,7 +177,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--step-timeout", type=float, default=None, metavar="SECONDS",
                    help="abort (exit 1, partial results written) when one step takes longer; "
                         "overrides experiment.step_timeout")
-    p.add_argument("--engine", choices=["ours", "libcosim"], default="ours",
+    p.add_argument("--engine", choices=engines.names(), default="ours",
                    help="master: ours (default) or OSP libcosim (Jacobi only; docs/master.md)")
     p.set_defaults(func=_cmd_run)
 

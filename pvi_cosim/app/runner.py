@@ -11,20 +11,20 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from pvi_cosim import engines
 from pvi_cosim.analysis import saturation
 from pvi_cosim.analysis.metrics import case_metrics
 from pvi_cosim.core.errors import BadInput
 from pvi_cosim.core.results import CaseRun, RunResult, ScenarioRun
 from pvi_cosim.core.system import System
 from pvi_cosim.core.timegrid import TimeGrid, stride
-from pvi_cosim.engines import ENGINES, simulate_with
 from pvi_cosim.io.atomic import check_output_dir, write_csv, write_json
 from pvi_cosim.scenario.prepare import case_signals, param_value, prepare
 from pvi_cosim.scenario.schema import Scenario
 from pvi_cosim.signals import disturbances
 
 
-def run_scenario(scenario: Scenario, out_dir: Path, *, cases: list[str] | None = None,
+def run_scenario(scenario: Scenario, out_dir: Path | str, *, cases: list[str] | None = None,
                  progress: bool = True, plots: bool = True,
                  on_case: Callable[[CaseRun], None] | None = None,
                  step_timeout: float | None = None, engine: str = "ours") -> ScenarioRun:
@@ -34,10 +34,10 @@ def run_scenario(scenario: Scenario, out_dir: Path, *, cases: list[str] | None =
     watchdog: a step that does not complete in time writes this case's rows as a partial result and
     ends the process with exit code 1 (see pvi_cosim.cosim.watchdog). `engine` names the master
     (`pvi_cosim.engines`): "ours" or "libcosim" (no watchdog there)."""
-    if engine not in ENGINES:
-        raise BadInput(f"--engine: {engine!r} is not one of {', '.join(ENGINES)}")
-    if engine != "ours" and (step_timeout is not None or scenario.model.experiment.step_timeout is not None):
+    if not engines.get(engine).capabilities.watchdog and (
+            step_timeout is not None or scenario.model.experiment.step_timeout is not None):
         raise BadInput(f"{scenario.where}: step timeout: only our master has a step watchdog, not --engine {engine}")
+    out_dir = Path(out_dir)
     systems = prepare(scenario, cases)
     m = scenario.model
     sources = disturbances.build_sources(m.disturbances, scenario.where, scenario.path.parent)
@@ -86,8 +86,9 @@ def run_case(scenario: Scenario, system: System, sources: dict[str, object], sig
     `engine`: the master (`pvi_cosim.engines`).
     """
     m = scenario.model
-    watchdog = {"step_timeout": step_timeout, "on_timeout": on_timeout} if engine == "ours" else {}
-    result = simulate_with(engine, system, start=m.experiment.start, stop=m.experiment.stop, step=m.experiment.step,
+    chosen = engines.get(engine)
+    watchdog = {"step_timeout": step_timeout, "on_timeout": on_timeout} if chosen.capabilities.watchdog else {}
+    result = chosen.simulate(system, start=m.experiment.start, stop=m.experiment.stop, step=m.experiment.step,
                            algorithm=m.experiment.algorithm, signals=sigs,
                            record=list(m.record.variables) if record is None else record,
                            output_interval=m.record.interval, limits=dict(m.limits), progress=progress,

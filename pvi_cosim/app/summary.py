@@ -4,16 +4,12 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
+from pvi_cosim.analysis.metrics import metrics
+
 if TYPE_CHECKING:
     from pvi_cosim.core.results import ScenarioRun
 
-COLUMNS = [
-    ("settling_time_2pct_s", "settle 2% [s]"),
-    ("transmissibility_peak", "T peak"),
-    ("transmissibility_rms_1_10hz", "T rms 1-10"),
-    ("transmissibility_rms_10_30hz", "T rms 10-30"),
-    ("tde_error_ratio", "TDE err"),
-]
+COLUMNS = [(m.key, m.label) for m in metrics() if m.summary]
 
 
 def _fmt(v: object) -> str:

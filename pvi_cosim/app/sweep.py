@@ -28,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from pvi_cosim.analysis.metrics import metrics
 from pvi_cosim.app.sweepfile import Point, Sweep
 from pvi_cosim.core.errors import BadInput, PviCosimError
 
@@ -35,8 +36,7 @@ from pvi_cosim.core.errors import BadInput, PviCosimError
 FINAL_STATUSES = ("ok", "failed", "unstable")
 
 #: Table columns for metrics, in this order first (others follow sorted).
-METRIC_ORDER = ("settling_time_2pct_s", "peak_response", "transmissibility_peak", "transmissibility_rms_1_10hz",
-                "transmissibility_rms_10_30hz", "tde_error_ratio", "tail_saturation", "tail_rms", "limit_cycle")
+METRIC_ORDER = (*(m.key for m in metrics()), "tail_saturation", "tail_rms", "limit_cycle")
 
 
 # -- the task a worker runs ----------------------------------------------------------------------

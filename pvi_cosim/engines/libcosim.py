@@ -33,6 +33,7 @@ from pvi_cosim.core.results import RunResult
 from pvi_cosim.core.system import System, VarRef
 from pvi_cosim.cosim.progress import progress_bar
 from pvi_cosim.cosim.validate import RunSpec, validate
+from pvi_cosim.engines import Capabilities
 from pvi_cosim.fmi.fmu import coerce
 
 _CHUNK = 1000  # steps between reads of the time-series observer
@@ -286,3 +287,11 @@ def _last_error(lib: ctypes.CDLL) -> str:
 def _failed(message: str) -> RunResult:
     return RunResult(time=np.zeros(0), columns={}, status="failed", message=message,
                      error=SimulationError(message))
+
+
+class LibcosimEngine:
+    name = "libcosim"
+    capabilities = Capabilities(algorithms=("jacobi",))
+
+    def simulate(self, system: System, **kwargs: Any) -> RunResult:
+        return simulate_libcosim(system, **kwargs)

@@ -11,17 +11,8 @@ import numpy as np
 from pydantic import TypeAdapter, ValidationError
 
 from pvi_cosim.core.errors import BadInput
+from pvi_cosim.signals import kinds, streams
 from pvi_cosim.signals import sources as signals
-from pvi_cosim.signals import streams
-
-#: Scenario `kind` -> source class in signals.py; hammers give force, the others base motion.
-KINDS: dict[str, type] = {
-    "hammer": signals.Hammer,
-    "band_limited": signals.BandLimitedRandom,
-    "jumping": signals.Jumping,
-    "csv": signals.CsvRecord,
-}
-FORCE_KINDS = ("hammer",)
 
 
 def build_sources(spec: dict[str, dict[str, Any]], where: str, base_dir: Path) -> dict[str, object]:
@@ -31,19 +22,22 @@ def build_sources(spec: dict[str, dict[str, Any]], where: str, base_dir: Path) -
         params = dict(params)
         kind = params.pop("kind")
         key = f"{where}: disturbances.{name}"
-        if not isinstance(kind, str) or kind not in KINDS:
-            raise BadInput(f"{key}.kind: {kind!r} is not one of {', '.join(KINDS)}")
-        cls = KINDS[kind]
+        spec_kind = kinds.get(kind) if isinstance(kind, str) else None
+        if spec_kind is None:
+            raise BadInput(f"{key}.kind: {kind!r} is not one of {', '.join(kinds.names())}")
+        cls = spec_kind.source
         fields = {f.name for f in dataclasses.fields(cls)}
         for p in params:
             if p not in fields:
                 raise BadInput(f"{key}.{p}: unknown key for a {kind} disturbance "
                                f"(keys: {', '.join(sorted(fields))})")
-        if kind == "csv" and "path" in params:
-            p = Path(str(params["path"]))
-            params["path"] = str(p if p.is_absolute() else base_dir / p)
-            if not Path(params["path"]).is_file():
-                raise BadInput(f"{key}.path: CSV file {params['path']} not found")
+        for path_key in spec_kind.path_keys:
+            if path_key not in params:
+                continue
+            p = Path(str(params[path_key]))
+            params[path_key] = str(p if p.is_absolute() else base_dir / p)
+            if not Path(params[path_key]).is_file():
+                raise BadInput(f"{key}.{path_key}: {kind} file {params[path_key]} not found")
         types = {f.name: str(f.type) for f in dataclasses.fields(cls)}
         try:
             for p, v in params.items():
@@ -53,8 +47,8 @@ def build_sources(spec: dict[str, dict[str, Any]], where: str, base_dir: Path) -
                 if "bool" not in types[p] and any(isinstance(x, bool) for x in items):
                     raise BadInput(f"{key}.{p}: expected a {types[p]}, got a boolean")
             sources[name] = TypeAdapter(cls).validate_python(params)
-            if isinstance(sources[name], signals.CsvRecord):
-                _check_record(sources[name], f"{key}.path")
+            if spec_kind.check is not None:
+                spec_kind.check(sources[name], f"{key}.{spec_kind.path_keys[0] if spec_kind.path_keys else 'kind'}")
         except ValidationError as exc:
             err = exc.errors()[0]
             loc = ".".join(str(x) for x in err["loc"])
@@ -64,40 +58,35 @@ def build_sources(spec: dict[str, dict[str, Any]], where: str, base_dir: Path) -
     return sources
 
 
-def _check_record(record: signals.CsvRecord, key: str) -> None:
-    """Read a CSV record once up front so every way it can be malformed is named by its key."""
-    try:
-        _, acc = record.read()
-    except StopIteration:
-        raise BadInput(f"{key}: {record.path} is empty; it needs a header row and at least 4 samples") from None
-    except UnicodeDecodeError as exc:
-        raise BadInput(f"{key}: {record.path} is not UTF-8 text (byte {exc.start})") from None
-    except IndexError:
-        raise BadInput(f"{key}: {record.path}: a row has fewer columns than time_column/accel_column need") from None
-    except (OSError, ValueError) as exc:
-        raise BadInput(f"{key}: {' '.join(str(exc).split())}") from None
-    if not np.all(np.isfinite(acc)):
-        raise BadInput(f"{key}: {record.path}: the acceleration column holds non-finite values")
+def _drives(spec: dict[str, Any]) -> str | None:
+    kind = kinds.get(spec["kind"])
+    return kind.drives if kind else None
 
 
 def has_force(spec: dict[str, dict[str, Any]]) -> bool:
-    return any(p["kind"] in FORCE_KINDS for p in spec.values())
+    return any(_drives(p) == kinds.FORCE for p in spec.values())
 
 
 def has_base_motion(spec: dict[str, dict[str, Any]]) -> bool:
-    return any(p["kind"] not in FORCE_KINDS for p in spec.values())
+    return any(_drives(p) == kinds.BASE_MOTION for p in spec.values())
 
 
 def first_force_time(sources: dict[str, object]) -> float | None:
-    """When the first hammer blow starts, or None without hammers."""
-    times = [t for s in sources.values() if isinstance(s, signals.Hammer) for t in s.times]
+    """When the first force event (a hammer blow) starts, or None without force sources."""
+    times = [t for s in sources.values() if (k := kinds.of(s)).drives == kinds.FORCE and k.onset
+             and (t := k.onset(s)) is not None]
     return min(times) if times else None
+
+
+def _split(sources: dict[str, object]) -> tuple[list[object], list[object]]:
+    """(force sources, base-motion sources)."""
+    forces = [s for s in sources.values() if kinds.drives_force(s)]
+    return forces, [s for s in sources.values() if not kinds.drives_force(s)]
 
 
 def evaluate(sources: dict[str, object], t: np.ndarray, where: str) -> dict[str, np.ndarray]:
     """Signals on the grid `t`: force [N] and base displacement, velocity, acceleration."""
-    forces = [s for s in sources.values() if isinstance(s, signals.Hammer)]
-    motions = [s for s in sources.values() if not isinstance(s, signals.Hammer)]
+    forces, motions = _split(sources)
     try:
         force = signals.evaluate_force(forces, t) if forces else np.zeros_like(t)
         base = signals.evaluate_base_motion(motions, t) if motions else signals.BaseMotion.zeros(len(t))
@@ -123,8 +112,7 @@ def evaluate_streams(sources: dict[str, object], start: float, step: float, n_st
       zero-mean displacement over the record), so no sample is known before all are computed.
     """
     n = n_steps + 1
-    forces = [s for s in sources.values() if isinstance(s, signals.Hammer)]
-    motions = [s for s in sources.values() if not isinstance(s, signals.Hammer)]
+    forces, motions = _split(sources)
     grid: np.ndarray | None = None
 
     def full_grid() -> np.ndarray:
