@@ -41,7 +41,8 @@ _EXPORTS = {
     "OutputError": "pvi_cosim.core.errors",
 }
 
-__all__ = ["__version__", *_EXPORTS]
+__all__ = ["__version__", "Scenario", "run_scenario", "simulate", "RunResult", "System", "Component", "Connection",
+           "VarRef", "PviCosimError", "BadInput", "SimulationError", "OutputError"]
 
 if TYPE_CHECKING:
     from pvi_cosim.app.runner import run_scenario
