@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from pvi_cosim import kernel
-from pvi_cosim.build import build_script
+from pvi_cosim.cosim import kernel
+from pvi_cosim.toolchain.build import build_script
 
 TEST_FMUS = Path(__file__).parent / "fmus"
 
