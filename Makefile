@@ -3,7 +3,7 @@ PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 
-.PHONY: setup hammer test lint clean
+.PHONY: setup hammer test lint clean mutants mutants-fast
 
 $(BIN)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -19,6 +19,13 @@ hammer: setup
 test: setup
 	$(BIN)/ruff check pvi_cosim fmus tests
 	$(BIN)/pytest -q
+
+# Plant each bug of tests/mutants/mutants.yaml in a copy of the checkout; every one must be caught.
+mutants: setup
+	$(BIN)/python tests/mutants/run_mutants.py
+
+mutants-fast: setup
+	$(BIN)/python tests/mutants/run_mutants.py --fast
 
 clean:
 	rm -rf build results

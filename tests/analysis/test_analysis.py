@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from scipy import signal
+from scipy import optimize, signal
 
 from pvi_cosim.analysis import spectra as analysis
 
@@ -128,6 +128,14 @@ def test_settling_time_of_decaying_sinusoid():
     # envelope's crossing (|sin| < 1 there).
     t_env = math.log(1 / (0.02 * np.abs(y).max())) / sigma
     assert t_env - period / 2 < ts <= t_env + 1e-3
+    # Exactly: the last instant |y(t)| equals the band, found on the continuous y (root of the
+    # analytic function between the last two samples). The linear interpolation between samples
+    # 0.1 ms apart is off by 1.5e-7 s here (|y| is curved); the next sample would be 8e-5 s late.
+    band = 0.02 * np.abs(y).max()
+    k = int(np.flatnonzero(np.abs(y) > band)[-1])
+    exact = optimize.brentq(lambda x: abs(math.exp(-sigma * x) * math.sin(w * x)) - band, t[k], t[k + 1],
+                            xtol=1e-14)
+    assert ts == pytest.approx(exact, abs=5e-7)
 
 
 def test_settling_time_event_time_reference_and_nan():
