@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import importlib.util
 import re
+import sys
 from pathlib import Path
 
 import pytest
@@ -16,6 +17,7 @@ ROOT = Path(__file__).resolve().parents[1]
 _spec = importlib.util.spec_from_file_location("run_mutants", ROOT / "tests" / "mutants" / "run_mutants.py")
 assert _spec is not None and _spec.loader is not None
 run_mutants = importlib.util.module_from_spec(_spec)
+sys.modules["run_mutants"] = run_mutants  # dataclasses look their module up there
 _spec.loader.exec_module(run_mutants)
 MUTANTS = run_mutants.load()
 
