@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from pvi_cosim.core.errors import BadInput
 from pvi_cosim.cosim.master import simulate
 from pvi_cosim.scenario.prepare import case_signals, prepare, signal_grid
 from pvi_cosim.scenario.schema import Scenario
@@ -77,9 +78,9 @@ def test_scenario_streams_equal_the_whole_grid_signals(name):
 @pytest.mark.filterwarnings("ignore:invalid value:RuntimeWarning")
 def test_non_finite_hammer_is_refused_as_before():
     sources = {"blow": signals.Hammer(1e308, 1e10, [0.5])}  # amplitude / (pi / width) overflows
-    with pytest.raises(Exception, match="force signal is not finite") as lazy:
+    with pytest.raises(BadInput, match="x.yaml: disturbances: the force signal is not finite") as lazy:
         disturbances.evaluate_streams(sources, 0.0, 1e-3, 1000, "x.yaml")
-    with pytest.raises(Exception, match="force signal is not finite") as whole:
+    with pytest.raises(BadInput, match="x.yaml: disturbances: the force signal is not finite") as whole:
         disturbances.evaluate(sources, np.arange(1001) * 1e-3, "x.yaml")
     assert str(lazy.value) == str(whole.value)
 
