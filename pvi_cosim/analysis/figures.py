@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 
 from pvi_cosim.analysis import spectra as analysis
-from pvi_cosim.analysis.metrics import CaseData, Metric, MetricGroup, finite_or_none
+from pvi_cosim.analysis.metric import CaseData, Metric, MetricGroup, finite_or_none
 
 
 def _settling(d: CaseData) -> dict[str, Any]:

@@ -2,41 +2,24 @@
 
 Ours (`ours.py`, `pvi_cosim.cosim.master`) and OSP libcosim (`libcosim.py`) register here. The CLI's
 `--engine` choices, the runner's capability checks and `simulate_with` all read the registry, so a
-new engine is one module plus one `register(...)` line below (docs/architecture.md).
+new engine is one module plus one entry in `_REGISTRY` below (docs/architecture.md).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Any
 
 from pvi_cosim.core.errors import BadInput
 from pvi_cosim.core.results import RunResult
 from pvi_cosim.core.system import System
+from pvi_cosim.engines.base import Capabilities, Engine
+from pvi_cosim.engines.libcosim import LibcosimEngine
+from pvi_cosim.engines.ours import OurEngine
+
+__all__ = ["Capabilities", "Engine", "get", "names", "register", "simulate_with"]
 
 
-@dataclass(frozen=True)
-class Capabilities:
-    """What an engine can do beyond the common `simulate` arguments."""
-
-    algorithms: tuple[str, ...]
-    #: a per-step watchdog (`step_timeout`, `on_timeout`)
-    watchdog: bool = False
-    #: custom observers called after every step
-    observers: bool = False
-
-
-class Engine(Protocol):
-    """A master: `simulate(system, **kwargs)` takes `pvi_cosim.cosim.master.simulate`'s keyword
-    arguments (those its capabilities allow) and returns the same `RunResult`."""
-
-    name: str
-    capabilities: Capabilities
-
-    def simulate(self, system: System, **kwargs: Any) -> RunResult: ...
-
-
-_REGISTRY: dict[str, Engine] = {}
+_REGISTRY: dict[str, Engine] = {e.name: e for e in (OurEngine(), LibcosimEngine())}
 
 
 def register(engine: Engine) -> None:
@@ -61,12 +44,3 @@ def simulate_with(engine: str, system: System, **kwargs: Any) -> RunResult:
     return get(engine).simulate(system, **kwargs)
 
 
-def _register_builtins() -> None:
-    from pvi_cosim.engines.libcosim import LibcosimEngine
-    from pvi_cosim.engines.ours import OurEngine
-
-    register(OurEngine())
-    register(LibcosimEngine())
-
-
-_register_builtins()

@@ -33,7 +33,7 @@ from pvi_cosim.core.results import RunResult
 from pvi_cosim.core.system import System, VarRef
 from pvi_cosim.cosim.progress import progress_bar
 from pvi_cosim.cosim.validate import RunSpec, validate
-from pvi_cosim.engines import Capabilities
+from pvi_cosim.engines.base import Capabilities
 from pvi_cosim.fmi.fmu import coerce
 
 _CHUNK = 1000  # steps between reads of the time-series observer

@@ -8,7 +8,7 @@ from pvi_cosim.core.results import RunResult
 from pvi_cosim.core.system import System
 from pvi_cosim.cosim.master import simulate
 from pvi_cosim.cosim.validate import ALGORITHMS
-from pvi_cosim.engines import Capabilities
+from pvi_cosim.engines.base import Capabilities
 
 
 class OurEngine:
