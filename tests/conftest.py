@@ -16,3 +16,23 @@ def test_fmus(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     """The small test FMUs of tests/fmus, built once per session."""
     out = tmp_path_factory.mktemp("test_fmus")
     return {p.stem: build_script(p, out / f"{p.stem}.fmu") for p in sorted(TEST_FMUS.glob("*.py"))}
+
+
+def pytest_addoption(parser: pytest.Parser) -> None:
+    parser.addoption("--skip-wheel", action="store_true",
+                     help="skip the slow wheel-in-a-fresh-venv test (also PVI_COSIM_SKIP_WHEEL=1); CI runs it")
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    config.addinivalue_line("markers", "wheel: builds and installs the wheel in a fresh venv (slow)")
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    import os
+
+    if not (config.getoption("--skip-wheel") or os.environ.get("PVI_COSIM_SKIP_WHEEL") == "1"):
+        return
+    skip = pytest.mark.skip(reason="wheel test skipped on request (--skip-wheel / PVI_COSIM_SKIP_WHEEL=1)")
+    for item in items:
+        if "wheel" in item.keywords:
+            item.add_marker(skip)
