@@ -5,10 +5,12 @@ BIN    := $(VENV)/bin
 
 .PHONY: setup hammer test lint clean
 
-$(BIN)/.installed: pyproject.toml
+# setuptools warns on every editable install that a folder named like the package may shadow it
+# (we run from the checkout on purpose): PYTHONWARNINGS keeps a first install quiet.
+$(BIN)/.installed: pyproject.toml setup.py
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e '.[test]'
+	PYTHONWARNINGS=ignore::UserWarning $(BIN)/python -m pip install --quiet -e '.[test]'
 	touch $@
 
 setup: $(BIN)/.installed
@@ -17,7 +19,7 @@ hammer: setup
 	$(BIN)/pvi-cosim run scenarios/hammer.yaml
 
 test: setup
-	$(BIN)/ruff check pvi_cosim fmus tests
+	$(BIN)/ruff check pvi_cosim fmus tests setup.py
 	$(BIN)/pytest -q
 
 clean:
