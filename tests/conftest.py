@@ -36,12 +36,20 @@ def in_ci() -> bool:
 def pytest_configure(config: pytest.Config) -> None:
     config.addinivalue_line("markers", "optional(reason): may skip on CI; the test needs something the "
                                        "environment may lack and .ci/run does not install (docs/testing.md)")
+    config.addinivalue_line("markers", "wheel: builds and installs the wheel in a fresh venv (slow)")
+
+
+def _skip_requested(item: pytest.Item) -> bool:
+    """A skip the caller asked for (--skip-wheel) is not one CI must fail on."""
+    return "wheel" in item.keywords and (item.config.getoption("--skip-wheel")
+                                         or os.environ.get("PVI_COSIM_SKIP_WHEEL") == "1")
 
 
 @pytest.hookimpl(wrapper=True)
 def pytest_runtest_makereport(item: pytest.Item, call: pytest.CallInfo) -> pytest.TestReport:
     report = yield
-    if report.skipped and not hasattr(report, "wasxfail") and item.get_closest_marker("optional") is None:
+    if report.skipped and not hasattr(report, "wasxfail") and item.get_closest_marker("optional") is None \
+            and not _skip_requested(item):
         reason = report.longrepr[2] if isinstance(report.longrepr, tuple) else str(report.longrepr)
         _UNEXPECTED.append((item.nodeid, reason))
     return report
@@ -110,3 +118,17 @@ def passive_hammer():
             assert err <= rel, f"{name}: max error {err:.3g} of the peak against the exact passive response"
 
     return check
+
+
+def pytest_addoption(parser: pytest.Parser) -> None:
+    parser.addoption("--skip-wheel", action="store_true",
+                     help="skip the slow wheel-in-a-fresh-venv test (also PVI_COSIM_SKIP_WHEEL=1); CI runs it")
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    if not (config.getoption("--skip-wheel") or os.environ.get("PVI_COSIM_SKIP_WHEEL") == "1"):
+        return
+    skip = pytest.mark.skip(reason="wheel test skipped on request (--skip-wheel / PVI_COSIM_SKIP_WHEEL=1)")
+    for item in items:
+        if "wheel" in item.keywords:
+            item.add_marker(skip)
