@@ -44,3 +44,21 @@ def test_outside_ci_skips_pass_and_optional_skips_pass_in_ci(suite: pytest.Pytes
     assert suite.runpytest("-p", "no:cacheprovider").ret == pytest.ExitCode.OK
     monkeypatch.setenv("CI", "true")
     assert suite.runpytest("-p", "no:cacheprovider", "-k", "runs or optional").ret == pytest.ExitCode.OK
+
+
+def test_a_step_kernel_that_does_not_compile_fails_its_tests(pytester: pytest.Pytester,
+                                                             monkeypatch: pytest.MonkeyPatch) -> None:
+    # A compiler that rejects step_kernel.c (here: /bin/false) is an error of the kernel's tests, not a skip.
+    pytester.makeconftest(CONFTEST.read_text())
+    pytester.makepyfile(test_k='''
+import pytest
+
+@pytest.mark.usefixtures("kernel_built")
+def test_uses_the_kernel():
+    pass
+''')
+    monkeypatch.setenv("CC", "/bin/false")
+    monkeypatch.setenv("PVI_COSIM_BUILD_DIR", str(pytester.path / "build"))
+    result = pytester.runpytest("-p", "no:cacheprovider")
+    result.assert_outcomes(errors=1)
+    result.stdout.fnmatch_lines(["*step kernel unavailable: building step_kernel.c with /bin/false failed*"])
