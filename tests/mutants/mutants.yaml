@@ -189,3 +189,19 @@
   why: the disturbances given to fmpy's SSP master one step late (its connectors lag a step)
   tests:
     - tests/io/test_ssp.py::test_passive_case_binds_enabled_false_as_a_python_bool
+
+- id: lean-do-step-arguments-swapped
+  file: pvi_cosim/toolchain/lean/pvilean.c
+  old: "PyFloat_FromDouble(currentCommunicationPoint),\n                          PyFloat_FromDouble(communicationStepSize)}"
+  new: "PyFloat_FromDouble(communicationStepSize),\n                          PyFloat_FromDouble(currentCommunicationPoint)}"
+  why: the lean export layer passes (step size, time) to the slave's do_step instead of (time, step size)
+  tests:
+    - tests/toolchain/test_lean_layer.py::test_both_layers_give_byte_identical_hammer_csvs
+
+- id: container-input-not-held
+  file: pvi_cosim/io/container.py
+  old: "times = np.concatenate([[t[0] - (t[1] - t[0])], np.repeat(t, 2)[:-1]])"
+  new: "times = np.concatenate([[t[0] - (t[1] - t[0])], np.repeat(t, 2)[1:]])"
+  why: the container FMU's input table shifted by half a sample pair (the value after each grid time comes a step late)
+  tests:
+    - tests/io/test_ssp.py::test_passive_container_fmu_is_the_exact_passive_response

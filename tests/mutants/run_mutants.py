@@ -11,7 +11,7 @@ The copy holds the tracked and untracked, non-ignored files (`git ls-files -co -
 pytest runs there with the copy first on PYTHONPATH (ahead of the editable install) and one shared
 build cache, keyed by source hashes, so a mutated FMU source or C file is rebuilt and the rest reused.
 
-Usage: python tests/mutants/run_mutants.py [--only ID ...] [--fast] [--list]
+Usage: python tests/mutants/run_mutants.py [--only ID ...] [--fast] [--list] [--table]
 Exit codes: 0 every mutant killed, 1 a mutant survived or errored, 2 bad mutants.yaml or baseline failure.
 """
 
@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -100,6 +101,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--only", nargs="+", metavar="ID", help="run only these mutants")
     parser.add_argument("--fast", action="store_true", help="only the mutants marked fast (the CI subset)")
     parser.add_argument("--list", action="store_true", help="list the mutants and exit")
+    parser.add_argument("--table", action="store_true", help="end with a markdown table: mutant, bug, caught by")
     args = parser.parse_args(argv)
     try:
         mutants = load()
@@ -123,6 +125,7 @@ def main(argv: list[str] | None = None) -> int:
     env = {**os.environ, "PVI_COSIM_BUILD_DIR": str(cache), "PYTHONDONTWRITEBYTECODE": "1"}
     env.pop("CI", None)  # the skip policy is the suite's business, not the mutants'
     results: list[tuple[str, str, float, str]] = []
+    caught: dict[str, list[str]] = {}
     try:
         with tempfile.TemporaryDirectory(prefix="pvi-mutants-") as tmp:
             clean = Path(tmp) / "clean"
@@ -147,6 +150,7 @@ def main(argv: list[str] | None = None) -> int:
                 elapsed = time.perf_counter() - t0
                 results.append((m.id, verdict, elapsed, tail))
                 print(f"{m.id:28s} {verdict:10s} {elapsed:6.1f} s  {m.file}  [{tail}]", flush=True)
+                caught[m.id] = failed
                 for node in failed:
                     print(f"{'':28s} caught by {node}", flush=True)
                 shutil.rmtree(tree, ignore_errors=True)
@@ -155,6 +159,11 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     finally:
         shutil.rmtree(cache, ignore_errors=True)
+    if args.table:
+        print("\n| mutant | file | bug | caught by |\n|---|---|---|---|")
+        for m in mutants:
+            tests = sorted({re.sub(r"\[.*\]$", "", t).removeprefix("tests/") for t in caught.get(m.id, [])})
+            print(f"| `{m.id}` | `{m.file}` | {m.why} | {', '.join(f'`{t}`' for t in tests) or 'NOT CAUGHT'} |")
     killed = sum(v == "killed" for _, v, _, _ in results)
     print(f"{killed} of {len(results)} mutants killed in {sum(e for *_, e, _ in results):.0f} s")
     return 0 if killed == len(results) else 1
