@@ -97,7 +97,8 @@ def test_test_fmus_loop(test_fmus, kernel_runs, algorithm, interval):
         x = x + 0.01 * (y if algorithm == "sampled" else y_prev) + kick[k]
         y_prev = y
         hand.append(x)
-    np.testing.assert_allclose(r.columns["plant.x"], hand[::1 if interval is None else 3], rtol=1e-9, atol=1e-12)
+    # the same double operations in the same order as the Accumulator: measured bit-identical
+    np.testing.assert_array_equal(r.columns["plant.x"], hand[::1 if interval is None else 3])
 
 
 def test_progress_marks_are_the_same(test_fmus, kernel_runs):
