@@ -153,10 +153,29 @@ def test_no_valve_inversion_never_stable_at_1ms() -> None:
     assert all(math.isnan(x) for x in st.stability_range(T2, {"valve_inversion": False}, 1e-3))
 
 
-def test_nyquist_figure(tmp_path) -> None:
+def test_nyquist_figure(tmp_path, monkeypatch) -> None:
+    import matplotlib.image
+    from matplotlib.figure import Figure
+
+    saved: list[Figure] = []
+    real = Figure.savefig
+    monkeypatch.setattr(Figure, "savefig", lambda self, *a, **k: (saved.append(self), real(self, *a, **k))[1])
     path = st.nyquist_figure(tmp_path / "fig16.png")
-    assert path.stat().st_size > 10_000
     assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    (fig,) = saved
+    ratios = (0.5, 0.8, 1.3, 1.9, 2.0, 2.2)
+    for ax, r in zip(fig.axes, ratios, strict=True):
+        curve, _mirror, circle, minus_one = ax.get_lines()[:4]
+        # the paper's condition (35): g(jw) ends on the circle of radius |1 - r| for high w, drawn dotted
+        radius = np.hypot(circle.get_xdata(), circle.get_ydata())
+        np.testing.assert_allclose(radius, abs(1 - r), rtol=1e-12)
+        tail = np.hypot(curve.get_xdata()[-1000:], curve.get_ydata()[-1000:])
+        np.testing.assert_allclose(tail, abs(1 - r), rtol=1e-3, atol=1e-6)
+        assert (minus_one.get_xdata()[0], minus_one.get_ydata()[0]) == (-1, 0)
+        # the gain margin of that circle, -20 log10 |1 - r| (inf never occurs in these ratios)
+        assert ax.get_title() == f"M̄ = {r:g} M   GM = {-20 * math.log10(abs(1 - r)):.2f} dB"
+    image = matplotlib.image.imread(path)
+    assert image.shape[:2] == (round(8 * 110), round(12 * 110)) and np.std(image[..., :3]) > 0.05
 
 
 # ---------------------------------------------------------------------- independent sampled loop ----
