@@ -16,3 +16,22 @@ def test_fmus(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     """The small test FMUs of tests/fmus, built once per session."""
     out = tmp_path_factory.mktemp("test_fmus")
     return {p.stem: build_script(p, out / f"{p.stem}.fmu") for p in sorted(TEST_FMUS.glob("*.py"))}
+
+
+def _c_fmu_builder():  # noqa: ANN202 - a module loaded by path (tests/ is not a package)
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("build_c", TEST_FMUS / "c" / "build_c.py")
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.fixture(scope="session")
+def c_fmus(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """The C test FMUs of tests/fmus/c (FMI 2.0 and 3.0), compiled once per session with gcc."""
+    build_c = _c_fmu_builder()
+    if build_c.compiler() is None:
+        pytest.skip("the C test FMUs need a C compiler ($CC or gcc), none found")
+    return build_c.build_all(tmp_path_factory.mktemp("c_fmus"))

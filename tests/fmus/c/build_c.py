@@ -1,0 +1,73 @@
+"""Build the C test FMUs of this folder (FMI 2.0 in fmi2/, FMI 3.0 in fmi3/) with gcc.
+
+Each model folder holds `model.c` and `modelDescription.xml`; the frame of its FMI version
+(`frame.h`) and `stubs.c` supply the rest of the API. The headers are fmpy's (`fmpy/c-code`).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+import xml.etree.ElementTree as ET
+import zipfile
+from pathlib import Path
+
+import fmpy
+
+HERE = Path(__file__).parent
+HEADERS = Path(fmpy.__file__).parent / "c-code"
+PLATFORM = {"2.0": "linux64", "3.0": "x86_64-linux"}
+
+
+def compiler() -> str | None:
+    """The C compiler to use ($CC or gcc), or None when there is none."""
+    return shutil.which(os.environ.get("CC", "gcc"))
+
+
+def models() -> dict[str, Path]:
+    """Every model folder, by model identifier (= folder name)."""
+    return {p.parent.name: p.parent for p in sorted(HERE.glob("fmi*/*/model.c"))}
+
+
+def build(model_dir: Path, out_dir: Path) -> Path:
+    """Compile one model into `out_dir/<identifier>-<hash>.fmu`, reusing a build of the same sources."""
+    cc = compiler()
+    if cc is None:
+        raise RuntimeError("no C compiler ($CC or gcc) on PATH")
+    md = ET.parse(model_dir / "modelDescription.xml").getroot()
+    version = md.attrib["fmiVersion"]
+    cs = md.find("CoSimulation")
+    assert cs is not None, model_dir
+    ident = cs.attrib["modelIdentifier"]
+    frame = model_dir.parent
+    sources = [model_dir / "model.c", HERE / "stubs.c"]
+    digest = hashlib.sha256()
+    for f in [*sources, frame / "frame.h", model_dir / "modelDescription.xml"]:
+        digest.update(f.read_bytes())
+    fmu = out_dir / ident / f"{digest.hexdigest()[:12]}" / f"{ident}.fmu"
+    if fmu.is_file():
+        return fmu
+    with tempfile.TemporaryDirectory() as tmp:
+        lib = Path(tmp) / "binaries" / PLATFORM[version] / f"{ident}.so"
+        lib.parent.mkdir(parents=True)
+        flags = ["-DFMI3"] if version == "3.0" else []
+        subprocess.run(
+            [cc, "-shared", "-fPIC", "-O1", "-std=gnu99", "-Wall", "-Werror", *flags,
+             f"-I{frame}", f"-I{HEADERS}", *map(str, sources), "-o", str(lib)],
+            check=True, capture_output=True, text=True,
+        )
+        fmu.parent.mkdir(parents=True, exist_ok=True)
+        part = fmu.with_suffix(".part")
+        with zipfile.ZipFile(part, "w", zipfile.ZIP_DEFLATED) as z:
+            z.write(model_dir / "modelDescription.xml", "modelDescription.xml")
+            z.write(lib, f"binaries/{PLATFORM[version]}/{ident}.so")
+        part.replace(fmu)
+    return fmu
+
+
+def build_all(out_dir: Path) -> dict[str, Path]:
+    """All C test FMUs, by model identifier."""
+    return {name: build(d, out_dir) for name, d in models().items()}
