@@ -9,8 +9,8 @@ import pytest
 from fmpy.simulation import Input
 from scipy.io import savemat
 
-from pvi_cosim.errors import BadInput
-from pvi_cosim.tables import check_fits, load_table
+from pvi_cosim.core.errors import BadInput
+from pvi_cosim.signals.tables import check_fits, load_table
 
 
 def _write(tmp_path: Path, text: str, name: str = "t.csv") -> Path:

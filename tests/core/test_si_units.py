@@ -7,8 +7,8 @@ from pathlib import Path
 import pytest
 from fmpy.model_description import read_model_description
 
-from pvi_cosim import si_units
-from pvi_cosim.units import UNITS
+from pvi_cosim.core import si_units
+from pvi_cosim.core.units import UNITS
 
 MD2 = """<?xml version="1.0" encoding="UTF-8"?>
 <fmiModelDescription fmiVersion="2.0" modelName="U" guid="{u}">

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from .errors import SimulationError
+from pvi_cosim.core.errors import SimulationError
 
 
 @dataclass(frozen=True)

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from pvi_cosim.errors import SimulationError
-from pvi_cosim.fmi_types import coerce, connection_rule, fmi_type
+from pvi_cosim.core.errors import SimulationError
+from pvi_cosim.fmi.types import coerce, connection_rule, fmi_type
 
 
 def t2(name: str):  # noqa: ANN201

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import BadInput
+from pvi_cosim.core.errors import BadInput
 
 #: Integer ranges of the FMI integer types (Enumeration: FMI 2.0 stores it as Integer, 3.0 as Int64).
 INT_RANGES: dict[str, tuple[int, int]] = {

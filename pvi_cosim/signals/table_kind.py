@@ -1,0 +1,92 @@
+"""The `table` disturbance kind: columns of a file (CSV, MAT, ... see `tables.load_table`) as signals.
+
+A table disturbance `d` offers one signal per column, named `d.<column>`; `inputs:` routes it to an
+FMU input (`inputs: {d.column: component.variable}`). On the grid each signal is sampled with the
+FMI cross-check conventions: Real inputs are interpolated linearly (or held, with `interpolation:
+hold` for the whole table or `columns: {name: hold}` for one column; a Real input of discrete
+variability is held, as fmpy does), Integer, Boolean and Enumeration inputs are held; a repeated
+time stamp is a discontinuity; outside the table the end values hold.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+
+from pvi_cosim.core.errors import BadInput
+from pvi_cosim.fmi.fmu import Variable
+from pvi_cosim.signals.tables import Table, check_fits, load_table
+
+Interpolation = Literal["linear", "hold"]
+
+
+@dataclass
+class TableSource:
+    """A table file; `interpolation` for its Real columns, `columns` per-column exceptions."""
+
+    path: str
+    interpolation: Interpolation = "linear"
+    columns: dict[str, Interpolation] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self._table: Table | None = None
+
+    @property
+    def table(self) -> Table:
+        """The checked table, read once."""
+        if self._table is None:
+            self._table = load_table(self.path)
+        return self._table
+
+
+def check_table(source: TableSource, key: str) -> None:
+    """Read the table up front so that a bad file is refused before any FMU is instantiated."""
+    try:
+        table = source.table
+    except BadInput as exc:
+        raise BadInput(f"{key}: {exc}") from None
+    for name in source.columns:
+        if name not in table.columns:
+            raise BadInput(f"{key}: columns.{name}: {source.path} has no column {name!r} "
+                           f"(columns: {', '.join(table.columns)})")
+
+
+def hold_for(source: TableSource, column: str, target: Variable) -> bool:
+    """Whether `column` is held (True) or interpolated linearly when it drives `target`."""
+    if target.fmi.kind != "float":
+        return True
+    if column in source.columns:
+        return source.columns[column] == "hold"
+    if source.interpolation == "hold":
+        return True
+    return target.variability == "discrete"
+
+
+def table_signals(sources: Mapping[str, object], routes: Mapping[str, list[tuple[str, Variable]]],
+                  grid: np.ndarray, where: str) -> dict[str, np.ndarray]:
+    """The samples on `grid` of each routed table signal `d.column`.
+
+    `routes` maps a signal name to the (key, variable) pairs it drives; the first decides how it is
+    sampled, every one must accept its values (a value that does not fit is refused naming file,
+    row and column). Names that are not `<table disturbance>.<column>` are left alone.
+    """
+    out: dict[str, np.ndarray] = {}
+    for name, targets in routes.items():
+        dist, sep, column = name.partition(".")
+        source = sources.get(dist)
+        if not sep or not isinstance(source, TableSource):
+            continue
+        table = source.table
+        if column not in table.columns:
+            raise BadInput(f"{where}: inputs.{name}: {source.path} has no column {column!r} "
+                           f"(columns: {', '.join(table.columns)})")
+        for key, var in targets:
+            try:
+                check_fits(table, column, var.type, key)
+            except BadInput as exc:
+                raise BadInput(f"{where}: inputs.{name}: {exc}") from None
+        out[name] = table.sample(column, grid, hold=hold_for(source, column, targets[0][1]))
+    return out
