@@ -1,5 +1,5 @@
 /* Feedthrough of every FMI 2.0 type: each output equals its input (or parameter) at the last set. */
-#define NVR 20
+#define NVR 21
 #define GUID "{pvi-cosim-test-feedthrough2-1}"
 #include "frame.h"
 
@@ -19,6 +19,7 @@ static void model_calc(Inst *m) {
     m->b[15] = m->b[10];
     m->i[16] = m->s[11] ? (int)strlen(m->s[11]) : 0;
     m->i[17] = m->i[12];
+    m->r[20] = m->r[19];
 }
 
 static int model_step(Inst *m, double t, double h) {

@@ -6,6 +6,7 @@
   <UnitDefinitions>
     <Unit name="N"><BaseUnit kg="1" m="1" s="-2"/></Unit>
     <Unit name="kg.m/s2"><BaseUnit kg="1" m="1" s="-2"/></Unit>
+    <Unit name="m"><BaseUnit m="1"/></Unit>
   </UnitDefinitions>
   <TypeDefinitions>
     <SimpleType name="Mode">
@@ -41,15 +42,17 @@
     <ScalarVariable name="string_len" valueReference="16" causality="output" variability="discrete"><Integer/></ScalarVariable>
     <ScalarVariable name="echo_enum" valueReference="17" causality="output" variability="discrete"><Enumeration declaredType="Mode"/></ScalarVariable>
     <ScalarVariable name="fail_at" valueReference="18" causality="parameter" variability="fixed" description="a step starting at or after this time fails (negative: never)"><Real start="-1"/></ScalarVariable>
+    <ScalarVariable name="len_in" valueReference="19" causality="input" variability="continuous"><Real start="0" unit="m"/></ScalarVariable>
+    <ScalarVariable name="len_out" valueReference="20" causality="output" variability="continuous"><Real unit="m"/></ScalarVariable>
   </ModelVariables>
   <ModelStructure>
     <Outputs>
       <Unknown index="2"/><Unknown index="4"/><Unknown index="6"/><Unknown index="8"/>
-      <Unknown index="14"/><Unknown index="15"/><Unknown index="16"/><Unknown index="17"/><Unknown index="18"/>
+      <Unknown index="14"/><Unknown index="15"/><Unknown index="16"/><Unknown index="17"/><Unknown index="18"/><Unknown index="21"/>
     </Outputs>
     <InitialUnknowns>
       <Unknown index="2"/><Unknown index="4"/><Unknown index="6"/><Unknown index="8"/>
-      <Unknown index="14"/><Unknown index="15"/><Unknown index="16"/><Unknown index="17"/><Unknown index="18"/>
+      <Unknown index="14"/><Unknown index="15"/><Unknown index="16"/><Unknown index="17"/><Unknown index="18"/><Unknown index="21"/>
     </InitialUnknowns>
   </ModelStructure>
 </fmiModelDescription>

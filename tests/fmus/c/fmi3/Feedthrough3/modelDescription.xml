@@ -7,6 +7,7 @@
     <Unit name="N"><BaseUnit kg="1" m="1" s="-2"/></Unit>
     <Unit name="kg.m/s2"><BaseUnit kg="1" m="1" s="-2"/></Unit>
     <Unit name="s"><BaseUnit s="1"/></Unit>
+    <Unit name="mm"><BaseUnit m="1" factor="0.001"/></Unit>
   </UnitDefinitions>
   <TypeDefinitions>
     <EnumerationType name="Mode">
@@ -51,8 +52,8 @@
     <Binary name="p_binary" valueReference="27" causality="parameter" variability="fixed"><Start value="0a0b0c"/></Binary>
     <UInt64 name="binary_len" valueReference="28" causality="output" variability="discrete"/>
     <Int32 name="binary_sum" valueReference="29" causality="output" variability="discrete"/>
-    <Float64 name="p_f64" valueReference="30" causality="parameter" variability="fixed" start="0.5"/>
-    <Float64 name="echo_f64" valueReference="31" causality="output" variability="discrete"/>
+    <Float64 name="p_f64" valueReference="30" causality="parameter" variability="fixed" start="0.5" unit="mm"/>
+    <Float64 name="echo_f64" valueReference="31" causality="output" variability="discrete" unit="mm"/>
     <Float64 name="fail_at" valueReference="32" causality="parameter" variability="fixed" start="-1"
         description="a step starting at or after this time fails (negative: never)"/>
   </ModelVariables>

@@ -1,0 +1,134 @@
+"""`pvi-cosim simulate FMU`: one FMU through our master, as `fmpy simulate` does.
+
+A user can try a vendor FMU before wiring it into a scenario: the grid defaults to the FMU's
+DefaultExperiment, inputs come from a table file (the `table` disturbance's semantics, columns
+matched to the FMU's inputs by name), parameters from `--set NAME=VALUE`, and the result is one CSV
+with `time` and the recorded variables under their own names.
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+import sys
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from pvi_cosim.core.errors import EXIT_INTERRUPTED, EXIT_OK, EXIT_SIMULATION_FAILED, BadInput
+from pvi_cosim.core.results import RunResult
+from pvi_cosim.core.system import Component, System, VarRef
+from pvi_cosim.core.timegrid import TimeGrid
+from pvi_cosim.cosim.master import simulate
+from pvi_cosim.fmi.checks import fmu_info
+from pvi_cosim.fmi.fmu import FmuInfo
+from pvi_cosim.io.atomic import write_csv
+from pvi_cosim.signals.table_kind import TableSource, table_signals
+
+
+def add_parser(sub: Any, epilog: str) -> None:
+    p = sub.add_parser("simulate", help="run one FMU (FMI 2.0 or 3.0 co-simulation) as fmpy simulate does",
+                       epilog=epilog)
+    p.add_argument("fmu", metavar="FMU", help="the .fmu file")
+    p.add_argument("--start", type=float, help="start time [s] (default: DefaultExperiment, else 0)")
+    p.add_argument("--stop", type=float, help="stop time [s] (default: DefaultExperiment, else start + 1)")
+    p.add_argument("--step", type=float, help="communication step [s] (default: DefaultExperiment stepSize, "
+                   "else the output interval, else (stop - start)/500)")
+    p.add_argument("--output-interval", type=float, metavar="S", help="seconds between rows (default: the step)")
+    p.add_argument("--input-file", metavar="TABLE", help="CSV (or .mat) whose first column is time and whose "
+                   "other columns are named after the FMU's inputs")
+    p.add_argument("--record", nargs="+", metavar="NAME", help="variables to record (default: all outputs)")
+    p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                   help="set a parameter or start value (repeatable)")
+    p.add_argument("--tolerance", type=float, help="relative tolerance for the FMU's solver "
+                   "(default: DefaultExperiment tolerance)")
+    p.add_argument("--fmu-log", nargs="?", const="on", metavar="CATEGORIES",
+                   help="switch the FMU's logging on (optionally only these comma-separated categories)")
+    p.add_argument("-o", "--output", metavar="OUT.csv", help="result file (default: <FMU name>_out.csv)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=run)
+
+
+def _component_name(path: Path) -> str:
+    return re.sub(r"[^A-Za-z0-9_-]", "_", path.stem) or "fmu"
+
+
+def _grid(info: FmuInfo, args: argparse.Namespace) -> tuple[float, float, float, float | None]:
+    de = info.model_description.defaultExperiment
+
+    def default(attr: str) -> float | None:
+        value = getattr(de, attr, None) if de is not None else None
+        return float(value) if value not in (None, "") else None
+
+    start = args.start if args.start is not None else (default("startTime") or 0.0)
+    stop = args.stop if args.stop is not None else default("stopTime")
+    if stop is None:
+        stop = start + 1.0
+    step = args.step if args.step is not None else (default("stepSize") or args.output_interval
+                                                     or (stop - start) / 500)
+    return start, stop, step, args.output_interval
+
+
+def _parameters(info: FmuInfo, items: list[str]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for item in items:
+        name, sep, text = item.partition("=")
+        if not sep or not name:
+            raise BadInput(f"--set {item!r}: expected NAME=VALUE")
+        info.variable(name)  # BadInput with close names
+        try:
+            value = yaml.safe_load(text) if text.strip() else ""
+        except yaml.YAMLError:
+            value = text
+        out[name] = value
+    return out
+
+
+def run(args: argparse.Namespace) -> int:
+    path = Path(args.fmu)
+    info = fmu_info(path)
+    comp = _component_name(path)
+    start, stop, step, interval = _grid(info, args)
+    grid = TimeGrid.of(start, stop, step)
+    params = _parameters(info, args.set)
+    inputs: dict[str, list[VarRef]] = {}
+    sources: dict[str, object] = {}
+    if args.input_file:
+        source = TableSource(str(args.input_file))
+        try:
+            table = source.table
+        except BadInput as exc:
+            raise BadInput(f"--input-file: {exc}") from None
+        fmu_inputs = info.names("input")
+        for column in table.columns:
+            if column not in fmu_inputs:
+                raise BadInput(f"--input-file: {args.input_file}: column {column!r} is not an input of "
+                               f"{path.name} (inputs: {', '.join(fmu_inputs) or 'none'})")
+            inputs[f"input.{column}"] = [VarRef(comp, column)]
+        sources["input"] = source
+    routes = {name: [(f"--input-file column {r.variable}", info.variable(r.variable)) for r in refs]
+              for name, refs in inputs.items()}
+    signals = table_signals(sources, routes, grid.points(), "--input-file") if inputs else {}
+    record = args.record if args.record else info.names("output")
+    for name in record:
+        info.variable(name)
+    system = System([Component(comp, path, params)], [], inputs)
+    logging: Any = False
+    if args.fmu_log:
+        logging = True if args.fmu_log == "on" else [c.strip() for c in args.fmu_log.split(",") if c.strip()]
+    result = simulate(system, start=start, stop=stop, step=step, signals=signals,
+                      record=[f"{comp}.{n}" for n in record], output_interval=interval,
+                      tolerance=args.tolerance, fmu_logging={comp: logging}, progress=not args.quiet)
+    out = Path(args.output) if args.output else Path(f"{path.stem}_out.csv")
+    own = RunResult(time=result.time, columns={n: result.columns[f"{comp}.{n}"] for n in record})
+    write_csv(out, own)
+    if result.status == "interrupted":
+        print(f"pvi-cosim: interrupted: {result.message} (partial results in {out})", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    if not result.ok:
+        print(f"pvi-cosim: error: {path}: {result.message} (partial results in {out})", file=sys.stderr)
+        return EXIT_SIMULATION_FAILED
+    if not args.quiet:
+        print(f"{path.name}: {len(result.time)} rows, {result.wall_time_s:.3g} s -> {out}")
+    return EXIT_OK
