@@ -47,14 +47,16 @@ def _cmd_run(args: argparse.Namespace) -> int:
         with load_ssp(Path(args.scenario), args.set, args.scenario_file) as scenario:
             out_dir = Path(args.out) if args.out else Path("results") / scenario.name
             run = run_scenario(scenario, out_dir, cases=args.case or None, progress=not args.quiet,
-                               plots=not args.no_plots, step_timeout=args.step_timeout, engine=args.engine)
+                               plots=not args.no_plots, step_timeout=args.step_timeout, engine=args.engine,
+                               fmu_log=args.fmu_log)
     else:
         if args.scenario_file:
             raise BadInput("--scenario: only for an SSP archive (run SCENARIO.ssp --scenario FILE.yaml)")
         scenario = Scenario.load(Path(args.scenario), args.set)
         out_dir = Path(args.out) if args.out else Path("results") / scenario.name
         run = run_scenario(scenario, out_dir, cases=args.case or None, progress=not args.quiet,
-                           plots=not args.no_plots, step_timeout=args.step_timeout, engine=args.engine)
+                           plots=not args.no_plots, step_timeout=args.step_timeout, engine=args.engine,
+                           fmu_log=args.fmu_log)
     print_summary(run)
     status = run.status
     bad = next((c for c in run.cases if c.result.status == "interrupted" or not c.as_expected), None)
@@ -179,7 +181,13 @@ def build_parser() -> argparse.ArgumentParser:
                         "overrides experiment.step_timeout")
     p.add_argument("--engine", choices=engines.names(), default="ours",
                    help="master: ours (default) or OSP libcosim (Jacobi only; docs/master.md)")
+    p.add_argument("--fmu-log", action="store_true",
+                   help="switch every FMU's logging on (default: the scenario's fmu_logging, else off)")
     p.set_defaults(func=_cmd_run)
+
+    from pvi_cosim.app.simulate_cmd import add_parser as add_simulate
+
+    add_simulate(sub, EPILOG)
 
     for name, func, what, default in (
             ("export-ssp", _cmd_export_ssp, "write one case as an SSP 1.0 archive (docs/ssp.md)", "system.ssp"),

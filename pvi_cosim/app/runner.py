@@ -19,7 +19,7 @@ from pvi_cosim.core.results import CaseRun, RunResult, ScenarioRun
 from pvi_cosim.core.system import System
 from pvi_cosim.core.timegrid import TimeGrid, stride
 from pvi_cosim.io.atomic import check_output_dir, write_csv, write_json
-from pvi_cosim.scenario.prepare import case_signals, param_value, prepare
+from pvi_cosim.scenario.prepare import case_signals, param_value, prepare, routed_signals
 from pvi_cosim.scenario.schema import Scenario
 from pvi_cosim.signals import disturbances
 
@@ -27,13 +27,14 @@ from pvi_cosim.signals import disturbances
 def run_scenario(scenario: Scenario, out_dir: Path | str, *, cases: list[str] | None = None,
                  progress: bool = True, plots: bool = True,
                  on_case: Callable[[CaseRun], None] | None = None,
-                 step_timeout: float | None = None, engine: str = "ours") -> ScenarioRun:
+                 step_timeout: float | None = None, engine: str = "ours", fmu_log: bool = False) -> ScenarioRun:
     """Run the scenario's cases in order, writing results into `out_dir` as each case ends.
 
     `step_timeout` [s] (default: the scenario's `experiment.step_timeout`) arms the master's step
     watchdog: a step that does not complete in time writes this case's rows as a partial result and
     ends the process with exit code 1 (see pvi_cosim.cosim.watchdog). `engine` names the master
-    (`pvi_cosim.engines`): "ours" or "libcosim" (no watchdog there)."""
+    (`pvi_cosim.engines`): "ours" or "libcosim" (no watchdog there). `fmu_log` switches every
+    FMU's logging on (else the scenario's `fmu_logging` decides; default off)."""
     if not engines.get(engine).capabilities.watchdog and (
             step_timeout is not None or scenario.model.experiment.step_timeout is not None):
         raise BadInput(f"{scenario.where}: step timeout: only our master has a step watchdog, not --engine {engine}")
@@ -42,6 +43,8 @@ def run_scenario(scenario: Scenario, out_dir: Path | str, *, cases: list[str] | 
     m = scenario.model
     sources = disturbances.build_sources(m.disturbances, scenario.where, scenario.path.parent)
     sigs = case_signals(scenario, sources)
+    for system in systems.values():  # table columns against their inputs, for every case up front
+        routed_signals(scenario, system, sources, sigs)
     check_output_dir(out_dir)
     run = ScenarioRun(scenario.name, out_dir)
     timeout = step_timeout if step_timeout is not None else m.experiment.step_timeout
@@ -62,7 +65,7 @@ def run_scenario(scenario: Scenario, out_dir: Path | str, *, cases: list[str] | 
 
         result, metrics = run_case(scenario, system, sources, sigs, progress=progress,
                                    record=scenario.record_variables(case), step_timeout=timeout,
-                                   on_timeout=timed_out, engine=engine)
+                                   on_timeout=timed_out, engine=engine, fmu_log=fmu_log)
         cr = finish(case, result, metrics)
         if on_case:
             on_case(cr)
@@ -78,7 +81,7 @@ def run_scenario(scenario: Scenario, out_dir: Path | str, *, cases: list[str] | 
 def run_case(scenario: Scenario, system: System, sources: dict[str, object], sigs: dict[str, Any], *,
              progress: bool | Callable[[int, int], None] = False, record: list[str] | None = None,
              step_timeout: float | None = None, on_timeout: Callable[[RunResult], None] | None = None,
-             engine: str = "ours") -> tuple[RunResult, dict[str, Any]]:
+             engine: str = "ours", fmu_log: bool = False) -> tuple[RunResult, dict[str, Any]]:
     """Simulate one prepared case (`prepare`) on the signals `sigs` of `sources`; its result and metrics.
 
     `record`: the variables to record (`Scenario.record_variables(case)`; default `record.variables`).
@@ -88,11 +91,18 @@ def run_case(scenario: Scenario, system: System, sources: dict[str, object], sig
     m = scenario.model
     chosen = engines.get(engine)
     watchdog = {"step_timeout": step_timeout, "on_timeout": on_timeout} if chosen.capabilities.watchdog else {}
+    logging = {c.name: True for c in system.components} if fmu_log else scenario.fmu_logging()
+    general = {"tolerance": m.experiment.tolerance, "fmu_logging": logging}
+    if not chosen.capabilities.general:
+        if m.experiment.tolerance is not None or any(logging.values()):
+            raise BadInput(f"{scenario.where}: experiment.tolerance / fmu_logging: only our master passes them "
+                           f"to the FMUs, not --engine {engine}")
+        general = {}
     result = chosen.simulate(system, start=m.experiment.start, stop=m.experiment.stop, step=m.experiment.step,
-                           algorithm=m.experiment.algorithm, signals=sigs,
-                           record=list(m.record.variables) if record is None else record,
-                           output_interval=m.record.interval, limits=dict(m.limits), progress=progress,
-                           **watchdog)
+                             algorithm=m.experiment.algorithm, signals=routed_signals(scenario, system, sources, sigs),
+                             record=list(m.record.variables) if record is None else record,
+                             output_interval=m.record.interval, limits=dict(m.limits), progress=progress,
+                             **watchdog, **general)
     result = saturation.check(result, m.saturation)
     return result, result_metrics(scenario, system, sources, result)
 

@@ -40,10 +40,17 @@ class Component:
 
 @dataclass(frozen=True)
 class Connection:
-    """The output `source` drives the input `target` at every communication point."""
+    """The output `source` drives the input `target` at every communication point.
+
+    `convert` ("round": a float drives an integer or Boolean input; "real": an integer or Boolean
+    drives a float input) and `scale` (a factor on a float value, e.g. 0.001 from mm to m) are the
+    explicit conversions of docs/scenarios.md; without them the types and units must agree.
+    """
 
     source: VarRef
     target: VarRef
+    convert: str | None = None
+    scale: float | None = None
 
 
 @dataclass

@@ -1,7 +1,7 @@
 """SI definitions of the units our FMUs declare, for modelDescription.xml and unit checks.
 
-pythonfmu writes no units, so the build adds them; the master uses the same table to decide
-whether two connected variables' units agree (by their SI base exponents, not by spelling).
+pythonfmu writes no units, so the build adds them (as UnitDefinitions); the master compares units
+with `pvi_cosim.core.si_units`, which reads those definitions back.
 """
 
 from __future__ import annotations
@@ -42,26 +42,3 @@ UNITS: dict[str, dict[str, float]] = {
     "g": {"m": 1, "s": -2, "factor": 9.80665},
 }
 
-
-def base_signature(unit: str | None) -> tuple[tuple[str, float], ...] | None:
-    """The unit's SI base exponents and factor as a comparable tuple; None for an unknown unit."""
-    if unit is None:
-        return None
-    spec = UNITS.get(unit)
-    if spec is None:
-        return None
-    return tuple(sorted((k, float(v)) for k, v in spec.items() if v != 0 and not (k == "factor" and v == 1)))
-
-
-def compatible(unit_a: str | None, unit_b: str | None) -> bool:
-    """True when two declared units denote the same physical quantity and scale.
-
-    A side without a declared unit is compatible with anything: vendor FMUs often omit units,
-    and refusing them would defeat the point of swapping FMUs.
-    """
-    if not unit_a or not unit_b or unit_a == unit_b:
-        return True
-    sig_a, sig_b = base_signature(unit_a), base_signature(unit_b)
-    if sig_a is None or sig_b is None:
-        return False
-    return sig_a == sig_b

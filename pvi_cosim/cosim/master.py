@@ -22,6 +22,7 @@ from __future__ import annotations
 import contextlib
 import time as _time
 from collections.abc import Callable, Iterable, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -33,8 +34,10 @@ from pvi_cosim.cosim.loop import run_loop
 from pvi_cosim.cosim.observers import Observer
 from pvi_cosim.cosim.observers.guards import InterruptCheck, Unstable
 from pvi_cosim.cosim.observers.recorder import Recorder
-from pvi_cosim.cosim.plan import build_plan
+from pvi_cosim.cosim.plan import StepPlan, build_plan
 from pvi_cosim.cosim.progress import progress_bar
+from pvi_cosim.cosim.typed_loop import get_outputs, run_typed_loop
+from pvi_cosim.cosim.typed_plan import TypedPlan, build_typed_plan, needs_typed
 from pvi_cosim.cosim.validate import ALGORITHMS, Checked, RunSpec, validate
 from pvi_cosim.cosim.watchdog import StepWatchdog, deferred_sigint
 from pvi_cosim.fmi.fmu import FmuInstance
@@ -54,11 +57,13 @@ def simulate(
     output_interval: float | None = None,
     limits: dict[str, tuple[float, float]] | None = None,
     progress: bool | Callable[[int, int], None] = False,
-    logging_on: bool = True,
+    logging_on: bool = False,
     observers: Iterable[Observer] = (),
     step_timeout: float | None = None,
     on_timeout: Callable[[RunResult], None] | None = None,
     kernel: bool = True,
+    tolerance: float | None = None,
+    fmu_logging: dict[str, Any] | None = None,
 ) -> RunResult:
     """Run `system` from `start` to `stop` with fixed communication step `step` [s].
 
@@ -71,6 +76,11 @@ def simulate(
     `on_timeout` receives the rows recorded so far and the process then EXITS with code 1, because a
     call stuck inside an FMU cannot be abandoned. The first Ctrl-C (or SIGTERM) ends the run as
     "interrupted" after the step in progress.
+    `tolerance` goes to every FMU's setupExperiment / enterInitializationMode (default: each FMU's
+    DefaultExperiment tolerance, else none). FMU logging is off unless `logging_on` (every FMU) or
+    `fmu_logging` ({component: True or a list of categories}) switches it on.
+    Inputs driven by signals get the signal at `start` before exitInitializationMode; FMI 3.0 FMUs
+    and variables other than FMI 2.0 Reals run in the typed loop (`typed_loop.py`).
     A signal may also be a stream (`pvi_cosim.signals.streams`: evaluated chunk by chunk, so memory does not
     grow with the run's length). The steps run in the C kernel (`pvi_cosim.cosim.kernel`, same results
     to the bit) unless `kernel=False`, `PVI_COSIM_KERNEL=0`, custom `observers` (which must see
@@ -79,19 +89,22 @@ def simulate(
     Raises BadInput for a bad system or arguments before anything is instantiated; every later
     problem ends the run and is reported in the returned `RunResult`.
     """
+    logging: Any = {c.name: logging_on for c in system.components}
+    logging.update(fmu_logging or {})
     spec = RunSpec(stop=stop, start=start, step=step, algorithm=algorithm, output_interval=output_interval,
-                   limits=dict(limits or {}), step_timeout=step_timeout)
+                   limits=dict(limits or {}), step_timeout=step_timeout, tolerance=tolerance,
+                   fmu_logging=logging)
     checked = validate(system, spec, signals, record)
-    return execute(checked, progress=progress, logging_on=logging_on, observers=observers,
-                   on_timeout=on_timeout, kernel=kernel)
+    return execute(checked, progress=progress, observers=observers, on_timeout=on_timeout, kernel=kernel)
 
 
-def execute(checked: Checked, *, progress: bool | Callable[[int, int], None] = False, logging_on: bool = True,
+def execute(checked: Checked, *, progress: bool | Callable[[int, int], None] = False,
             observers: Iterable[Observer] = (), on_timeout: Callable[[RunResult], None] | None = None,
             kernel: bool = True) -> RunResult:
     """Instantiate, initialize and step a validated run (`validate`); always returns what it computed."""
     observers = list(observers)
-    step_kernel = _kernel.library() if kernel and not observers else None
+    typed = needs_typed(checked)
+    step_kernel = _kernel.library() if kernel and not observers and not typed else None
     grid, order = checked.grid, checked.order
     wall0 = _time.perf_counter()
     with contextlib.ExitStack() as stack:
@@ -104,11 +117,12 @@ def execute(checked: Checked, *, progress: bool | Callable[[int, int], None] = F
             for comp in checked.system.components:
                 phase.what, phase.component = "fmi2Instantiate", comp.name
                 inst[comp.name] = stack.enter_context(
-                    FmuInstance(checked.infos[comp.name], comp.name, logging_on=logging_on))
+                    FmuInstance(checked.infos[comp.name], comp.name, logging_on=checked.logging(comp.name)))
         except SimulationError as exc:
             return RunResult(time=np.zeros(0), columns={}, status="failed", message=str(exc), error=exc)
-        plan = build_plan(checked, inst, streams=step_kernel is not None)
-        phase.recorder = plan.recorder
+        plan: StepPlan | TypedPlan = build_typed_plan(checked, inst) if typed else \
+            build_plan(checked, inst, streams=step_kernel is not None)
+        phase.recorder = plan.recorder  # type: ignore[assignment]
         sigint = stack.enter_context(deferred_sigint())
         # After the recorder and the guards (which the loop runs inline), in this order.
         extra_observers: list[Observer] = [*observers, InterruptCheck(sigint)]
@@ -122,12 +136,18 @@ def execute(checked: Checked, *, progress: bool | Callable[[int, int], None] = F
         try:
             for c in order:
                 phase.what, phase.component = "initialization", c
-                inst[c].initialize(grid.start, checked.spec.stop, checked.system.component(c).parameters)
+                inst[c].initialize(grid.start, checked.spec.stop, checked.system.component(c).parameters,
+                                   inputs=checked.start_inputs(c), tolerance=checked.tolerance(c))
             phase.what, phase.component = "stepping", None
             for c in order:
-                inst[c].get_real(plan.out_port[c])
+                if isinstance(plan, TypedPlan):
+                    get_outputs(inst[c], plan.out_port[c], grid.start)
+                else:
+                    inst[c].get_real(plan.out_port[c])
             plan.recorder.record(0)
-            if step_kernel is not None and _kernel.usable(inst):
+            if isinstance(plan, TypedPlan):
+                done = run_typed_loop(plan, extra_observers, bar, progress_at)
+            elif step_kernel is not None and _kernel.usable(inst):
                 done = _kernel.run(step_kernel, plan, sigint, phase.watchdog, phase, bar, progress_at)
             else:
                 done = run_loop(plan, extra_observers, bar, progress_at)

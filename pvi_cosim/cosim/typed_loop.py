@@ -32,7 +32,8 @@ def _set_and_step(fmu: FmuInstance, port: TypedPort, t: float, h: float) -> None
     fmu.do_step(t, h)
 
 
-def _get(fmu: FmuInstance, port: TypedPort, t: float) -> None:
+def get_outputs(fmu: FmuInstance, port: TypedPort, t: float) -> None:
+    """Read `port` from `fmu`; a failing call raises the instance's error at time t."""
     bad = port.get()
     if bad is not None:
         fmu.time = t
@@ -70,14 +71,14 @@ def run_typed_loop(plan: TypedPlan, observers: list[Observer], bar: Callable[[in
                 for fmu, ip, op, copies, feeds in steps:
                     _inputs(copies, feeds, k)
                     _set_and_step(fmu, ip, t, step)
-                    _get(fmu, op, t + step)
+                    get_outputs(fmu, op, t + step)
             else:
                 for _, _, _, copies, feeds in steps:
                     _inputs(copies, feeds, k)
                 for fmu, ip, _, _, _ in steps:
                     _set_and_step(fmu, ip, t, step)
                 for fmu, _, op, _, _ in steps:
-                    _get(fmu, op, t + step)
+                    get_outputs(fmu, op, t + step)
             done = k + 1
             left -= 1
             if left == 0:

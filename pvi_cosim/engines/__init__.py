@@ -24,6 +24,8 @@ class Capabilities:
     watchdog: bool = False
     #: custom observers called after every step
     observers: bool = False
+    #: every FMI 2.0 / 3.0 variable type, FMI 3.0 FMUs, `tolerance` and `fmu_logging`
+    general: bool = False
 
 
 class Engine(Protocol):

@@ -13,7 +13,7 @@ from pvi_cosim.engines import Capabilities
 
 class OurEngine:
     name = "ours"
-    capabilities = Capabilities(algorithms=ALGORITHMS, watchdog=True, observers=True)
+    capabilities = Capabilities(algorithms=ALGORITHMS, watchdog=True, observers=True, general=True)
 
     def simulate(self, system: System, **kwargs: Any) -> RunResult:
         return simulate(system, **kwargs)

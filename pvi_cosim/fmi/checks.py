@@ -4,10 +4,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from pvi_cosim.core import si_units
 from pvi_cosim.core.errors import BadInput
-from pvi_cosim.core.system import System, VarRef
-from pvi_cosim.core.units import compatible
-from pvi_cosim.fmi.fmu import FmuInfo, coerce
+from pvi_cosim.core.system import Connection, System, VarRef
+from pvi_cosim.fmi.fmu import FmuInfo, Variable, coerce
+from pvi_cosim.fmi.types import connection_rule
 
 _INFO_CACHE: dict[tuple[str, int, int], FmuInfo] = {}
 
@@ -47,31 +48,26 @@ def check_system(system: System, infos: dict[str, FmuInfo], where: str = "") -> 
             raise BadInput(f"{prefix}{key}: component {ref.component!r}: {exc}") from None
 
     for i, conn in enumerate(system.connections):
-        src = var(conn.source, f"connections[{i}].from")
-        dst = var(conn.target, f"connections[{i}].to")
-        if src.causality != "output":
-            raise BadInput(f"{prefix}connections[{i}].from: {conn.source} is a {src.causality}, "
-                           "not an output; connect an output to an input")
-        if dst.causality != "input":
-            raise BadInput(f"{prefix}connections[{i}].to: {conn.target} is a {dst.causality}, "
-                           "not an input; connect an output to an input")
-        if src.type != "Real" or dst.type != "Real":
-            raise BadInput(f"{prefix}connections[{i}]: only Real variables can be connected "
-                           f"({conn.source} is {src.type}, {conn.target} is {dst.type})")
-        if not compatible(src.unit, dst.unit):
-            raise BadInput(f"{prefix}connections[{i}]: unit mismatch: {conn.source} is in {src.unit}, "
-                           f"{conn.target} in {dst.unit}; insert a scaling or fix the mapping")
+        src = var(conn.source, f"connections.{i}.from")
+        dst = var(conn.target, f"connections.{i}.to")
+        _check_connection(conn, src, dst, infos, f"{prefix}connections.{i}")
     targets: dict[VarRef, str] = {}
     for i, conn in enumerate(system.connections):
         if conn.target in targets:
-            raise BadInput(f"{prefix}connections[{i}].to: {conn.target} is already driven by "
+            raise BadInput(f"{prefix}connections.{i}.to: {conn.target} is already driven by "
                            f"{targets[conn.target]}; an input takes one source")
-        targets[conn.target] = f"connections[{i}]"
+        targets[conn.target] = f"connections.{i}"
     for signal, refs in system.inputs.items():
         for ref in refs:
             dst = var(ref, f"inputs.{signal}")
             if dst.causality != "input":
                 raise BadInput(f"{prefix}inputs.{signal}: {ref} is a {dst.causality}, not an input")
+            if dst.array or not dst.fmi.recordable:
+                raise BadInput(f"{prefix}inputs.{signal}: {ref} is {'an array' if dst.array else dst.type}; "
+                               "signals drive scalar float, integer and Boolean inputs")
+            if "." not in signal and dst.fmi.kind != "float":
+                raise BadInput(f"{prefix}inputs.{signal}: {ref} is {dst.type}; the {signal} signal drives "
+                               "float inputs (Real, Float64, Float32)")
             if ref in targets:
                 raise BadInput(f"{prefix}inputs.{signal}: {ref} is already driven by {targets[ref]}")
             targets[ref] = f"inputs.{signal}"
@@ -89,3 +85,33 @@ def check_system(system: System, infos: dict[str, FmuInfo], where: str = "") -> 
         names = [c.name for c in system.components]
         if sorted(system.order) != sorted(names):
             raise BadInput(f"{prefix}experiment.order: must list each component once ({', '.join(names)})")
+
+
+def _check_connection(conn: Connection, src: Variable, dst: Variable, infos: dict[str, FmuInfo], key: str) -> None:
+    """Causality, type rules (fmi.types.connection_rule) and units (SI definitions) of one connection."""
+    if src.causality != "output":
+        raise BadInput(f"{key}.from: {conn.source} is a {src.causality}, not an output; connect an output to an input")
+    if dst.causality != "input":
+        raise BadInput(f"{key}.to: {conn.target} is a {dst.causality}, not an input; connect an output to an input")
+    for ref, v, end in ((conn.source, src, "from"), (conn.target, dst, "to")):
+        if v.array:
+            raise BadInput(f"{key}.{end}: {ref} is an array variable; only scalars can be connected")
+    try:
+        connection_rule(src.fmi, dst.fmi, conn.convert, conn.scale, key)
+    except ValueError as exc:
+        raise BadInput(f"{key}: {conn.source} ({src.type}) -> {conn.target} ({dst.type}): {exc}") from None
+    if src.fmi.kind != "float" or dst.fmi.kind != "float":
+        return
+    match = si_units.compare(src.unit, dst.unit, infos[conn.source.component].units,
+                             infos[conn.target.component].units)
+    what = f"unit mismatch: {conn.source} is in {src.unit}, {conn.target} in {dst.unit}"
+    if match.kind == "factor":
+        if conn.scale is None:
+            raise BadInput(f"{key}: {what} ({match.detail}); add `scale: {match.factor:.12g}` to the connection")
+        if abs(conn.scale - match.factor) > 1e-9 * abs(match.factor):
+            raise BadInput(f"{key}.scale: {conn.scale:.12g} does not convert {src.unit} to {dst.unit} "
+                           f"({match.detail})")
+    elif match.kind == "unknown" and conn.scale is None:
+        raise BadInput(f"{key}: {what} ({match.detail}); fix the unit, or give `scale:` to accept it as it is")
+    elif match.kind in ("mismatch", "offset"):
+        raise BadInput(f"{key}: {what} ({match.detail}); insert a scaling or fix the mapping")

@@ -1,17 +1,21 @@
-"""One FMI 2.0 co-simulation FMU instance, loaded with fmpy, with checked calls and a fast value path.
+"""One FMI 2.0 or 3.0 co-simulation FMU instance, loaded with fmpy, with checked calls and fast value paths.
 
 `FmuInfo` reads a model description without loading any binary (for validating scenarios);
 `FmuInstance` extracts, instantiates and drives the FMU. Every FMI status is checked: anything worse
-than fmi2Warning raises `SimulationError` naming the instance, the simulation time and the messages
-the FMU logged. The hot path (set inputs, doStep, get outputs) calls the C functions directly with
-preallocated ctypes buffers: fmpy's Python wrappers allocate on every call.
+than a warning raises `SimulationError` naming the instance, the simulation time and the messages
+the FMU logged (or, with logging off, how to switch it on). The hot paths call the C functions
+directly with preallocated ctypes buffers: `RealPort` (FMI 2.0 Reals: the C kernel's and the
+Python loop's) and `TypedPort` (any type of either version: the typed loop's).
+
+FMI 3.0 FMUs run in co-simulation without event mode (eventModeUsed = false, no early return, no
+intermediate update): the standard requires such an FMU to handle its events inside doStep. FMUs
+that cannot run that way (clocks, array variables in use) are refused with a message.
 """
 
 from __future__ import annotations
 
 import contextlib
 import ctypes
-import math
 import shutil
 import tempfile
 from collections import deque
@@ -21,6 +25,7 @@ from pathlib import Path
 from typing import Any
 
 import fmpy
+import numpy as np
 from fmpy.fmi2 import (
     FMU2Slave,
     fmi2CallbackAllocateMemoryTYPE,
@@ -28,9 +33,14 @@ from fmpy.fmi2 import (
     fmi2CallbackFunctions,
     fmi2CallbackLoggerTYPE,
 )
+from fmpy.fmi3 import FMU3Slave
 from fmpy.model_description import ModelDescription, read_model_description
 
+from pvi_cosim.core import si_units
 from pvi_cosim.core.errors import BadInput, SimulationError
+from pvi_cosim.fmi import types
+from pvi_cosim.fmi.typed_port import TypedPort
+from pvi_cosim.fmi.types import FmiType, fmi_type
 
 _STATUS = ["ok", "warning", "discard", "error", "fatal", "pending"]
 _OK, _WARNING, _FATAL = 0, 1, 4
@@ -46,12 +56,22 @@ class Variable:
 
     name: str
     vr: int
-    type: str  # "Real", "Integer", "Boolean" or "String"
+    type: str  # FMI 2.0: Real, Integer, Boolean, String, Enumeration; 3.0: Float64, Int8, ..., Binary, Clock
     causality: str
     variability: str
     unit: str | None
     start: Any
     description: str | None
+    version: str = "2.0"
+    #: an Enumeration's items as (name, value)
+    items: tuple[tuple[str, int], ...] = ()
+    #: an FMI 3.0 array variable (pvi-cosim connects, records and sets scalars only)
+    array: bool = False
+
+    @property
+    def fmi(self) -> FmiType:
+        """The variable's FMI type (C representation, range, accessor)."""
+        return fmi_type(self.version, self.type)
 
 
 class FmuInfo:
@@ -65,19 +85,37 @@ class FmuInfo:
             md: ModelDescription = read_model_description(str(self.path), validate=False)
         except Exception as exc:  # fmpy raises bare Exceptions for malformed archives
             raise BadInput(f"{self.path}: not a readable FMU ({exc})") from None
-        if md.fmiVersion != "2.0":
-            raise BadInput(f"{self.path}: FMI {md.fmiVersion} FMU; pvi-cosim runs FMI 2.0 co-simulation FMUs")
+        if md.fmiVersion not in ("2.0", "3.0"):
+            raise BadInput(f"{self.path}: FMI {md.fmiVersion} FMU; pvi-cosim runs FMI 2.0 and 3.0 co-simulation FMUs")
         if md.coSimulation is None:
-            raise BadInput(f"{self.path}: FMU has no co-simulation interface (model exchange only)")
+            raise BadInput(f"{self.path}: FMU has no co-simulation interface (model exchange or scheduled "
+                           "execution only)")
+        self.version = md.fmiVersion
         self.model_description = md
         self.model_name = md.modelName
+        #: units the FMU defines (UnitDefinitions), as SI exponents, factor and offset
+        self.units = si_units.definitions(md.unitDefinitions)
         self.variables: dict[str, Variable] = {}
         for sv in md.modelVariables:
             unit = sv.unit if sv.unit is not None else (sv.declaredType.unit if sv.declaredType else None)
+            items = tuple((i.name, int(i.value)) for i in sv.declaredType.items) \
+                if sv.type == "Enumeration" and sv.declaredType is not None else ()
             self.variables[sv.name] = Variable(
                 name=sv.name, vr=sv.valueReference, type=sv.type, causality=sv.causality,
                 variability=sv.variability, unit=unit or None, start=sv.start, description=sv.description,
+                version=self.version, items=items, array=bool(getattr(sv, "dimensions", None)),
             )
+        clocks = [v.name for v in self.variables.values() if v.type == "Clock"]
+        if clocks:
+            raise BadInput(f"{self.path}: FMI 3.0 FMU with clocks ({', '.join(clocks[:3])}): clocks need event "
+                           "mode, which pvi-cosim does not use (it runs co-simulation without event mode)")
+
+    @property
+    def default_tolerance(self) -> float | None:
+        """The DefaultExperiment tolerance, if the FMU gives one."""
+        de = self.model_description.defaultExperiment
+        value = getattr(de, "tolerance", None) if de is not None else None
+        return float(value) if value not in (None, "") else None
 
     def variable(self, name: str) -> Variable:
         """The variable called `name`; BadInput listing close names when there is none."""
@@ -163,32 +201,51 @@ class RealPort:
 
 
 class FmuInstance:
-    """An instantiated FMU. Use as a context manager so it is freed and its files removed on every path."""
+    """An instantiated FMU. Use as a context manager so it is freed and its files removed on every path.
 
-    def __init__(self, info: FmuInfo, instance_name: str, *, logging_on: bool = True,
+    `logging_on`: False (default: the FMU logs nothing, which keeps chatty FMUs fast), True, or the
+    log categories to switch on (fmi2/3SetDebugLogging).
+    """
+
+    def __init__(self, info: FmuInfo, instance_name: str, *, logging_on: bool | Sequence[str] = False,
                  log_size: int = 200) -> None:
         self.info = info
         self.name = instance_name
+        self.version = info.version
         self.log: deque[str] = deque(maxlen=log_size)
+        self.logging_on = bool(logging_on)
         self.time = 0.0
         self._unzipdir: str | None = tempfile.mkdtemp(prefix=f"pvi-{instance_name}-")
-        self._fmu: FMU2Slave | None = None
+        self._fmu: FMU2Slave | FMU3Slave | None = None
         self._instantiated = False
         self._initialized = False
-        self._failed = False  # after fmi2Error the FMU may only be freed or reset (FMI 2.0, 2.1.3)
-        self._fatal = False  # after fmi2Fatal no function may be called at all, not even fmi2FreeInstance
+        self._failed = False  # after an Error status the FMU may only be freed or reset (FMI 2.0, 2.1.3)
+        self._fatal = False  # after Fatal no function may be called at all, not even FreeInstance
         self._route: int | None = None
         #: True while a doStep call is in progress (read by the master's step watchdog).
         self.in_step = False
+        #: the Real fast path of the C kernel and the Python loop (FMI 2.0 only)
+        self.fast: FastPath | None = None
         try:
             fmpy.extract(str(info.path), self._unzipdir)
             md = info.model_description
-            self._fmu = FMU2Slave(guid=md.guid, unzipDirectory=self._unzipdir,
-                                  modelIdentifier=md.coSimulation.modelIdentifier,
-                                  instanceName=instance_name)
-            self._callbacks = self._make_callbacks()
-            self._fmu.instantiate(callbacks=self._callbacks, loggingOn=logging_on)
+            ident = md.coSimulation.modelIdentifier
+            if self.version == "2.0":
+                self._fmu = FMU2Slave(guid=md.guid, unzipDirectory=self._unzipdir, modelIdentifier=ident,
+                                      instanceName=instance_name)
+                self._callbacks = self._make_callbacks()
+                self._fmu.instantiate(callbacks=self._callbacks, loggingOn=self.logging_on)
+            else:
+                self._fmu = FMU3Slave(guid=md.guid, unzipDirectory=self._unzipdir, modelIdentifier=ident,
+                                      instanceName=instance_name)
+                # No event mode, no early return, no intermediate update: the FMU handles its
+                # events inside doStep (FMI 3.0, co-simulation without event mode).
+                self._fmu.instantiate(loggingOn=self.logging_on, eventModeUsed=False, earlyReturnAllowed=False,
+                                      logMessage=self._log3)
             self._instantiated = True
+            if not isinstance(logging_on, bool) and list(logging_on):
+                self._call(f"fmi{self.version[0]}SetDebugLogging", self._fmu.setDebugLogging, True,
+                           list(logging_on))
         except SimulationError:
             self.close()
             raise
@@ -197,17 +254,29 @@ class FmuInstance:
             raise SimulationError(f"{instance_name}: cannot instantiate {info.path.name}: {exc}",
                                   component=instance_name, time=None, log=list(self.log)) from None
         fn = self._fmu._functions
+        self._fn = fn
+        self._c_obj = ctypes.c_void_p(self._fmu.component)
 
         def addr(name: str) -> int:
             return ctypes.cast(fn[name], ctypes.c_void_p).value or 0
 
-        # Hot path: the same C functions called through prototypes without argtypes, with arguments
-        # prepared once as ctypes objects (RealPort.call_args), and keeping the GIL. fmpy's
-        # prototypes convert every argument on every call and release the GIL, which a pythonfmu
-        # FMU takes straight back: together 3 of the 14 us of the six calls of a plant-controller step.
-        self.fast = FastPath(ctypes.c_void_p(self._fmu.component), _raw(fn["fmi2SetReal"]),
-                             _raw(fn["fmi2GetReal"]), _raw(fn["fmi2DoStep"]), addr("fmi2SetReal"),
-                             addr("fmi2GetReal"), addr("fmi2DoStep"))
+        if self.version == "2.0":
+            # Hot path: the same C functions called through prototypes without argtypes, with arguments
+            # prepared once as ctypes objects (RealPort.call_args), and keeping the GIL. fmpy's
+            # prototypes convert every argument on every call and release the GIL, which a pythonfmu
+            # FMU takes straight back: together 3 of the 14 us of the six calls of a plant-controller step.
+            self.fast = FastPath(self._c_obj, _raw(fn["fmi2SetReal"]),
+                                 _raw(fn["fmi2GetReal"]), _raw(fn["fmi2DoStep"]), addr("fmi2SetReal"),
+                                 addr("fmi2GetReal"), addr("fmi2DoStep"))
+        else:
+            self._do_step3 = _raw(fn["fmi3DoStep"])
+            self._step3_flags = (ctypes.c_bool(), ctypes.c_bool(), ctypes.c_bool(), ctypes.c_double())
+            self._step3_refs = tuple(ctypes.byref(x) for x in self._step3_flags)
+
+    def _log3(self, _env: Any, status: int, _category: bytes, message: bytes) -> None:
+        # FMI 3.0's logger takes a finished string (no varargs), so a per-instance callback is safe.
+        label = _STATUS[status] if 0 <= status < len(_STATUS) else str(status)
+        self.log.append(f"[{label}] {message.decode('utf-8', 'replace') if message else ''}")
 
     # -- logging -------------------------------------------------------------------------------
 
@@ -243,6 +312,9 @@ class FmuInstance:
             msg += f": {' '.join(detail.split()).rstrip('.')}"
         if self.log:
             msg += f"; FMU log: {self.log_tail()}"
+        elif not self.logging_on:
+            msg += (f"; FMU logging is off: switch it on with --fmu-log (or `fmu_logging: {{{self.name}: on}}` "
+                    "in the scenario) to see the FMU's messages")
         return SimulationError(msg, component=self.name, time=self.time, log=list(self.log))
 
     def log_tail(self, n: int = 3) -> str:
@@ -268,28 +340,40 @@ class FmuInstance:
     # -- set-up ----------------------------------------------------------------------------------
 
     def set_values(self, values: dict[str, Any]) -> None:
-        """Set variables by name with their declared types (parameters, start values)."""
+        """Set variables by name with their declared types (parameters, start values, inputs)."""
         assert self._fmu is not None
         for name, value in values.items():
             var = self.info.variable(name)
-            setter = {"Real": self._fmu.setReal, "Integer": self._fmu.setInteger,
-                      "Boolean": self._fmu.setBoolean, "String": self._fmu.setString}[var.type]
+            setter = getattr(self._fmu, f"set{var.fmi.access}")
             self._call(f"setting {name}", setter, [var.vr], [coerce(var, value)])
 
-    def initialize(self, start: float, stop: float | None, parameters: dict[str, Any]) -> None:
-        """setupExperiment, parameters, enter/exit initialization mode."""
+    def initialize(self, start: float, stop: float | None, parameters: dict[str, Any],
+                   inputs: dict[str, Any] | None = None, tolerance: float | None = None) -> None:
+        """As the standard orders it: the experiment, parameters and start values, enter
+        initialization mode, the inputs at the start time, exit initialization mode."""
         assert self._fmu is not None
         self.time = start
-        self._call("fmi2SetupExperiment", self._fmu.setupExperiment, None, start, stop)
-        self.set_values(parameters)
-        self._call("fmi2EnterInitializationMode", self._fmu.enterInitializationMode)
-        self._call("fmi2ExitInitializationMode", self._fmu.exitInitializationMode)
+        v = f"fmi{self.version[0]}"
+        if self.version == "2.0":
+            self._call("fmi2SetupExperiment", self._fmu.setupExperiment, tolerance, start, stop)
+            self.set_values(parameters)
+            self._call("fmi2EnterInitializationMode", self._fmu.enterInitializationMode)
+        else:
+            self.set_values(parameters)
+            self._call("fmi3EnterInitializationMode", self._fmu.enterInitializationMode, tolerance, start, stop)
+        self.set_values(inputs or {})
+        self._call(f"{v}ExitInitializationMode", self._fmu.exitInitializationMode)
         self._initialized = True
 
     # -- hot path ------------------------------------------------------------------------------
 
+    def typed_port(self, names: Sequence[str]) -> TypedPort:
+        """A reusable batch of variables of any scalar type (the typed loop's port)."""
+        variables = [(n, (v := self.info.variable(n)).vr, v.fmi) for n in names]
+        return TypedPort(self.version, self._c_obj, self._fn, variables, _raw)
+
     def port(self, names: Sequence[str]) -> RealPort:
-        """A reusable batch of Real variables."""
+        """A reusable batch of FMI 2.0 Real variables (the C kernel's and the Python loop's port)."""
         for n in names:
             if self.info.variable(n).type != "Real":
                 raise BadInput(f"{self.name}.{n}: only Real variables can be connected or recorded")
@@ -306,10 +390,16 @@ class FmuInstance:
     def do_step(self, t: float, h: float) -> None:
         self.time = t
         self.in_step = True
-        status = self.fast.do_step(self.fast.c_obj, ctypes.c_double(t), ctypes.c_double(h), _TRUE)
+        if self.fast is not None:
+            status = self.fast.do_step(self.fast.c_obj, ctypes.c_double(t), ctypes.c_double(h), _TRUE)
+        else:
+            status = self._do_step3(self._c_obj, ctypes.c_double(t), ctypes.c_double(h), _TRUE3, *self._step3_refs)
         self.in_step = False
+        call = f"fmi{self.version[0]}DoStep({t:.6g}, {h:.6g})"
         if status > _WARNING:
-            raise self.fail(f"fmi2DoStep({t:.6g}, {h:.6g})", status)
+            raise self.fail(call, status)
+        if self.fast is None and self._step3_flags[1].value:
+            raise self.fail(f"{call} asked to terminate the simulation")
         self.time = t + h
 
     def get_reals(self, names: Sequence[str]) -> list[float]:
@@ -371,6 +461,7 @@ class FmuInstance:
 
 
 _TRUE = ctypes.c_int(1)
+_TRUE3 = ctypes.c_bool(True)
 
 
 def _raw(fn: Any) -> Any:
@@ -383,24 +474,11 @@ def _raw(fn: Any) -> Any:
 
 def coerce(var: Variable, value: Any) -> Any:
     """Convert a scenario value to the variable's FMI type; BadInput if it does not fit."""
+    if var.array:
+        raise BadInput(f"{var.name}: an array variable; pvi-cosim sets, connects and records scalars only")
+    if isinstance(value, np.generic):
+        value = value.item()
     try:
-        if var.type == "Real":
-            if isinstance(value, bool):
-                raise TypeError
-            out = float(value)
-            if not math.isfinite(out):
-                raise ValueError
-            return out
-        if var.type == "Integer":
-            if isinstance(value, bool) or float(value) != int(value):
-                raise TypeError
-            if not -2**31 <= int(value) < 2**31:  # fmi2Integer is a C int; ctypes would wrap it silently
-                raise ValueError
-            return int(value)
-        if var.type == "Boolean":
-            if not isinstance(value, bool):
-                raise TypeError
-            return value
-        return str(value)
-    except (TypeError, ValueError, OverflowError):
-        raise BadInput(f"{var.name}: {value!r} is not a valid finite {var.type} value") from None
+        return types.coerce(var.fmi, value, var.items)
+    except ValueError as exc:
+        raise BadInput(f"{var.name}: {exc}") from None

@@ -3,7 +3,8 @@
 A scenario component may declare `role: plant` or `role: controller` and a `map:` from role variable
 names to the FMU's own names (unmapped role variables are looked up under their role name). Before
 any FMU is instantiated, every required role variable must exist in the FMU with the role's
-causality and a compatible unit (SI signature, pvi_cosim.core.units); an optional (diagnostic) variable is
+causality and a compatible unit (pvi_cosim.core.si_units: SI exponents and factor, with the FMU's
+own UnitDefinitions); an optional (diagnostic) variable is
 checked when the FMU has it or the map names it. tests/test_roles.py keeps this table and the
 document's tables equal.
 """
@@ -13,8 +14,8 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass
 
+from pvi_cosim.core import si_units
 from pvi_cosim.core.errors import BadInput
-from pvi_cosim.core.units import compatible
 from pvi_cosim.fmi.fmu import FmuInfo
 
 UP = "positive upward"
@@ -92,9 +93,9 @@ def check_role(info: FmuInfo, role: str, mapping: Mapping[str, str], where: str)
         if var.causality != rv.causality:
             raise BadInput(f"{where}: {what}: FMU variable {fmu_name!r} of {fmu} has causality {var.causality}, "
                            f"not {rv.causality}; map {name} to an {rv.causality} of the FMU")
-        if var.type != "Real":
+        if var.fmi.kind != "float":
             raise BadInput(f"{where}: {what}: FMU variable {fmu_name!r} of {fmu} is {var.type}, not Real; "
                            f"map {name} to a Real {rv.causality}")
-        if not compatible(rv.unit, var.unit):
+        if not si_units.compare(rv.unit, var.unit, None, info.units).ok:
             raise BadInput(f"{where}: {what}: FMU variable {fmu_name!r} of {fmu} is in {var.unit}, "
                            f"not {rv.unit}; map {name} to a variable in {rv.unit} or put a scaling FMU between")

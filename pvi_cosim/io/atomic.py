@@ -61,12 +61,25 @@ def atomic_write(path: Path, write: Callable[[Any], None]) -> Path:
 
 
 def write_csv(path: Path, result: RunResult) -> Path:
-    """Write time + columns atomically (a reader never sees a half-written file)."""
+    """Write time + columns atomically (a reader never sees a half-written file).
+
+    Float columns are written with 17 significant digits (they read back to the same bits);
+    integer and Boolean columns keep their type (integers as integers, Booleans as 0/1)."""
     names = ["time", *result.columns]
-    data = np.column_stack([result.time, *result.columns.values()]) if len(result.time) else \
-        np.zeros((0, len(names)))
-    return atomic_write(path, lambda fh: np.savetxt(fh, data, delimiter=",", header=",".join(names),
-                                                     comments="", fmt="%.17g"))
+    columns = [result.time, *result.columns.values()]
+    if all(np.asarray(c).dtype.kind == "f" for c in columns):
+        data = np.column_stack(columns) if len(result.time) else np.zeros((0, len(names)))
+        return atomic_write(path, lambda fh: np.savetxt(fh, data, delimiter=",", header=",".join(names),
+                                                         comments="", fmt="%.17g"))
+    row_fmt = ",".join("%.17g" if np.asarray(c).dtype.kind == "f" else "%d" for c in columns) + "\n"
+    lists = [np.asarray(c).tolist() for c in columns]  # Python ints: exact for int64 and uint64
+
+    def write(fh: Any) -> None:
+        fh.write(",".join(names) + "\n")
+        for row in zip(*lists, strict=True):
+            fh.write(row_fmt % row)
+
+    return atomic_write(path, write)
 
 
 def write_json(path: Path, doc: dict[str, Any]) -> Path:

@@ -13,6 +13,7 @@ from pvi_cosim.core.timegrid import TimeGrid
 from pvi_cosim.fmi.checks import check_system, fmu_info, load_infos
 from pvi_cosim.scenario.schema import Scenario
 from pvi_cosim.signals import disturbances
+from pvi_cosim.signals.table_kind import table_signals
 
 
 def prepare(scenario: Scenario, cases: list[str] | None = None) -> dict[str, System]:
@@ -64,3 +65,18 @@ def param_value(system: System, ref: str, default: Any = None) -> Any:
     if var is None or var.start is None:
         return default
     return {"true": True, "false": False}.get(str(var.start), var.start)
+
+
+def routed_signals(scenario: Scenario, system: System, sources: dict[str, object],
+                   sigs: dict[str, Any]) -> dict[str, Any]:
+    """The signals `system` routes to inputs, in its `inputs` order: the PVI signals from `sigs`
+    (`case_signals`), each `<table>.<column>` sampled for the input it drives. Signals that drive
+    nothing are left out (so they are not recorded either). A table value that does not fit its
+    input is refused (file, row, column) here, before any FMU is instantiated."""
+    infos = load_infos(system)
+    routes = {name: [(f"{r}", infos[r.component].variable(r.variable)) for r in refs]
+              for name, refs in system.inputs.items() if name not in sigs}
+    exp = scenario.model.experiment
+    tables = table_signals(sources, routes, TimeGrid.of(exp.start, exp.stop, exp.step).points(),
+                           scenario.where) if routes else {}
+    return {name: tables[name] if name in tables else sigs[name] for name in system.inputs}

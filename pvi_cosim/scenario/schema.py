@@ -88,25 +88,58 @@ class ConnectionModel(_Strict):
     model_config = ConfigDict(extra="forbid", populate_by_name=True)
     source: str = Field(alias="from")
     to: str
+    convert: Literal["round", "real"] | None = Field(
+        default=None, description="round: a float drives an integer/Boolean input; real: the reverse")
+    scale: Finite | None = Field(default=None, description="factor on a float value (e.g. 0.001 from mm to m)")
+
+    @field_validator("scale")
+    @classmethod
+    def _nonzero(cls, v: float | None) -> float | None:
+        if v == 0:
+            raise ValueError("scale: must not be 0")
+        return v
 
     _v_source = field_validator("source", "to")(lambda cls, v: _check_ref(v))
 
 
 class InputsModel(_Strict):
+    """The four PVI signals, and `<table disturbance>.<column>` keys routing a table's columns."""
+
+    model_config = ConfigDict(extra="allow", allow_inf_nan=False)
     force: list[str] = Field(default_factory=list)
     base_displacement: list[str] = Field(default_factory=list)
     base_velocity: list[str] = Field(default_factory=list)
     base_acceleration: list[str] = Field(default_factory=list)
 
-    @field_validator("*", mode="before")
+    @model_validator(mode="before")
     @classmethod
-    def _one_or_many(cls, v: Any) -> Any:
-        return [v] if isinstance(v, str) else v
+    def _table_columns(cls, data: Any) -> Any:
+        if not isinstance(data, dict):
+            return data
+        out = {}
+        for key, v in data.items():
+            refs = [v] if isinstance(v, str) else v
+            if key not in SIGNALS:
+                dist, sep, column = str(key).partition(".")
+                if not (sep and dist and column):
+                    raise ValueError(f"{key}: unknown signal; inputs are {', '.join(SIGNALS)} or "
+                                     "<table disturbance>.<column>")
+                if not isinstance(refs, list) or not all(isinstance(r, str) for r in refs):
+                    raise ValueError(f"{key}: expected component.variable or a list of them")
+                refs = [_check_ref(r) for r in refs]
+            out[key] = refs
+        return out
 
-    @field_validator("*")
+    @field_validator("force", "base_displacement", "base_velocity", "base_acceleration")
     @classmethod
     def _refs(cls, v: list[str]) -> list[str]:
         return [_check_ref(x) for x in v]
+
+    def routes(self) -> dict[str, list[str]]:
+        """Every routed signal: the PVI signals first (in SIGNALS order), then the table columns."""
+        out = {s: list(getattr(self, s)) for s in SIGNALS if getattr(self, s)}
+        out.update({k: list(v) for k, v in (self.model_extra or {}).items()})
+        return out
 
 
 class ExperimentModel(_Strict):
@@ -117,6 +150,8 @@ class ExperimentModel(_Strict):
     order: list[str] | None = None
     step_timeout: Finite | None = Field(default=None, gt=0, le=86400,
                                         description="seconds a macro step may take before the run is aborted")
+    tolerance: Finite | None = Field(default=None, gt=0, description="relative tolerance for every FMU "
+                                     "(default: each FMU's DefaultExperiment tolerance)")
 
     @model_validator(mode="after")
     def _span(self) -> ExperimentModel:
@@ -182,6 +217,8 @@ class ScenarioModel(_Strict):
     saturation: dict[str, SaturationModel] = Field(default_factory=dict)
     analysis: AnalysisModel = Field(default_factory=AnalysisModel)
     cases: dict[str, CaseModel] = Field(default_factory=lambda: {"default": CaseModel()})
+    fmu_logging: dict[str, bool | Literal["on", "off"] | list[str]] = Field(
+        default_factory=dict, description="component -> on/off or log categories (default: off)")
 
     @field_validator("cases")
     @classmethod
@@ -451,10 +488,29 @@ class Scenario:
             if stride < 1 or abs(stride * step - interval) > 1e-9 * interval:
                 raise BadInput(f"{self.where}: record.interval: {interval:g} s is not a whole multiple of "
                                f"experiment.step ({step:g} s)")
-        for signal in SIGNALS:
-            for ref in getattr(m.inputs, signal):
+        for signal, refs in m.inputs.routes().items():
+            for ref in refs:
                 if VarRef.parse(ref).component not in names:
                     raise BadInput(f"{self.where}: inputs.{signal}: no component named {VarRef.parse(ref).component!r}")
+            if signal not in SIGNALS:
+                dist = signal.partition(".")[0]
+                spec = m.disturbances.get(dist)
+                if spec is None:
+                    raise BadInput(f"{self.where}: inputs.{signal}: no disturbance named {dist!r}"
+                                   f"{' (disturbances: ' + ', '.join(m.disturbances) + ')' if m.disturbances else ''}")
+                if spec.get("kind") != "table":
+                    raise BadInput(f"{self.where}: inputs.{signal}: disturbance {dist!r} is a {spec.get('kind')}; "
+                                   "only a table disturbance offers columns")
+        for comp in m.fmu_logging:
+            if comp not in names:
+                raise BadInput(f"{self.where}: fmu_logging.{comp}: no such component (components: {', '.join(names)})")
+
+    def fmu_logging(self) -> dict[str, bool | list[str]]:
+        """Per component: False, True or the log categories to switch on."""
+        out: dict[str, bool | list[str]] = {}
+        for comp, v in self.model.fmu_logging.items():
+            out[comp] = (v == "on") if isinstance(v, str) else v
+        return out
 
     def resolve_fmu(self, value: str, key: str) -> Path:
         """A built-in name (built on first use) or a path relative to the scenario file."""
@@ -513,6 +569,7 @@ class Scenario:
                     params = {}  # a replaced FMU does not inherit parameters meant for another
                 params.update(overlay[name].parameters)
             components.append(Component(name, self.resolve_fmu(fmu_value, key), params))
-        connections = [Connection(VarRef.parse(c.source), VarRef.parse(c.to)) for c in m.connections]
-        inputs = {s: [VarRef.parse(r) for r in getattr(m.inputs, s)] for s in SIGNALS if getattr(m.inputs, s)}
+        connections = [Connection(VarRef.parse(c.source), VarRef.parse(c.to), c.convert, c.scale)
+                       for c in m.connections]
+        inputs = {s: [VarRef.parse(r) for r in refs] for s, refs in m.inputs.routes().items()}
         return System(components, connections, inputs, order=m.experiment.order)

@@ -79,9 +79,9 @@ def first_force_time(sources: dict[str, object]) -> float | None:
 
 
 def _split(sources: dict[str, object]) -> tuple[list[object], list[object]]:
-    """(force sources, base-motion sources)."""
-    forces = [s for s in sources.values() if kinds.drives_force(s)]
-    return forces, [s for s in sources.values() if not kinds.drives_force(s)]
+    """(force sources, base-motion sources); table sources give their own signals (table_kind)."""
+    forces = [s for s in sources.values() if kinds.of(s).drives == kinds.FORCE]
+    return forces, [s for s in sources.values() if kinds.of(s).drives == kinds.BASE_MOTION]
 
 
 def evaluate(sources: dict[str, object], t: np.ndarray, where: str) -> dict[str, np.ndarray]:

@@ -16,17 +16,18 @@ from typing import Any
 import numpy as np
 
 from pvi_cosim.core.errors import BadInput
-from pvi_cosim.signals import sources
+from pvi_cosim.signals import sources, table_kind
 
 FORCE = "force"  # the kind's sources add up to the `force` signal
 BASE_MOTION = "base_motion"  # ... to the base displacement, velocity and acceleration
+TABLE = "table"  # the kind offers one signal per column, `<name>.<column>` (signals.table_kind)
 
 
 @dataclass(frozen=True)
 class Kind:
     name: str
     source: type
-    drives: str  # FORCE or BASE_MOTION
+    drives: str  # FORCE, BASE_MOTION or TABLE
     #: keys holding file paths: resolved against the scenario's folder, must exist
     path_keys: tuple[str, ...] = ()
     #: called with the built source and its key ("file: disturbances.NAME.KEY"); raises BadInput
@@ -86,3 +87,4 @@ register(Kind("hammer", sources.Hammer, FORCE, onset=_hammer_onset))
 register(Kind("band_limited", sources.BandLimitedRandom, BASE_MOTION))
 register(Kind("jumping", sources.Jumping, BASE_MOTION))
 register(Kind("csv", sources.CsvRecord, BASE_MOTION, path_keys=("path",), check=_check_csv_record))
+register(Kind("table", table_kind.TableSource, TABLE, path_keys=("path",), check=table_kind.check_table))

@@ -48,9 +48,10 @@ def check_table(source: TableSource, key: str) -> None:
         table = source.table
     except BadInput as exc:
         raise BadInput(f"{key}: {exc}") from None
+    base = key.removesuffix(".path")
     for name in source.columns:
         if name not in table.columns:
-            raise BadInput(f"{key}: columns.{name}: {source.path} has no column {name!r} "
+            raise BadInput(f"{base}.columns.{name}: {source.path} has no column {name!r} "
                            f"(columns: {', '.join(table.columns)})")
 
 

@@ -88,9 +88,13 @@ def test_output_interval_must_be_multiple(test_fmus):
 
 def test_fmu_error_stops_run_keeps_rows_and_log(test_fmus):
     r = simulate(loop(test_fmus, fail_at=0.02), stop=0.05, step=0.01, signals={"kick": np.zeros(6)},
-                 record=["plant.x"])
+                 record=["plant.x"], fmu_logging={"plant": True})
     assert r.status == "failed"
     assert "plant" in r.message and "0.02" in r.message and "deliberate failure" in r.message
+    # Logging is off by default: the message then says how to switch it on.
+    off = simulate(loop(test_fmus, fail_at=0.02), stop=0.05, step=0.01, signals={"kick": np.zeros(6)})
+    assert "deliberate failure" not in off.message
+    assert "FMU logging is off: switch it on with --fmu-log (or `fmu_logging: {plant: on}`" in off.message
     np.testing.assert_allclose(r.columns["plant.x"], [1.0, 0.9, 0.81], rtol=1e-12)
     assert r.failed_at == pytest.approx(0.02)
 
@@ -108,7 +112,7 @@ def test_limits_flag_unstable_run(test_fmus):
 def test_unknown_variable_and_wrong_causality(test_fmus):
     s = loop(test_fmus)
     s.connections[0] = Connection(VarRef("plant", "xx"), VarRef("ctrl", "u"))
-    with pytest.raises(BadInput, match=r"connections\[0\].from.*no variable 'xx'.*did you mean x"):
+    with pytest.raises(BadInput, match=r"connections.0.from.*no variable 'xx'.*did you mean x"):
         simulate(s, stop=0.01, step=0.01, signals={"kick": np.zeros(2)})
     s = loop(test_fmus)
     s.connections[0] = Connection(VarRef("plant", "u"), VarRef("ctrl", "u"))

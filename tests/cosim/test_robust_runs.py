@@ -82,7 +82,7 @@ def test_fmu_log_goes_to_the_instance_that_logged_it(test_fmus):
     s = System([Component("bad", test_fmus["Faulty"], {"mode": 1, "fault_at": 0.01}),
                 Component("plant", test_fmus["Accumulator"], {})],
                [Connection(VarRef("plant", "x"), VarRef("bad", "u"))], {}, order=["bad", "plant"])
-    r = simulate(s, stop=0.05, step=0.01)
+    r = simulate(s, stop=0.05, step=0.01, logging_on=True)
     assert r.status == "failed"
     assert any("fault mode 1" in m for m in r.log["bad"]), r.log
     assert not any("fault mode" in m for m in r.log["plant"]), r.log
