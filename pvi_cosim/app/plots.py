@@ -29,7 +29,10 @@ def _style(case: str) -> dict:
 
 
 def scenario_figures(run: ScenarioRun, scenario: Scenario, out_dir: Path) -> list[Path]:
-    """Write response.png (and transmissibility.png with base motion); returns the paths."""
+    """Write response.png (and transmissibility.png with base motion) for the PVI (a component with
+    the `plant` role), else variables.png (every recorded variable); returns the paths."""
+    if not any(c.role == "plant" for c in scenario.model.components.values()):
+        return [variables_figure(run, scenario, out_dir / "variables.png")]
     paths = [response_figure(run, scenario, out_dir / "response.png")]
     if disturbances.has_base_motion(scenario.model.disturbances):
         paths.append(transmissibility_figure(run, scenario, out_dir / "transmissibility.png"))
@@ -96,6 +99,57 @@ def transmissibility_figure(run: ScenarioRun, scenario: Scenario, path: Path) ->
     ax.set_title(f"{scenario.name}: transmissibility (Hann, {cfg.resolution:g} Hz bins)")
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def _column_units(scenario: Scenario, case: str, names: list[str]) -> dict[str, str | None]:
+    """The unit of each recorded column: the FMU's declared unit, or a table's header unit."""
+    from pvi_cosim.core.system import VarRef
+    from pvi_cosim.fmi.checks import fmu_info
+    from pvi_cosim.signals.table_kind import TableSource
+
+    system = scenario.system(case)
+    fmus = {c.name: c.fmu for c in system.components}
+    sources = disturbances.build_sources(scenario.model.disturbances, scenario.where, scenario.path.parent)
+    units: dict[str, str | None] = {}
+    for name in names:
+        ref = VarRef.parse(name) if "." in name else None
+        unit = None
+        if ref is not None and ref.component in fmus:
+            var = fmu_info(fmus[ref.component]).variables.get(ref.variable)
+            unit = var.unit if var is not None else None
+        elif ref is not None and isinstance(sources.get(ref.component), TableSource):
+            unit = sources[ref.component].table.units.get(ref.variable)
+        units[name] = unit
+    return units
+
+
+def variables_figure(run: ScenarioRun, scenario: Scenario, path: Path) -> Path:
+    """The recorded variables of every case over time, one panel per unit (a system that is not the PVI)."""
+    panels: dict[str | None, list[tuple[str, str]]] = {}
+    for c in run.cases:
+        units = _column_units(scenario, c.name, list(c.result.columns))
+        for name, unit in units.items():
+            panels.setdefault(unit, []).append((c.name, name))
+    rows = max(1, len(panels))
+    fig, axes = plt.subplots(rows, 1, figsize=(9, 1.2 + 2.2 * rows), sharex=True, squeeze=False)
+    results = {c.name: c.result for c in run.cases}
+    for ax, (unit, lines) in zip(axes[:, 0], panels.items(), strict=False):
+        for case, name in lines:
+            r = results[case]
+            values = np.asarray(r.columns[name])
+            label = name if len(run.cases) == 1 else f"{case}: {name}"
+            # Integer and Boolean values hold between samples: draw them as steps.
+            style = {} if values.dtype.kind == "f" else {"drawstyle": "steps-post"}
+            ax.plot(r.time, values.astype(float), lw=0.9, label=label, **style)
+        ax.set_ylabel(f"[{unit}]" if unit else "(no unit)")
+        ax.grid(alpha=0.3)
+        ax.legend(loc="upper right", fontsize=7)
+    axes[-1][0].set_xlabel("time [s]")
+    axes[0][0].set_title(f"{scenario.name}: recorded variables")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

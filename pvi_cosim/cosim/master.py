@@ -64,6 +64,7 @@ def simulate(
     kernel: bool = True,
     tolerance: float | None = None,
     fmu_logging: dict[str, Any] | None = None,
+    start_inputs: bool = True,
 ) -> RunResult:
     """Run `system` from `start` to `stop` with fixed communication step `step` [s].
 
@@ -79,7 +80,8 @@ def simulate(
     `tolerance` goes to every FMU's setupExperiment / enterInitializationMode (default: each FMU's
     DefaultExperiment tolerance, else none). FMU logging is off unless `logging_on` (every FMU) or
     `fmu_logging` ({component: True or a list of categories}) switches it on.
-    Inputs driven by signals get the signal at `start` before exitInitializationMode; FMI 3.0 FMUs
+    Inputs driven by signals get the signal at `start` before exitInitializationMode (unless
+    `start_inputs=False`, which reproduces masters that set inputs only before the first step); FMI 3.0 FMUs
     and variables other than FMI 2.0 Reals run in the typed loop (`typed_loop.py`).
     A signal may also be a stream (`pvi_cosim.signals.streams`: evaluated chunk by chunk, so memory does not
     grow with the run's length). The steps run in the C kernel (`pvi_cosim.cosim.kernel`, same results
@@ -93,7 +95,7 @@ def simulate(
     logging.update(fmu_logging or {})
     spec = RunSpec(stop=stop, start=start, step=step, algorithm=algorithm, output_interval=output_interval,
                    limits=dict(limits or {}), step_timeout=step_timeout, tolerance=tolerance,
-                   fmu_logging=logging)
+                   fmu_logging=logging, start_inputs=start_inputs)
     checked = validate(system, spec, signals, record)
     return execute(checked, progress=progress, observers=observers, on_timeout=on_timeout, kernel=kernel)
 

@@ -41,6 +41,9 @@ class RunSpec:
     tolerance: float | None = None
     #: FMU logging: False (default), True, or categories; a mapping gives it per component
     fmu_logging: Any = False
+    #: set the signals' values at `start` before exitInitializationMode (the standard's order); False
+    #: reproduces masters that set them only before the first step (fmpy's container FMU, libcosim)
+    start_inputs: bool = True
 
 
 @dataclass
@@ -80,6 +83,8 @@ class Checked:
         """The signals' values at the start time for `component`'s inputs (set before
         exitInitializationMode, as the standard and fmpy do)."""
         out: dict[str, Any] = {}
+        if not self.spec.start_inputs:
+            return out
         for name, refs in self.inputs.items():
             for ref in refs:
                 if ref.component == component:

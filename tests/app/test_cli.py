@@ -72,7 +72,7 @@ def test_passive_hammer_response_is_the_hammer_physics(tmp_path):
 @pytest.mark.parametrize("args, pattern", [
     (["run", "scenarios/nope.yaml"], "scenarios/nope.yaml: scenario file not found"),
     (["run", "scenarios/hammer.yaml", "--set", "experiment.step=-1"], "experiment.step"),
-    (["run", "scenarios/hammer.yaml", "--set", "connections.0.from=plant.nothing"], "connections[0].from"),
+    (["run", "scenarios/hammer.yaml", "--set", "connections.0.from=plant.nothing"], "connections.0.from"),
     (["run", "scenarios/hammer.yaml", "--set", "components.plant.fmu=missing.fmu"], "components.plant.fmu"),
 ])
 def test_bad_input_exits_2_with_one_line(args, pattern):

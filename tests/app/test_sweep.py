@@ -182,6 +182,7 @@ def test_small_sweep_resumes_and_draws_the_map(tmp_path, client):
 def test_failed_and_unstable_points_are_recorded_with_their_reason(tmp_path, client):
     # m_p = -1 is refused by the plant FMU at initialization; x_p0 = 5 cm starts outside limits.plant.x_p
     doc = base_doc(grid={"plant.m_p": [87.0, -1.0], "plant.x_p0": [0.0, 0.05]})
+    doc["set"]["fmu_logging.plant"] = True  # the plant says why in its log, which is off by default
     out = tmp_path / "out"
     run = run_sweep(Sweep.load(write_sweep(tmp_path, doc)), out, client=client, progress=False)
     rows = {(r["plant.m_p"], r["plant.x_p0"]): r for r in read_table(out / "sweep.parquet")}

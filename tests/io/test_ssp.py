@@ -35,14 +35,14 @@ def _q(prefix: str, tag: str) -> str:
     return f"{{{NS[prefix]}}}{tag}"
 
 
-def our_jacobi(scenario: Scenario, case: str) -> tuple[dict[str, np.ndarray], object]:
+def our_jacobi(scenario: Scenario, case: str, start_inputs: bool = True) -> tuple[dict[str, np.ndarray], object]:
     m = scenario.model
     system = prepare(scenario, [case])[case]
     t = signal_grid(scenario)
     sources = disturbances.build_sources(m.disturbances, scenario.where, scenario.path.parent)
     sigs = disturbances.evaluate(sources, t, scenario.where)
     r = simulate(system, start=m.experiment.start, stop=m.experiment.stop, step=m.experiment.step,
-                 algorithm="jacobi", signals=sigs, record=COMPARED)
+                 algorithm="jacobi", signals=sigs, record=COMPARED, start_inputs=start_inputs)
     assert r.ok, r.message
     return sigs, r
 
@@ -272,7 +272,9 @@ def test_container_fmu_validates_and_equals_our_jacobi_master(tmp_path, name, st
     assert by["output"][:5] == ["a_p", "v_p", "x_p", "acc_sensor", "V_valve"]
     start = {v.name: v.start for v in md.modelVariables}
     assert start["controller.Mbar_p"] == "0.04" and start["controller.enabled"] == "true"
-    sigs, r = our_jacobi(scenario, "tdc")
+    # fmpy's container runtime initializes the inner FMUs before it passes on any input, so our
+    # master is compared with its inputs set only from the first step (start_inputs=False).
+    sigs, r = our_jacobi(scenario, "tdc", start_inputs=False)
     if name == "seismic":
         assert sigs["base_displacement"][0] != 0.0
     exp = scenario.model.experiment

@@ -76,20 +76,20 @@ def test_missing_fmu_file(tmp_path, hammer_doc):
 
 def test_unknown_variable(tmp_path, hammer_doc):
     hammer_doc["connections"][0]["from"] = "plant.acc_sensr"
-    expect_error(write(tmp_path, hammer_doc), r"connections\[0\]\.from: .*acc_sensr.*did you mean acc_sensor",
+    expect_error(write(tmp_path, hammer_doc), r"connections\.0\.from: .*acc_sensr.*did you mean acc_sensor",
                  check_fmus=True)
 
 
 def test_causality_mismatch(tmp_path, hammer_doc):
     hammer_doc["connections"][0]["from"] = "controller.acc_sensor"
-    expect_error(write(tmp_path, hammer_doc), r"connections\[0\]\.from: controller\.acc_sensor is a input",
+    expect_error(write(tmp_path, hammer_doc), r"connections\.0\.from: controller\.acc_sensor is a input",
                  check_fmus=True)
 
 
 def test_unit_mismatch(tmp_path, hammer_doc):
     hammer_doc["connections"][1]["to"] = "plant.F_d"
     hammer_doc["inputs"]["force"] = []
-    expect_error(write(tmp_path, hammer_doc), r"connections\[1\]: unit mismatch: controller\.V_valve is in V",
+    expect_error(write(tmp_path, hammer_doc), r"connections\.1: unit mismatch: controller\.V_valve is in V",
                  check_fmus=True)
 
 
