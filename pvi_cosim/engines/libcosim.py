@@ -105,6 +105,15 @@ def simulate_libcosim(
         raise BadInput(f"experiment.step: {step:g} s is not a whole number of nanoseconds (libcosim's time unit)")
     n_steps, stride, infos, signals = checked.grid.n_steps, checked.stride, checked.infos, checked.signals
     record_refs, limit_refs = checked.record, checked.limits
+    for name, info in infos.items():
+        if info.version != "2.0":
+            raise BadInput(f"components.{name}: {info.path.name} is FMI {info.version}; --engine libcosim runs "
+                           "FMI 2.0 FMUs here, our master (--engine ours) runs both")
+    for i, conn in enumerate(system.connections):
+        types = {infos[r.component].variable(r.variable).type for r in (conn.source, conn.target)}
+        if types != {"Real"} or conn.convert is not None or conn.scale is not None:
+            raise BadInput(f"connections.{i}: --engine libcosim connects Reals as they are (no other types, "
+                           "convert: or scale:); our master (--engine ours) does")
     for ref in [*record_refs, *limit_refs]:
         if infos[ref.component].variable(ref.variable).type != "Real":
             raise BadInput(f"{ref}: only Real variables can be recorded or limited")

@@ -247,3 +247,24 @@ def test_kernel_path_unchanged_for_real_systems(c_fmus):
     assert not needs_typed(checked)
     typed = validate(real, RunSpec(stop=1.0, step=0.1), {"u": np.zeros(11)}, ["f.int_out"])
     assert needs_typed(typed)
+
+
+def test_role_checks_read_fmi3_model_descriptions(c_fmus):
+    from pvi_cosim.core.errors import BadInput
+    from pvi_cosim.fmi.checks import fmu_info
+    from pvi_cosim.fmi.roles import check_role
+
+    info = fmu_info(c_fmus["Feedthrough3"])
+    # The FMU's f64_in is in N (its own UnitDefinitions): not the controller role's V.
+    with pytest.raises(BadInput, match=r"role controller variable acc_sensor \(input, V\): FMU variable 'f64_in' "
+                                       r"of Feedthrough3.fmu is in N, not V"):
+        check_role(info, "controller", {"acc_sensor": "f64_in", "V_valve": "f64_out"}, "s.yaml: components.c")
+    with pytest.raises(BadInput, match=r"FMU variable 'i32_in' of Feedthrough3.fmu is Int32, not Real"):
+        check_role(info, "controller", {"acc_sensor": "i32_in"}, "s.yaml: components.c")
+
+
+def test_libcosim_engine_refuses_what_only_our_master_runs(c_fmus, tmp_path, capsys):
+    pytest.importorskip("libcosimpy")
+    path = _scenario(tmp_path, c_fmus, GOOD[:1], experiment={"stop": 1.0, "step": 0.1, "algorithm": "jacobi"})
+    assert main(["run", str(path), "--out", str(tmp_path / "out"), "--quiet", "--engine", "libcosim"]) == 2
+    assert "components.f3: Feedthrough3.fmu is FMI 3.0; --engine libcosim runs FMI 2.0 FMUs" in capsys.readouterr().err

@@ -71,7 +71,8 @@ def test_failing_fmu_same_status_and_message_in_both_layers(tmp_path: Path, monk
         s = System([Component("bad", fmus["Faulty"], {"mode": mode, "fault_at": 0.02}),
                     Component("plant", fmus["Accumulator"], {"x0": 1.0})],
                    [Connection(VarRef("plant", "x"), VarRef("bad", "u"))], {}, order=["bad", "plant"])
-        r = simulate(s, stop=0.05, step=0.01, record=["bad.y", "plant.x"])
+        # FMU logging on: the messages compared below are the FMUs' own (off by default).
+        r = simulate(s, stop=0.05, step=0.01, record=["bad.y", "plant.x"], logging_on=True)
         results[layer] = (r.status, r.failed_at, r.message, list(r.time))
     lean_run, pythonfmu_run = results["lean"], results["pythonfmu"]
     assert lean_run[0] == status
