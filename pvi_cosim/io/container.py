@@ -44,7 +44,7 @@ from pvi_cosim.core.errors import BadInput
 from pvi_cosim.core.system import VarRef
 from pvi_cosim.fmi.checks import fmu_info
 from pvi_cosim.fmi.fmu import FmuInstance
-from pvi_cosim.io.ssp_export import SIGNAL_CONNECTORS, _fmt, _typed
+from pvi_cosim.io.ssp_export import SIGNAL_CONNECTORS, _fmt, _typed, check_exportable
 from pvi_cosim.scenario.prepare import prepare
 from pvi_cosim.scenario.schema import Scenario
 
@@ -89,6 +89,7 @@ def output_names(refs: list[VarRef]) -> dict[VarRef, str]:
 def container_configuration(scenario: Scenario, case: str) -> Configuration:
     """The fmpy container Configuration of `case` (components, connections, container interface)."""
     system = prepare(scenario, [case])[case]
+    check_exportable(scenario, system, "export-fmu")
     exp = scenario.model.experiment
     mds = {c.name: read_model_description(str(c.fmu), validate=False) for c in system.components}
     comps = {c.name: CComponent(name=c.name, filename=Path(c.fmu), modelDescription=mds[c.name])

@@ -226,12 +226,29 @@ def validate_ssd(xml: bytes, where: str, member: str = "SystemStructure.ssd",
         raise BadInput(f"{where}: {member} line {err.line}: {err.message}")
 
 
+def check_exportable(scenario: Scenario, system: System, what: str) -> None:
+    """Refuse what an SSP archive or a container FMU cannot carry: converted or scaled connections,
+    table signals, FMI 3.0 components (the formats and fmpy's runtimes take FMI 2.0 Reals here)."""
+    for i, c in enumerate(system.connections):
+        if c.convert is not None or c.scale is not None:
+            raise BadInput(f"{scenario.where}: connections.{i}: {what} cannot carry convert: or scale:; "
+                           "run the scenario with pvi-cosim run instead")
+    for signal in system.inputs:
+        if signal not in SIGNAL_CONNECTORS:
+            raise BadInput(f"{scenario.where}: inputs.{signal}: {what} carries the four PVI signals only, "
+                           "not table columns")
+    for comp in system.components:
+        if fmu_info(comp.fmu).version != "2.0":
+            raise BadInput(f"{scenario.where}: components.{comp.name}: {what} takes FMI 2.0 FMUs here")
+
+
 def export_ssp(scenario: Scenario, case: str, out: Path) -> Path:
     """Write `case` of `scenario` as an SSP archive at `out`; returns `out`."""
     out = Path(out)
     if case not in scenario.model.cases:
         raise BadInput(f"{scenario.where}: no case {case!r} (cases: {', '.join(scenario.cases)})")
     system = prepare(scenario, [case])[case]
+    check_exportable(scenario, system, "export-ssp")
     fmu_names: dict[str, str] = {}
     files: dict[str, Path] = {}
     for comp in system.components:

@@ -268,3 +268,16 @@ def test_libcosim_engine_refuses_what_only_our_master_runs(c_fmus, tmp_path, cap
     path = _scenario(tmp_path, c_fmus, GOOD[:1], experiment={"stop": 1.0, "step": 0.1, "algorithm": "jacobi"})
     assert main(["run", str(path), "--out", str(tmp_path / "out"), "--quiet", "--engine", "libcosim"]) == 2
     assert "components.f3: Feedthrough3.fmu is FMI 3.0; --engine libcosim runs FMI 2.0 FMUs" in capsys.readouterr().err
+
+
+def test_exports_refuse_what_their_formats_cannot_carry(c_fmus, tmp_path, capsys):
+    path = _scenario(tmp_path, c_fmus, GOOD[2:3])
+    assert main(["export-ssp", str(path), "-o", str(tmp_path / "s.ssp")]) == 2
+    assert "connections.0: export-ssp cannot carry convert: or scale:" in capsys.readouterr().err
+    assert not (tmp_path / "s.ssp").exists()
+
+
+def test_simulate_with_log_categories(c_fmus, tmp_path):
+    out = tmp_path / "o.csv"
+    assert main(["simulate", str(c_fmus["Counter3"]), "--fmu-log", "logEvents", "-o", str(out), "--quiet"]) == 0
+    assert out.read_text().splitlines()[-1] == "1,10"
