@@ -35,6 +35,7 @@ def faulty_scenario(tmp_path: Path, fmus: dict[str, Path], mode: int, fault_at: 
         "connections": [{"from": "plant.x", "to": "bad.u"}],
         "experiment": {"stop": 0.05, "step": 0.01, "order": ["bad", "plant"], **experiment},
         "record": {"variables": ["bad.y", "plant.x"]},
+        "fmu_logging": {"bad": "on"},  # the messages checked below are the FMU's own log
     }
     path = tmp_path / "faulty.yaml"
     path.write_text(yaml.safe_dump(doc))
@@ -129,8 +130,8 @@ def test_hang_during_initialization_is_stopped_too(tmp_path, test_fmus):
         in lines[0], p.stderr
     case = metrics(out)["cases"]["default"]
     assert case["status"] == "failed" and case["partial"] is True and case["rows"] == 0
-    assert (out / "default.csv").read_text().splitlines() == ["time,bad.y,plant.x,force,base_displacement,"
-                                                               "base_velocity,base_acceleration"]
+    # no signal drives an input here, so there are no signal columns
+    assert (out / "default.csv").read_text().splitlines() == ["time,bad.y,plant.x"]
 
 
 def test_step_timeout_does_not_fire_on_a_healthy_run(tmp_path, test_fmus, capsys):
