@@ -281,3 +281,21 @@ def test_simulate_with_log_categories(c_fmus, tmp_path):
     out = tmp_path / "o.csv"
     assert main(["simulate", str(c_fmus["Counter3"]), "--fmu-log", "logEvents", "-o", str(out), "--quiet"]) == 0
     assert out.read_text().splitlines()[-1] == "1,10"
+
+
+def test_typed_loop_gives_the_kernels_bytes_on_the_hammer(tmp_path):
+    """The same PVI system through the typed loop (a `scale: 1.0` connection sends it there) and
+    through the C kernel: identical CSV bytes (x * 1.0 == x, and the same calls in the same order)."""
+    from pvi_cosim.app.runner import run_scenario
+    from pvi_cosim.scenario.schema import Scenario
+
+    hammer = Path(__file__).resolve().parents[2] / "scenarios" / "hammer.yaml"
+    short = ["experiment.stop=2"]
+    runs = {}
+    for name, extra in (("kernel", []), ("typed", ["connections.0.scale=1.0"])):
+        sc = Scenario.load(hammer, short + extra)
+        run = run_scenario(sc, tmp_path / name, cases=["tdc"], progress=False, plots=False)
+        assert run.cases[0].result.ok
+        runs[name] = (tmp_path / name / "tdc.csv").read_bytes()
+    assert runs["kernel"] == runs["typed"]
+    assert float(runs["kernel"].splitlines()[-1].split(b",")[1]) != 0.0  # the blow at 1 s has moved the payload
