@@ -110,7 +110,9 @@ def run(args: argparse.Namespace) -> int:
     routes = {name: [(f"--input-file column {r.variable}", info.variable(r.variable)) for r in refs]
               for name, refs in inputs.items()}
     signals = table_signals(sources, routes, grid.points(), "--input-file") if inputs else {}
-    record = args.record if args.record else info.names("output")
+    # default: every output a CSV column can hold (String and Binary outputs are left out)
+    record = args.record if args.record else [n for n in info.names("output")
+                                              if info.variables[n].fmi.recordable and not info.variables[n].array]
     for name in record:
         info.variable(name)
     system = System([Component(comp, path, params)], [], inputs)
