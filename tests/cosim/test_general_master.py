@@ -299,3 +299,29 @@ def test_typed_loop_gives_the_kernels_bytes_on_the_hammer(tmp_path):
         runs[name] = (tmp_path / name / "tdc.csv").read_bytes()
     assert runs["kernel"] == runs["typed"]
     assert float(runs["kernel"].splitlines()[-1].split(b",")[1]) != 0.0  # the blow at 1 s has moved the payload
+
+
+def test_jacobi_hold_column_and_limits_in_the_typed_loop(c_fmus, tmp_path):
+    from pvi_cosim.app.runner import run_scenario
+    from pvi_cosim.scenario.schema import Scenario
+
+    table = _csv(tmp_path, "time,force,ramp\n0,0,0\n1,10,10\n", "d.csv")
+    path = _scenario(tmp_path, c_fmus, GOOD[:2],
+                     disturbances={"d": {"kind": "table", "path": str(table), "columns": {"force": "hold"}}},
+                     inputs={"d.force": "f2.real_in", "d.ramp": "f2.len_in"})
+    sc = Scenario.load(path, ["experiment.algorithm=jacobi"])
+    run = run_scenario(sc, tmp_path / "jac", progress=False, plots=False)
+    r = run.cases[0].result
+    assert r.ok, r.message
+    # Jacobi: every FMU steps on the outputs of t_k, so each link in c2 -> f3 -> f2 adds a step of delay.
+    assert r.columns["c2.count"].tolist() == list(range(11))
+    assert r.columns["f3.i32_out"].tolist() == [0, *range(10)]
+    assert r.columns["f2.int_out"].tolist() == [0, 0, *range(9)]
+    # `columns: {force: hold}` holds the first sample until t = 1; the other column stays linear.
+    assert r.columns["f2.real_out"].tolist() == [0.0] * 11
+    assert r.columns["f2.len_out"][5] == pytest.approx(4.0, abs=1e-14)  # ramp at 0.4 s, shown at 0.5 s
+    path = _scenario(tmp_path, c_fmus, GOOD[:2], disturbances={"d": {"kind": "table", "path": str(table)}},
+                     inputs={"d.ramp": "f2.len_in"}, limits={"f2.len_out": [-1.5, 1.5]})
+    bad = run_scenario(Scenario.load(path), tmp_path / "lim", progress=False, plots=False).cases[0].result
+    assert bad.status == "unstable"
+    assert bad.message.startswith("unstable run: f2.len_out = 2 is out of range [-1.5, 1.5] at t = 0.3 s")
