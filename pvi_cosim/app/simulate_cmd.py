@@ -109,7 +109,8 @@ def run(args: argparse.Namespace) -> int:
         sources["input"] = source
     routes = {name: [(f"--input-file column {r.variable}", info.variable(r.variable)) for r in refs]
               for name, refs in inputs.items()}
-    signals = table_signals(sources, routes, grid.points(), "--input-file") if inputs else {}
+    units = {key: info.units for targets in routes.values() for key, _ in targets}
+    signals = table_signals(sources, routes, grid.points(), "--input-file", units) if inputs else {}
     # default: every output a CSV column can hold (String and Binary outputs are left out)
     record = args.record if args.record else [n for n in info.names("output")
                                               if info.variables[n].fmi.recordable and not info.variables[n].array]

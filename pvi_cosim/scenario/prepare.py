@@ -77,6 +77,7 @@ def routed_signals(scenario: Scenario, system: System, sources: dict[str, object
     routes = {name: [(f"{r}", infos[r.component].variable(r.variable)) for r in refs]
               for name, refs in system.inputs.items() if name not in sigs}
     exp = scenario.model.experiment
+    units = {f"{r}": infos[r.component].units for refs in system.inputs.values() for r in refs}
     tables = table_signals(sources, routes, TimeGrid.of(exp.start, exp.stop, exp.step).points(),
-                           scenario.where) if routes else {}
+                           scenario.where, units) if routes else {}
     return {name: tables[name] if name in tables else sigs[name] for name in system.inputs}

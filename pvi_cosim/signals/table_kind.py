@@ -16,6 +16,7 @@ from typing import Literal
 
 import numpy as np
 
+from pvi_cosim.core import si_units
 from pvi_cosim.core.errors import BadInput
 from pvi_cosim.fmi.fmu import Variable
 from pvi_cosim.signals.tables import Table, check_fits, load_table
@@ -67,12 +68,14 @@ def hold_for(source: TableSource, column: str, target: Variable) -> bool:
 
 
 def table_signals(sources: Mapping[str, object], routes: Mapping[str, list[tuple[str, Variable]]],
-                  grid: np.ndarray, where: str) -> dict[str, np.ndarray]:
+                  grid: np.ndarray, where: str,
+                  units: Mapping[str, Mapping[str, si_units.SiUnit]] | None = None) -> dict[str, np.ndarray]:
     """The samples on `grid` of each routed table signal `d.column`.
 
     `routes` maps a signal name to the (key, variable) pairs it drives; the first decides how it is
     sampled, every one must accept its values (a value that does not fit is refused naming file,
-    row and column). Names that are not `<table disturbance>.<column>` are left alone.
+    row and column) and, when the column's header gives a unit, its unit (`units`: the driven FMU's
+    UnitDefinitions by key). Names that are not `<table disturbance>.<column>` are left alone.
     """
     out: dict[str, np.ndarray] = {}
     for name, targets in routes.items():
@@ -89,5 +92,10 @@ def table_signals(sources: Mapping[str, object], routes: Mapping[str, list[tuple
                 check_fits(table, column, var.type, key)
             except BadInput as exc:
                 raise BadInput(f"{where}: inputs.{name}: {exc}") from None
+            unit = table.units.get(column)
+            match = si_units.compare(unit, var.unit, None, (units or {}).get(key))
+            if match.kind in ("factor", "offset", "mismatch"):
+                raise BadInput(f"{where}: inputs.{name}: column {column!r} of {source.path} is in {unit}, {key} in "
+                               f"{var.unit} ({match.detail}); write the column in {var.unit}")
         out[name] = table.sample(column, grid, hold=hold_for(source, column, targets[0][1]))
     return out

@@ -325,3 +325,12 @@ def test_jacobi_hold_column_and_limits_in_the_typed_loop(c_fmus, tmp_path):
     bad = run_scenario(Scenario.load(path), tmp_path / "lim", progress=False, plots=False).cases[0].result
     assert bad.status == "unstable"
     assert bad.message.startswith("unstable run: f2.len_out = 2 is out of range [-1.5, 1.5] at t = 0.3 s")
+
+
+def test_a_table_columns_unit_must_agree_with_its_input(c_fmus, tmp_path, capsys):
+    table = _csv(tmp_path, "time,x [mm]\n0,0\n1,1\n", "d.csv")
+    path = _scenario(tmp_path, c_fmus, [], disturbances={"d": {"kind": "table", "path": str(table)}},
+                     inputs={"d.x": "f2.len_in"})
+    assert main(["run", str(path), "--out", str(tmp_path / "out"), "--quiet"]) == 2
+    assert "inputs.d.x: column 'x' of " in (err := capsys.readouterr().err)
+    assert "d.csv is in mm, f2.len_in in m (1 mm = 0.001 m); write the column in m" in err
