@@ -117,7 +117,7 @@ def execute(checked: Checked, *, progress: bool | Callable[[int, int], None] = F
                                           grid.start, grid.step))
         try:
             for comp in checked.system.components:
-                phase.what, phase.component = "fmi2Instantiate", comp.name
+                phase.what, phase.component = f"fmi{checked.infos[comp.name].version[0]}Instantiate", comp.name
                 inst[comp.name] = stack.enter_context(
                     FmuInstance(checked.infos[comp.name], comp.name, logging_on=checked.logging(comp.name)))
         except SimulationError as exc:
@@ -205,7 +205,8 @@ def _watchdog(timeout: float, on_timeout: Callable[[RunResult], None] | None, ph
         limit = f"within the step timeout of {timeout:g} s"
         if comp is None:
             return f"the step from t = {t:.6g} s did not complete {limit}"
-        call = f"fmi2DoStep({t:.6g}, {step:.6g})" if phase.what == "stepping" else phase.what
+        version = inst[comp].version[0] if comp in inst else "2"
+        call = f"fmi{version}DoStep({t:.6g}, {step:.6g})" if phase.what == "stepping" else phase.what
         log = inst[comp].log_tail() if comp in inst else ""
         return (f"{comp}: {call} did not return {limit} at t = {t:.6g} s"
                 f"{'; FMU log: ' + log if log else ' (the FMU logged nothing yet)'}")
