@@ -334,3 +334,18 @@ def test_a_table_columns_unit_must_agree_with_its_input(c_fmus, tmp_path, capsys
     assert main(["run", str(path), "--out", str(tmp_path / "out"), "--quiet"]) == 2
     assert "inputs.d.x: column 'x' of " in (err := capsys.readouterr().err)
     assert "d.csv is in mm, f2.len_in in m (1 mm = 0.001 m); write the column in m" in err
+
+
+def test_run_fmu_log_switches_every_fmus_logging_on(c_fmus, tmp_path, capsys):
+    import json
+
+    comps = {"f2": {"fmu": str(c_fmus["Feedthrough2"]), "parameters": {"fail_at": 0.3}}}
+    path = _scenario(tmp_path, c_fmus, [], components=comps, experiment={"stop": 1.0, "step": 0.1},
+                     record={"variables": ["f2.real_out"]})
+    for flag, expected in (([], "FMU logging is off"),
+                           (["--fmu-log"], "[ok] stepped to t=0.3 | [error] step from t=0.3 failed")):
+        out = tmp_path / f"out{len(flag)}"
+        assert main(["run", str(path), "--out", str(out), "--quiet", "--no-plots", *flag]) == 1
+        message = json.loads((out / "metrics.json").read_text())["cases"]["default"]["message"]
+        assert expected in message, message
+    capsys.readouterr()
