@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 
+from pvi_cosim.core.errors import SimulationError
 from pvi_cosim.cosim.observers import Observer
 from pvi_cosim.cosim.observers.guards import Unstable
 from pvi_cosim.cosim.typed_plan import TypedPlan
@@ -17,11 +18,15 @@ from pvi_cosim.fmi.fmu import FmuInstance
 from pvi_cosim.fmi.typed_port import TypedPort
 
 
-def _inputs(copies: list, feeds: list, k: int) -> None:
-    for dst, di, src, si, conv in copies:
-        dst[di] = src[si] if conv is None else conv(src[si])
-    for values, dst, di in feeds:
-        dst[di] = values[k]
+def _inputs(fmu: FmuInstance, copies: list, feeds: list, k: int, t: float) -> None:
+    try:
+        for dst, di, src, si, conv in copies:
+            dst[di] = src[si] if conv is None else conv(src[si])
+        for values, dst, di in feeds:
+            dst[di] = values[k]
+    except (ValueError, OverflowError, TypeError) as exc:  # e.g. 1e39 into a Float32 input
+        raise SimulationError(f"{fmu.name}: an input value does not fit its type at t = {t:.6g} s ({exc})",
+                              component=fmu.name, time=t) from None
 
 
 def _set_and_step(fmu: FmuInstance, port: TypedPort, t: float, h: float) -> None:
@@ -69,12 +74,12 @@ def run_typed_loop(plan: TypedPlan, observers: list[Observer], bar: Callable[[in
             t = start + k * step
             if sampled:
                 for fmu, ip, op, copies, feeds in steps:
-                    _inputs(copies, feeds, k)
+                    _inputs(fmu, copies, feeds, k, t)
                     _set_and_step(fmu, ip, t, step)
                     get_outputs(fmu, op, t + step)
             else:
-                for _, _, _, copies, feeds in steps:
-                    _inputs(copies, feeds, k)
+                for fmu, _, _, copies, feeds in steps:
+                    _inputs(fmu, copies, feeds, k, t)
                 for fmu, ip, _, _, _ in steps:
                     _set_and_step(fmu, ip, t, step)
                 for fmu, _, op, _, _ in steps:

@@ -145,6 +145,16 @@ def _rounder(t: FmiType, where: str) -> Converter:
     return convert
 
 
+def _checked_int(t: FmiType, where: str) -> Converter:
+    def convert(n: int) -> int:
+        if not t.low <= n <= t.high:
+            raise SimulationError(f"{where}: {n} does not fit {t.name} ({t.low}..{t.high})",
+                                  component=where.split(".")[0])
+        return n
+
+    return convert
+
+
 def connection_rule(src: FmiType, dst: FmiType, convert: str | None, scale: float | None,
                     where: str) -> Converter | None:
     """The conversion a connection `src -> dst` applies (None: copy the value as it is).
@@ -185,9 +195,9 @@ def connection_rule(src: FmiType, dst: FmiType, convert: str | None, scale: floa
         raise ValueError(f"{src.name} and {dst.name} cannot be connected")
     if src.kind == "bool":
         return None
-    if "Enumeration" in (src.name, dst.name) and {src.name, dst.name} <= {"Enumeration", "Integer", "Int32", "Int64"}:
-        return None
     if dst.low <= src.low and src.high <= dst.high:
         return None
+    if "Enumeration" in (src.name, dst.name) and {src.name, dst.name} <= {"Enumeration", "Integer", "Int32", "Int64"}:
+        return _checked_int(dst, where)  # an FMI 3.0 Enumeration is an Int64: check each value fits
     raise ValueError(f"{src.name} values may not fit {dst.name} ({dst.low}..{dst.high}); "
                      "connect to a wider integer input")

@@ -349,3 +349,11 @@ def test_run_fmu_log_switches_every_fmus_logging_on(c_fmus, tmp_path, capsys):
         message = json.loads((out / "metrics.json").read_text())["cases"]["default"]["message"]
         assert expected in message, message
     capsys.readouterr()
+
+
+def test_a_value_beyond_float32_ends_the_run_cleanly(c_fmus):
+    s = System([Component("f", c_fmus["Feedthrough3"], {})], [], {"u": [VarRef("f", "f32_in")]})
+    r = simulate(s, stop=0.3, step=0.1, signals={"u": np.array([0.0, 1e39, 0.0, 0.0])}, record=["f.f32_out"])
+    # 1e39 becomes +inf in the Float32 input, so the output is non-finite: unstable, with the rows kept.
+    assert r.status == "unstable" and r.message == "unstable run: f.f32_out is non-finite at t = 0.2 s"
+    assert len(r.time) == 3

@@ -47,7 +47,7 @@ def test_enumeration_by_item_name() -> None:
 
 @pytest.mark.parametrize(("src", "dst"), [
     (t2("Real"), t3("Float64")), (t3("Float32"), t2("Real")), (t2("Real"), t3("Float32")),
-    (t2("Integer"), t2("Enumeration")), (t3("Enumeration"), t3("Int32")), (t3("Int8"), t3("Int64")),
+    (t2("Integer"), t2("Enumeration")), (t3("Int32"), t3("Enumeration")), (t3("Int8"), t3("Int64")),
     (t3("UInt16"), t3("Int32")), (t2("Boolean"), t3("Boolean")), (t2("Integer"), t3("Int32")),
 ])
 def test_allowed_connections_copy_as_is(src, dst) -> None:  # noqa: ANN001
@@ -83,3 +83,11 @@ def test_round_and_scale_conversions() -> None:
     assert connection_rule(t2("Integer"), t2("Real"), "real", None, "b.x")(3) == 3.0
     with pytest.raises(ValueError, match="scale: needs a float source"):
         connection_rule(t2("Integer"), t2("Real"), "real", 2.0, "b.x")
+
+
+def test_enumeration_into_a_narrower_integer_checks_each_value() -> None:
+    conv = connection_rule(t3("Enumeration"), t2("Integer"), None, None, "b.n")
+    assert conv(3) == 3
+    with pytest.raises(SimulationError, match=r"b.n: 2147483648 does not fit Integer"):
+        conv(2**31)
+    assert connection_rule(t2("Enumeration"), t3("Enumeration"), None, None, "b.n") is None
