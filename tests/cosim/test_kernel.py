@@ -113,7 +113,7 @@ def test_progress_marks_are_the_same(test_fmus, kernel_runs):
 def test_fmu_failures_and_errors(test_fmus, kernel_runs, algorithm):
     # an Accumulator returning a failed step (discard) with a log message
     r, _ = both(kernel_runs, loop(test_fmus, fail_at=0.05), stop=0.2, step=0.01, algorithm=algorithm,
-                signals={"kick": np.zeros(21)}, record=["plant.x"])
+                signals={"kick": np.zeros(21)}, record=["plant.x"], fmu_logging={"plant": True})
     # Not only the same as the Python loop: the status, time, message and the rows up to the
     # failure are the hand values (x_{k+1} = 0.9 x_k sampled; 1, 1, 0.9, 0.8, ... Jacobi; test_master.py).
     assert (r.status, r.failed_at, r.steps) == ("failed", pytest.approx(0.05), 5)
