@@ -43,6 +43,7 @@ BUILTIN: dict[str, str] = {
     "PviPlant": "pvi_plant",
     "TdcController": "tdc_controller",
     "PidController": "pid_controller",
+    "LevellingController": "levelling_controller",
 }
 
 # Bump when the post-processing below changes, so cached FMUs are rebuilt.

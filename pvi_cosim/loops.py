@@ -53,29 +53,40 @@ class Law(Protocol):
     def sample(self, acc_volts: float, L: float) -> float: ...
 
 
+def levelling_module() -> ModuleType:
+    """``levelling_law`` (the law of the LevellingController FMU)."""
+    return _module("levelling_law", FMU_SOURCES / "levelling_controller" / "levelling_law.py")
+
+
 def make_law(kind: str, params: Mapping[str, Any] | None = None) -> Law:
-    """A fresh controller law: ``kind`` is ``"tdc"`` or ``"pid"``; ``params`` as the FMU's parameters."""
+    """A fresh law: ``kind`` is ``"tdc"``, ``"pid"`` or ``"levelling"``; ``params`` as the FMU's parameters."""
     if kind == "tdc":
         return tdc_module().TdcLaw(**dict(params or {}))
     if kind == "pid":
         return pid_module().PidLaw(**dict(params or {}))
-    raise ValueError(f"unknown law kind {kind!r} (expected 'tdc' or 'pid')")
+    if kind == "levelling":
+        return levelling_module().LevellingLaw(**dict(params or {}))
+    raise ValueError(f"unknown law kind {kind!r} (expected 'tdc', 'pid' or 'levelling')")
 
 
 def run_loop(law: Law | None, plant_params: Mapping[str, Any] | None, step: float, *,
              force: np.ndarray | None = None, x_base: np.ndarray | None = None,
              v_base: np.ndarray | None = None, a_base: np.ndarray | None = None,
-             n_steps: int | None = None, stop_if: float | None = None) -> dict[str, np.ndarray]:
+             n_steps: int | None = None, stop_if: float | None = None,
+             levelling: Law | None = None) -> dict[str, np.ndarray]:
     """Run plant + law over ``n_steps`` steps of ``step`` [s] from t = 0.
 
     Signals (N+1 samples on the grid ``k * step``; missing ones are zero): ``force`` [N] on the
     payload, base displacement ``x_base`` [m], velocity ``v_base`` [m/s], acceleration ``a_base``
     [m/s2]. ``law=None`` is the passive isolator (valve closed). ``stop_if`` [m/s2]: stop early
     (remaining samples NaN) once ``|a_p|`` exceeds it -- a diverging candidate need not be run out.
+    ``levelling``: a levelling law (order [levelling, controller, plant] as in the scenarios): at
+    ``t_k`` it samples ``x_rel`` (height above the base) and its command becomes the controller's ``V_level`` input.
 
     Returns columns sampled at ``t_k`` (k = 0..N) like a recorded run: ``time``, ``a_p`` [m/s2],
     ``x_p`` [m], ``acc_sensor`` [V], ``V_valve`` [V] (the command held over the interval ending
-    at ``t_k``; 0 at k = 0).
+    at ``t_k``; 0 at k = 0); with a TDC law also ``Hhat`` and ``Vc_prime`` (the law's outputs after
+    the sample at ``t_k``, as the co-simulation records them), with levelling ``V_level``.
     """
     sigs = [s for s in (force, x_base, v_base, a_base) if s is not None]
     if n_steps is None:
@@ -95,10 +106,26 @@ def run_loop(law: Law | None, plant_params: Mapping[str, Any] | None, step: floa
     vv = np.zeros(n_steps + 1)
     a_p[0], x_p[0], acc[0] = plant.a_p, plant.x_p, plant.acc_sensor
     limit = float("inf") if stop_if is None else float(stop_if)
+    tde = law is not None and hasattr(law, "hhat")
+    hhat = np.zeros(n_steps + 1) if tde else None
+    vcp = np.zeros(n_steps + 1) if tde else None
+    vlev = np.zeros(n_steps + 1) if levelling is not None else None
     for k in range(n_steps):
+        if levelling is not None:
+            lv = levelling.sample(plant.x_rel, step)
+            vlev[k + 1] = lv
+            if law is not None:
+                law.v_level = lv  # type: ignore[attr-defined]
         v = law.sample(plant.acc_sensor, step) if law is not None else 0.0
+        if tde:
+            hhat[k + 1], vcp[k + 1] = law.hhat, law.vp  # type: ignore[attr-defined]
         plant.step(k * step, step, (v, xb[k], vb[k], ab[k], f[k]))
         a_p[k + 1], x_p[k + 1], acc[k + 1], vv[k + 1] = plant.a_p, plant.x_p, plant.acc_sensor, v
         if not abs(plant.a_p) <= limit:
             break
-    return {"time": np.arange(n_steps + 1) * step, "a_p": a_p, "x_p": x_p, "acc_sensor": acc, "V_valve": vv}
+    out = {"time": np.arange(n_steps + 1) * step, "a_p": a_p, "x_p": x_p, "acc_sensor": acc, "V_valve": vv}
+    if tde:
+        out["Hhat"], out["Vc_prime"] = hhat, vcp
+    if vlev is not None:
+        out["V_level"] = vlev
+    return out

@@ -1,4 +1,4 @@
-"""The plant and controller roles of docs/interfaces.md, and the check of a component against its role.
+"""The plant, controller and levelling roles of docs/interfaces.md, and the check of a component against its role.
 
 A scenario component may declare `role: plant` or `role: controller` and a `map:` from role variable
 names to the FMU's own names (unmapped role variables are looked up under their role name). Before
@@ -51,6 +51,7 @@ ROLES: dict[str, dict[str, RoleVariable]] = {
         ("mdot", "output", "kg/s", False, INFLOW, "air mass flow into the chamber"),
         ("F_diaphragm", "output", "N", False, UP, "force of the diaphragm on the payload"),
         ("m_gas", "output", "kg", False, "absolute", "air mass in the chamber"),
+        ("x_rel", "output", "m", False, UP, "payload height above the base, x_p − x_base (the levelling sensor's quantity)"),
     ),
     "controller": _table(
         ("acc_sensor", "input", "V", True, UP, "payload accelerometer voltage"),
@@ -61,6 +62,12 @@ ROLES: dict[str, dict[str, RoleVariable]] = {
         ("v_est", "output", "m/s", False, UP, "velocity estimate (modified integration 1/(s+a))"),
         ("a_est", "output", "m/s2", False, UP, "acceleration from the sensor voltage"),
         ("jerk_est", "output", "m/s3", False, UP, "jerk estimate (backward difference)"),
+        ("V_level", "input", "V", False, INFLOW, "height-levelling command, added to the valve command"),
+    ),
+    "levelling": _table(
+        ("x_meas", "input", "m", True, UP, "payload height from the displacement sensor"),
+        ("V_level", "output", "V", True, INFLOW, "levelling command for the next step, added by the controller"),
+        ("x_filtered", "output", "m", False, UP, "low-pass filtered height"),
     ),
 }
 

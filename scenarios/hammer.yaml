@@ -6,7 +6,16 @@ components:
   plant:
     fmu: PviPlant            # built-in; or a path to any FMI 2.0 co-simulation .fmu
     role: plant              # checked against docs/interfaces.md before the run
-    parameters: {}
+    parameters:
+      # The realistic rig (docs/calibration.md "Sensor chain", pvi_cosim/rig.py): PCB 393B31 noise floor,
+      # IEPE high-pass, x1 conditioning gain in front of the ds1103's 16-bit +-10 V converter,
+      # the converter noise calibrated to the paper's TDE error under seismic input (pvi-cosim calibrate-noise).
+      sensor_noise_psd: 1e-14   # V2/Hz: 1e-7 V/sqrt(Hz) = 0.01 ug/sqrt(Hz) at 10 V/g
+      sensor_hp_hz: 0.0159           # Hz: IEPE discharge time constant 10 s
+      conditioning_gain: 1.0
+      adc_noise_rms: 0.00053          # V at the converter (1.7 LSB)
+      adc_bits: 16
+      noise_seed: 1
   controller:
     fmu: TdcController
     role: controller
@@ -16,10 +25,19 @@ components:
       f_n: 3.50141           # Hz: omega_n = 22 rad/s, our reading of eq. (24) "omega_n = 22 Hz"
                              # (docs/findings.md); case tdc_literal runs 22 Hz as printed
       a_leak: 0.1            # Hz, eq. (26)
+  levelling:                 # height levelling (docs/levelling.md): a slow loop on the payload height
+    fmu: LevellingController
+    role: levelling
+    parameters:              # gains per case below (pvi-cosim design-levelling, crossover 0.05 Hz)
+      v_limit: 1.0          # V, authority of the levelling command
+      noise_rms: 1e-06        # m, displacement sensor noise
+      noise_seed: 1
 
 connections:
   - {from: plant.acc_sensor, to: controller.acc_sensor}
   - {from: controller.V_valve, to: plant.V_valve}
+  - {from: plant.x_rel, to: levelling.x_meas}
+  - {from: levelling.V_level, to: controller.V_level}
 
 disturbances:
   blow:
@@ -39,12 +57,12 @@ experiment:
   stop: 8.0
   step: 0.001                # L = 1 ms, the controller's sampling period
   algorithm: sampled         # controller samples at t_k, plant advances holding its output
-  order: [controller, plant]
+  order: [levelling, controller, plant]   # levelling samples x_rel(t_k) first
 
 record:
   interval: 0.001
   variables: [plant.a_p, plant.v_p, plant.x_p, plant.acc_sensor, plant.P_chamber, plant.mdot,
-              controller.V_valve, controller.Vc_prime, controller.Hhat, controller.u]
+              controller.V_valve, controller.Vc_prime, controller.Hhat, controller.u, levelling.V_level]
 
 limits:
   plant.P_chamber: [0.0, 2.0e6]   # Pa: a chamber below vacuum or far above supply means the loop diverged
@@ -58,23 +76,28 @@ cases:
     description: controller off, the pneumatic spring alone
     components:
       controller: {parameters: {enabled: false}}
+      levelling: {parameters: {enabled: false}}   # valve closed: the gas mass holds the height
   tdc:
     description: TDC with the paper's gains (Mbar' = 0.04, zeta = 1, omega_n = 22 rad/s, L = 1 ms, a = 0.1 Hz)
     components:
       controller: {parameters: {enabled: true}}
+      levelling: {parameters: {kp: 1.24, ki: 0.02997, kd: 9.109, f_filter: 0.15}}
   tdc_literal:
     description: the paper's gains with f_n = 22 Hz as printed (outside the sampled loop's stable range)
     expect: unstable         # a ~17 Hz limit cycle held by the valve limit (docs/stability.md)
     components:
       controller: {parameters: {enabled: true, f_n: 22.0}}
+      levelling: {parameters: {kp: 46.72, ki: 1.129, kd: 343.2, f_filter: 0.15}}
   pid:
     description: PID baseline, tuned for the hammer settling time with a 6 dB gain margin (docs/pid.md)
     components:
       controller:
         fmu: PidController
         parameters: {kp: 9365.0, ki: 238.0, kd: 333.5, a_leak: 0.1}
-    record: [plant.a_p, plant.v_p, plant.x_p, plant.acc_sensor, plant.P_chamber, plant.mdot, controller.V_valve]
+      levelling: {parameters: {kp: 623.0, ki: 15.05, kd: 4576.0, f_filter: 0.15}}
+    record: [plant.a_p, plant.v_p, plant.x_p, plant.acc_sensor, plant.P_chamber, plant.mdot, controller.V_valve, levelling.V_level]
   tdc_tuned:
     description: TDC gains beating the paper's TDC on every seismic figure and passive in 10-30 Hz (pvi-cosim tune-tdc)
     components:
       controller: {parameters: {enabled: true, Mbar_p: 0.45, f_n: 22.0, zeta: 1.5}}
+      levelling: {parameters: {kp: 528.0, ki: 12.76, kd: 3878.0, f_filter: 0.15}}

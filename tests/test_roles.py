@@ -24,7 +24,8 @@ needs_cc = pytest.mark.skipif(native.compiler() is None, reason="no C compiler f
 def _doc_tables() -> dict[str, list[tuple[str, ...]]]:
     text = (ROOT / "docs" / "interfaces.md").read_text()
     tables: dict[str, list[tuple[str, ...]]] = {}
-    for role, heading in (("plant", "## Plant role"), ("controller", "## Controller role")):
+    for role, heading in (("plant", "## Plant role"), ("controller", "## Controller role"),
+                          ("levelling", "## Levelling role")):
         section = text[text.index(heading):]
         rows = [line for line in section.splitlines()[1:] if line.startswith("| `")]
         # the table is the first run of rows after the heading

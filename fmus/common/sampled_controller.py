@@ -29,6 +29,13 @@ class SampledController(FastReals, Fmi2Slave):
         self.register_variable(var)
         self.fast_set(var.value_reference, self, "acc_sensor")
         self.fast_get(var.value_reference, self, "acc_sensor")
+        # The height-levelling command (docs/levelling.md), added by the law to its own command.
+        var = Real("V_level", causality=Fmi2Causality.input,
+                   description="height-levelling command added to the valve command (0 = no levelling)",
+                   getter=lambda: law.v_level, setter=lambda value: setattr(law, "v_level", float(value)))
+        self.register_variable(var)
+        self.fast_set(var.value_reference, law, "v_level")
+        self.fast_get(var.value_reference, law, "v_level")
 
     def param(self, name: str, description: str, kind: type = Real) -> None:
         """Register the law's parameter `name` as a tunable FMU parameter."""

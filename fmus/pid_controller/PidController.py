@@ -26,6 +26,7 @@ class PidController(SampledController):
     UNITS = {
         "acc_sensor": "V",
         "V_valve": "V",
+        "V_level": "V",
         "v_est": "m/s",
         "x_est": "m",
         "a_est": "m/s2",

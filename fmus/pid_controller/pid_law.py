@@ -4,7 +4,7 @@ The competitor of the paper's reference [7]: the valve command is a PID on the p
 estimated from the accelerometer, with the acceleration as its derivative and the (leaky) displacement
 as its integral, so nothing is differentiated numerically:
 
-    V_valve = clip(-(kp v + ki x + kd a), +-v_limit)
+    V_valve = clip(V_level - (kp v + ki x + kd a), +-v_limit)     (V_level: the height-levelling input)
 
 Per sample k with sample period L (Tustin of the modified integration 1/(s + c), c = 2 pi a_leak):
 
@@ -48,6 +48,7 @@ class PidLaw:
             if not hasattr(self.p, name):
                 raise TypeError(f"unknown PID parameter {name!r}")
             setattr(self.p, name, value)
+        self.v_level = 0.0  # input: levelling command [V], added to the PID's command
         self.reset()
 
     def reset(self) -> None:
@@ -70,7 +71,7 @@ class PidLaw:
             v = (g0 * self.v + 0.5 * L * (a + self.a)) / g1
             x = (g0 * self.x + 0.5 * L * (v + self.v)) / g1
         if p.enabled:
-            cmd = -(p.kp * v + p.ki * x + p.kd * a)
+            cmd = self.v_level - (p.kp * v + p.ki * x + p.kd * a)
             lim = p.v_limit
             v_valve = lim if cmd > lim else (-lim if cmd < -lim else cmd)
         else:

@@ -38,11 +38,27 @@ DEFAULTS: dict[str, float | int | bool] = {
     "valve_tau": 0.005,
     "valve_K": 1e-4,
     "valve_limit": 10.0,
+    # Valve flow law: 0 = flow-control mode q = K V (the paper's eq. (22)); 1 = orifice valve, flow
+    # through the spool opening from the supply (V > 0) or to the exhaust (V < 0), pressure dependent.
+    "valve_model": 0,
+    "supply_pressure": 7.0e5,
+    "exhaust_pressure": 1.01325e5,
+    "critical_ratio": 0.528,
     "sensor_sensitivity": 10.0 / 9.80665,
     "sensor_noise_rms": 0.0,
+    # Sensor chain (docs/plant.md "Accelerometer and converter"): white noise density at the sensor
+    # output over the chain's bandwidth, IEPE high-pass, conditioning gain, converter noise, ADC.
+    "sensor_noise_psd": 0.0,
+    "noise_bandwidth": 500.0,
+    "sensor_hp_hz": 0.0,
+    "conditioning_gain": 1.0,
+    "adc_noise_rms": 0.0,
     "noise_seed": 0,
     "adc_bits": 16,
     "adc_range": 10.0,
+    # Table-top structural mode between the payload's rigid body and the accelerometer (0 = off).
+    "mode_hz": 0.0,
+    "mode_zeta": 0.02,
     "max_substep": 1e-4,
     "integrator": 0,
     "x_p0": 0.0,
@@ -65,8 +81,10 @@ def validate(p: dict) -> None:
     """Raise ValueError with a readable message if parameters `p` are unusable."""
     problems = []
     positive = ("m_p", "A_p", "V_t", "P0", "R_gas", "T_gas", "n_poly", "valve_tau", "max_substep")
-    positive += ("adc_range",)
+    positive += ("adc_range", "noise_bandwidth", "conditioning_gain", "supply_pressure", "exhaust_pressure")
+    positive += ("critical_ratio", "mode_zeta")
     nonneg = ("k_d", "c_d", "hyst_force", "hyst_stiffness", "valve_limit", "sensor_noise_rms")
+    nonneg += ("sensor_noise_psd", "sensor_hp_hz", "adc_noise_rms", "mode_hz")
     for name in positive + nonneg + ("valve_K", "sensor_sensitivity", "x_p0"):
         value = p[name]
         if not isinstance(value, (int, float)) or not math.isfinite(value):
@@ -77,12 +95,18 @@ def validate(p: dict) -> None:
             problems.append(f"{name}={value!r} must be >= 0")
     if not 0 <= int(p["adc_bits"]) <= 32:
         problems.append(f"adc_bits={p['adc_bits']!r} must be in 0..32 (0 = no quantization)")
+    if int(p["valve_model"]) not in (0, 1):
+        problems.append(f"valve_model={p['valve_model']!r} must be 0 (flow-control, q = K V) or 1 (orifice)")
+    if not problems and not 0.0 < p["critical_ratio"] < 1.0:
+        problems.append(f"critical_ratio={p['critical_ratio']!r} must be in (0, 1)")
+    if not problems and int(p["valve_model"]) == 1 and not p["exhaust_pressure"] < p["P0"] < p["supply_pressure"]:
+        problems.append("the orifice valve needs exhaust_pressure < P0 < supply_pressure")
     if int(p["integrator"]) not in (AUTO, RK4, EXACT):
         problems.append(f"integrator={p['integrator']!r} must be 0 (auto), 1 (RK4) or 2 (exact)")
-    elif int(p["integrator"]) == EXACT and (p["nonlinear_chamber"] or p["hyst_force"] != 0):
+    elif int(p["integrator"]) == EXACT and (p["nonlinear_chamber"] or p["hyst_force"] != 0 or int(p["valve_model"])):
         problems.append(
             "integrator=2 (exact discretization) needs a linear model: "
-            "set nonlinear_chamber=false and hyst_force=0, or use integrator=0 (auto) / 1 (RK4)"
+            "set nonlinear_chamber=false, hyst_force=0 and valve_model=0, or use integrator=0 (auto) / 1 (RK4)"
         )
     if not problems and p["nonlinear_chamber"] and p["V_t"] + p["A_p"] * p["x_p0"] <= 0:
         problems.append("x_p0 collapses the chamber volume (V_t + A_p*x_p0 <= 0)")
@@ -205,10 +229,26 @@ class PlantModel:
         self.K = float(p["valve_K"])
         self.vlim = float(p["valve_limit"])
         self.sens = float(p["sensor_sensitivity"])
-        self.noise = float(p["sensor_noise_rms"])
+        # Sensor noise per output sample: the white PSD over the chain's bandwidth plus the
+        # plain rms, independent, so the variances add.
+        self.noise = math.sqrt(float(p["sensor_noise_rms"]) ** 2
+                               + float(p["sensor_noise_psd"]) * float(p["noise_bandwidth"]))
+        self.adc_noise = float(p["adc_noise_rms"])
+        self.gain = float(p["conditioning_gain"])
+        self.hp_w = 2.0 * math.pi * float(p["sensor_hp_hz"])
+        self.mode_w = 2.0 * math.pi * float(p["mode_hz"])
+        self.mode_z = float(p["mode_zeta"])
         self.bits = int(p["adc_bits"])
         self.range = float(p["adc_range"])
         self.max_substep = float(p["max_substep"])
+        self.orifice = int(p["valve_model"]) == 1
+        if self.orifice:
+            self.Ps = float(p["supply_pressure"])
+            self.Pe = float(p["exhaust_pressure"])
+            self.b_crit = float(p["critical_ratio"])
+            # Normalised so that the mean of the filling and venting gains at P0 is valve_K:
+            # the small-signal gain of the paper's flow-control model, split by the orifice law.
+            self.g0 = 0.5 * (self.orifice_psi(self.Ps, self.P0) + self.orifice_psi(self.P0, self.Pe))
         self.hyst = self.Fc > 0.0
         # Linear chamber coefficients of eq. (2): dp/dt = -Bp (v_p - v_b) + Cq q.
         self.Bp = self.n * self.Ap * self.P0 / self.Vt
@@ -216,7 +256,7 @@ class PlantModel:
         self.m_gas0 = self.P0 * self.Vt / self.RT
         code = int(p["integrator"])
         if code == AUTO:
-            code = RK4 if (self.nonlinear or self.hyst) else EXACT
+            code = RK4 if (self.nonlinear or self.hyst or self.orifice) else EXACT
         self.method = code
         if self.bits > 0:
             self.lsb = 2.0 * self.range / 2.0**self.bits
@@ -225,6 +265,22 @@ class PlantModel:
         else:
             self.lsb = 0.0
         self._phi: dict[float, tuple] = {}
+        self._chain: dict[float, tuple] = {}
+
+    def orifice_psi(self, p_up: float, p_down: float) -> float:
+        """Pressure part of the orifice flow, P_up * phi(P_down / P_up) [Pa] (ISO 6358 form):
+        choked (phi = 1) below the critical ratio b, elliptic above it, 0 without a pressure drop."""
+        if p_up <= p_down:
+            return 0.0
+        r = p_down / p_up
+        b = self.b_crit
+        return p_up if r <= b else p_up * math.sqrt(1.0 - ((r - b) / (1.0 - b)) ** 2)
+
+    def orifice_flow(self, Vc: float, P: float) -> float:
+        """Steady orifice-valve mass flow [kg/s] at command Vc [V] and chamber pressure P [Pa]."""
+        if Vc >= 0.0:
+            return self.K * Vc * self.orifice_psi(self.Ps, P) / self.g0
+        return -self.K * -Vc * self.orifice_psi(P, self.Pe) / self.g0
 
     @property
     def stiffness(self) -> float:
@@ -260,21 +316,24 @@ class PlantModel:
         self.q = 0.0
         self.dm = 0.0
         self.Fh = 0.0
-        self._outputs(x_b, v_b, F_d)
+        self.chain = None  # filter states of the sensor chain, set from the first output
+        self._outputs(x_b, v_b, F_d, 0.0)
 
     def get_state(self) -> list:
         """Full internal state (JSON-friendly, fresh objects) for FMU state get/set."""
         version, internal, gauss_next = self.rng.getstate()
         return [
-            [self.x, self.v, self.p, self.q, self.dm, self.Fh, self.acc_sensor, self.a_p, self.F_diaphragm],
+            [self.x, self.v, self.p, self.q, self.dm, self.Fh, self.acc_sensor, self.a_p, self.F_diaphragm,
+             self.x_rel],
             [version, list(internal), gauss_next],
+            None if self.chain is None else list(self.chain),
         ]
 
     def set_state(self, state) -> None:
-        values, rng = state
-        self.x, self.v, self.p, self.q, self.dm, self.Fh, self.acc_sensor, self.a_p, self.F_diaphragm = (
-            float(v) for v in values
-        )
+        values, rng, chain = state
+        self.chain = None if chain is None else [float(c) for c in chain]
+        (self.x, self.v, self.p, self.q, self.dm, self.Fh, self.acc_sensor, self.a_p, self.F_diaphragm,
+         self.x_rel) = (float(v) for v in values)
         self.rng.setstate((int(rng[0]), tuple(int(i) for i in rng[1]), rng[2]))
         self.P_chamber = self.P0 + self.p
         self.m_gas = self.m_gas0 + self.dm
@@ -305,21 +364,61 @@ class PlantModel:
                 )
         elif h < 0.0:
             raise PlantError(f"negative step size h={h}")
-        self._outputs(x_b + (v_b + 0.5 * a_b * h) * h, v_b + a_b * h, F_d)
+        self._outputs(x_b + (v_b + 0.5 * a_b * h) * h, v_b + a_b * h, F_d, h)
 
-    def _outputs(self, x_b: float, v_b: float, F_d: float) -> None:
-        F_dia = -self.kd * (self.x - x_b) - self.cd * (self.v - v_b) + self.Fh
-        a = (self.Ap * self.p + F_d + F_dia) / self.m
-        self.F_diaphragm = F_dia
-        self.a_p = a
-        self.v_p = self.v
-        self.x_p = self.x
-        self.P_chamber = self.P0 + self.p
-        self.mdot = self.q
-        self.m_gas = self.m_gas0 + self.dm
-        y = self.sens * a
-        if self.noise > 0.0:
-            y += self.rng.gauss(0.0, self.noise)
+    def _chain_coefficients(self, h: float) -> tuple:
+        """Discrete sensor-chain filters for step h: the table-top mode (Tustin prewarped at its
+        frequency) and the IEPE high-pass (Tustin); cached per step size."""
+        c = self._chain.get(h)
+        if c is None:
+            w, z = self.mode_w, self.mode_z
+            if w > 0.0:
+                K = w / math.tan(0.5 * w * h)
+                a0 = K * K + 2.0 * z * w * K + w * w
+                mode = ((2.0 * z * w * K + w * w) / a0, 2.0 * w * w / a0, (w * w - 2.0 * z * w * K) / a0,
+                        (2.0 * w * w - 2.0 * K * K) / a0, (K * K - 2.0 * z * w * K + w * w) / a0)
+            else:
+                mode = None
+            cc = 2.0 / h
+            hp = (cc / (cc + self.hp_w), (cc - self.hp_w) / (cc + self.hp_w)) if self.hp_w > 0.0 else None
+            c = self._chain[h] = (mode, hp)
+        return c
+
+    def _sensor(self, a: float, h: float) -> float:
+        """The accelerometer chain: table-top mode, sensitivity, sensor noise, IEPE high-pass,
+        conditioning gain, converter noise, clipping and quantization; returned referred back to
+        the sensor's output (divided by the conditioning gain, as the rig's software would)."""
+        if h > 0.0 and self.chain is not None:
+            mode, hp = self._chain_coefficients(h)
+            st = self.chain
+            if mode is not None:
+                b0, b1, b2, a1, a2 = mode
+                y = b0 * a + st[0]
+                st[0] = b1 * a - a1 * y + st[1]
+                st[1] = b2 * a - a2 * y
+                a = y
+            u = self.sens * a
+            if self.noise > 0.0:
+                u += self.rng.gauss(0.0, self.noise)
+            if hp is not None:
+                g, r = hp
+                y = g * (u - st[2]) + r * st[3]
+                st[2], st[3] = u, y
+                u = y
+        else:
+            # First output (reset): filters start in steady state with this input.
+            u = self.sens * a
+            if self.noise > 0.0:
+                u += self.rng.gauss(0.0, self.noise)
+            self.chain = [0.0, 0.0, u, u]
+            if self.mode_w > 0.0:
+                # Direct form II transposed at rest with input a (DC gain 1): y = a.
+                mode, _hp = self._chain_coefficients(1e-3)
+                b0, _b1, b2, _a1, a2 = mode
+                self.chain[0], self.chain[1] = (1.0 - b0) * a, (b2 - a2) * a
+        y = self.gain * u
+        if self.adc_noise > 0.0:
+            y += self.rng.gauss(0.0, self.adc_noise)
         r = self.range
         if self.lsb:
             c = round(y / self.lsb) if -r <= y <= r else (self.code_max if y > 0 else self.code_min)
@@ -332,7 +431,20 @@ class PlantModel:
             y = r
         elif y < -r:
             y = -r
-        self.acc_sensor = y
+        return y / self.gain
+
+    def _outputs(self, x_b: float, v_b: float, F_d: float, h: float) -> None:
+        F_dia = -self.kd * (self.x - x_b) - self.cd * (self.v - v_b) + self.Fh
+        a = (self.Ap * self.p + F_d + F_dia) / self.m
+        self.F_diaphragm = F_dia
+        self.x_rel = self.x - x_b
+        self.a_p = a
+        self.v_p = self.v
+        self.x_p = self.x
+        self.P_chamber = self.P0 + self.p
+        self.mdot = self.q
+        self.m_gas = self.m_gas0 + self.dm
+        self.acc_sensor = self._sensor(a, h)
 
     # Exact discretization of the linear model ----------------------------------------------
 
@@ -387,6 +499,7 @@ class PlantModel:
         dt = h / nsub
         m, Ap, kd, cd, P0, n, RT, Vt = self.m, self.Ap, self.kd, self.cd, self.P0, self.n, self.RT, self.Vt
         Bp, Cq, Kq, itau = self.Bp, self.Cq, self.K * Vc, 1.0 / self.tau
+        orifice = self.orifice
         hyst, Fc, sigma, nonlinear = self.hyst, self.Fc, self.sigma, self.nonlinear
         x, v, p, q, dm, Fh = self.x, self.v, self.p, self.q, self.dm, self.Fh
 
@@ -403,7 +516,8 @@ class PlantModel:
             else:
                 dp = Cq * q - Bp * vr
             dFh = sigma * (-vr - abs(vr) * Fh / Fc) if hyst else 0.0
-            return a, dp, (Kq - q) * itau, dFh
+            qss = self.orifice_flow(Vc, P0 + p) if orifice else Kq
+            return a, dp, (qss - q) * itau, dFh
 
         half = 0.5 * dt
         s = 0.0

@@ -30,6 +30,7 @@ class TdcController(SampledController):
     UNITS = {
         "acc_sensor": "V",
         "V_valve": "V",
+        "V_level": "V",
         "Hhat": "V",
         "u": "V",
         "Vc_prime": "V",

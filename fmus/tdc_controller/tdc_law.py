@@ -68,7 +68,7 @@ class TdcLaw:
     - jerk_k = (a_k - a_{k-1}) / L
     - Hhat_k = Vp_{k-1} - Mbar_p * j,  j = jerk_k (jerk_delay 0) or jerk_{k-1} (jerk_delay 1)
     - u_k = Mbar_p (-K_D a_k - K_P v_k)
-    - Vp_k = Hhat_k + u_k
+    - Vp_k = Hhat_k + u_k + V_level   (the height-levelling command, an input; see docs/levelling.md)
     - Vc_k = Vp_k + (tau/L)(Vp_k - Vp_{k-1})   (valve inversion, else Vc_k = Vp_k)
     - V_valve = clip(Vc_k, +-v_limit); if clipped, Vp_k is recomputed from V_valve (anti-windup)
 
@@ -81,6 +81,7 @@ class TdcLaw:
             if not hasattr(self.p, name):
                 raise TypeError(f"unknown TDC parameter {name!r}")
             setattr(self.p, name, value)
+        self.v_level = 0.0  # input: levelling command [V], added to V'_c so the TDE does not cancel it
         self.reset()
 
     def reset(self) -> None:
@@ -121,7 +122,7 @@ class TdcLaw:
         u = p.Mbar_p * (-2.0 * p.zeta * w_n * a - w_n * w_n * v)
 
         if p.enabled:
-            vp = hhat + u
+            vp = hhat + u + self.v_level
             r = p.valve_tau / L if p.valve_inversion else 0.0
             vc = vp + r * (vp - vp_prev)
             lim = p.v_limit
