@@ -89,3 +89,26 @@ def loop_margins(inner: Frf, gains: Mapping[str, float]) -> dict[str, float]:
     j = int(np.flatnonzero(closed >= 1 / math.sqrt(2))[-1])
     return {"crossover_hz": float(w[i] / (2 * math.pi)), "phase_margin_deg": pm,
             "bandwidth_hz": float(w[j] / (2 * math.pi)), "peak_closed_loop": float(closed.max())}
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``pvi-cosim design-levelling KIND [NAME=VALUE ...] [--fc HZ]``: print gains and margins."""
+    import argparse
+
+    parser = argparse.ArgumentParser(prog="pvi-cosim design-levelling",
+                                     description="Levelling gains for a TDC or PID case (docs/levelling.md).")
+    parser.add_argument("kind", choices=("tdc", "pid"))
+    parser.add_argument("params", nargs="*", metavar="NAME=VALUE", help="controller parameters, e.g. Mbar_p=0.04")
+    parser.add_argument("--fc", type=float, default=0.05, help="crossover frequency [Hz] (default 0.05)")
+    args = parser.parse_args(argv)
+    try:
+        params = {k: float(v) for k, v in (p.split("=", 1) for p in args.params)}
+    except ValueError:
+        parser.error("parameters are NAME=VALUE with a number as VALUE")
+    inner = tdc_inner(params) if args.kind == "tdc" else pid_inner(params)
+    gains = design(inner, args.fc)
+    print("levelling: {" + ", ".join(f"{k}: {v:.4g}" for k, v in gains.items()) + "}")
+    m = loop_margins(inner, gains)
+    print(f"crossover {m['crossover_hz']:.4f} Hz, phase margin {m['phase_margin_deg']:.1f} deg, closed-loop "
+          f"-3 dB bandwidth {m['bandwidth_hz']:.4f} Hz, closed-loop peak {m['peak_closed_loop']:.3f}")
+    return 0

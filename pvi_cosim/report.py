@@ -3,15 +3,17 @@ paper_comparison.json with figures mirroring the paper's Figs. 7-16.
 
 The report runs ``scenarios/{hammer,seismic,combined}.yaml`` through the co-simulation master (the
 FMUs, not the plain-Python loops), collects each case's metrics (the ones ``pvi-cosim run`` writes)
-and compares them with the paper's figures of merit. ``--quick`` shortens every run (tests, a
-first look); its figures are not the paper's (fewer averages), and the report says so.
+and compares them with the paper's figures of merit. The scenarios are the realistic rig (sensor
+noise, 16-bit converter, levelling; docs/findings.md); ``--idealised`` runs them on the idealised
+rig of before (no noise, ideal converter in seismic/combined, no levelling) for comparison.
+``--quick`` shortens every run (tests, a first look); its figures are not the paper's (fewer
+averages), and the report says so.
 """
 
 from __future__ import annotations
 
 import argparse
 import base64
-import html
 import math
 import time
 from collections.abc import Callable, Sequence
@@ -22,10 +24,11 @@ from typing import Any
 import matplotlib
 
 matplotlib.use("Agg")
+import markdown  # noqa: E402
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from . import analysis, disturbances, signals, stability  # noqa: E402
+from . import analysis, disturbances, rig, signals, stability  # noqa: E402
 from .errors import EXIT_INTERRUPTED, EXIT_OK, EXIT_SIMULATION_FAILED, BadInput  # noqa: E402
 from .plots import CASE_STYLE  # noqa: E402
 from .runner import CaseRun, param_value, run_scenario, write_json  # noqa: E402
@@ -92,6 +95,7 @@ LITERAL_WHY = ("the paper's gains as printed (f_n = 22 Hz) are outside the sampl
 class Report:
     out: Path
     quick: bool
+    idealised: bool = False
     runs: dict[str, dict[str, CaseRun]] = field(default_factory=dict)
     scenarios: dict[str, Scenario] = field(default_factory=dict)
     figures: list[tuple[str, Path]] = field(default_factory=list)
@@ -113,16 +117,18 @@ QUICK = {
 
 
 def run_all(scenario_dir: Path, out: Path, *, quick: bool = False, progress: bool = True,
-            cases: Sequence[str] | None = None) -> Report:
-    """Run the three scenarios (all their cases, or ``cases``) and write the report into ``out``."""
+            cases: Sequence[str] | None = None, idealised: bool = False) -> Report:
+    """Run the three scenarios (all their cases, or ``cases``) and write the report into ``out``;
+    ``idealised``: on the idealised rig (:func:`pvi_cosim.rig.idealised_overrides`)."""
     t0 = time.perf_counter()
-    rep = Report(out, quick)
+    rep = Report(out, quick, idealised)
     out.mkdir(parents=True, exist_ok=True)
     for name in SCENARIOS:
         path = scenario_dir / f"{name}.yaml"
         if not path.is_file():
             raise BadInput(f"{path}: scenario file not found (the report needs {', '.join(SCENARIOS)})")
-        sc = Scenario.load(path, QUICK[name] if quick else [])
+        sets = (QUICK[name] if quick else []) + (rig.idealised_overrides(name) if idealised else [])
+        sc = Scenario.load(path, sets)
         wanted = [c for c in sc.cases if cases is None or c in cases]
         run = run_scenario(sc, out / "runs" / name, cases=wanted, progress=progress, plots=False)
         rep.scenarios[name] = sc
@@ -440,15 +446,36 @@ def _diff(paper: float | None, sim: float | None) -> float | None:
     return 100.0 * (sim - paper) / paper
 
 
+def _scenario_of(metric: str) -> str:
+    return next(s for m, s, _ in METRICS if m == metric)
+
+
+def _ended(cr: CaseRun) -> str:
+    """'unstable at t = 1.03 s' for a run that did not end ok ('' for one that did)."""
+    if cr.result.status == "ok":
+        return ""
+    t = cr.result.failed_at
+    return cr.result.status + ("" if t is None else f" at t = {t:.4g} s")
+
+
+def _message(cr: CaseRun) -> str:
+    """The run's message without the status word it starts with (the status is printed beside it)."""
+    msg = str(cr.metrics.get("message", "") or "")
+    for prefix in (f"{cr.result.status} run: ", "unstable run: ", "run failed: "):
+        if msg.startswith(prefix):
+            return msg[len(prefix):]
+    return msg
+
+
 def _note(row: dict[str, Any], rep: Report) -> str:
     metric, case = row["metric"], row["case"]
-    scen = next(s for m, s, _ in METRICS if m == metric)
+    scen = _scenario_of(metric)
     cr = rep.runs.get(scen, {}).get(case)
     if cr is None:
         return "not run"
     if cr.result.status != "ok":
         why = LITERAL_WHY if case == "tdc_literal" else ""
-        return f"run {cr.result.status}: {cr.metrics.get('message', '')} {why}".strip()
+        return f"{scen} run {_ended(cr)}: {_message(cr)}; {why}".strip().rstrip(";")
     d = _diff(row["paper"], row["simulation"])
     if row["paper"] is None:
         return {"pid": "the paper reports no PID figure (ref. [7]: about 65 % shorter settling than passive)",
@@ -498,15 +525,16 @@ def _blocks(rep: Report) -> list[tuple[str, Any]]:
                     "see docs/findings.md), `tdc_literal` (ω_n = 2π·22 rad/s, as printed), `pid` (tuned baseline, "
                     "docs/pid.md), `tdc_tuned` (beyond the paper, `pvi-cosim tune-tdc`)."))
     b.append(("h2", "Paper vs simulation"))
-    header = ["metric", "case", "paper", "simulation", "difference", "why"]
-    body = []
-    for row in rep.rows:
-        d = _diff(row["paper"], row["simulation"])
-        body.append([row["metric"], row["case"], _fmt(row["paper"]), _fmt(row["simulation"]),
-                     "—" if d is None else f"{d:+.0f} %", _note(row, rep)])
+    header, body, notes = matrix(rep)
     b.append(("table", (header, body)))
+    b.append(("p", "Cells: simulation, with the difference to the paper's figure in brackets where the paper has "
+                   "one (TDC columns against the paper's TDC). A run that did not end ok shows how it ended "
+                   "instead of numbers. [n] refers to the notes below."))
+    b.append(("h2", "Notes"))
+    for i, (text, cells) in enumerate(notes, 1):
+        b.append(("li", f"[{i}] {text} ({', '.join(cells)})"))
     b.append(("h2", "Run status"))
-    status = [[scen, case, cr.result.status, cr.metrics.get("message", "")]
+    status = [[scen, case, _ended(cr) or "ok", _message(cr)]
               for scen, cases in rep.runs.items() for case, cr in cases.items()]
     b.append(("table", (["scenario", "case", "status", "message"], status)))
     b.append(("h2", "Stability (Appendix A and the sampled loop)"))
@@ -522,11 +550,62 @@ def _blocks(rep: Report) -> list[tuple[str, Any]]:
     return b
 
 
+LABELS = {
+    "transmissibility_peak": "T peak (0.2 Hz bins)",
+    "transmissibility_rms_1_10hz": "RMS |T| 1-10 Hz",
+    "transmissibility_rms_10_30hz": "RMS |T| 10-30 Hz",
+    "settling_time_2pct_s": "2 % settling, hammer [s]",
+    "tde_error_ratio_seismic": "TDE error, seismic",
+    "tde_error_ratio_hammer": "TDE error, hammer",
+    "tde_error_ratio_combined": "TDE error, combined",
+}
+
+
+def matrix(rep: Report) -> tuple[list[str], list[list[str]], list[tuple[str, list[str]]]]:
+    """The compact comparison: one row per figure, the paper's passive and TDC values beside the cases;
+    returns (header, rows, notes), each note once with the cells it belongs to."""
+    cases = [c for c in (*CASES, *EXTRA_CASES) if any(r["case"] == c for r in rep.rows)]
+    order = ["passive", "tdc", "tdc_literal", "pid", "tdc_tuned"]
+    cases.sort(key=lambda c: order.index(c) if c in order else len(order))
+    header = ["figure", "paper passive", *(["passive"] if "passive" in cases else []), "paper TDC",
+              *[c for c in cases if c != "passive"]]
+    by_key = {(r["metric"], r["case"]): r for r in rep.rows}
+    notes: dict[str, list[str]] = {}
+    body = []
+    for metric, _scen, _key in METRICS:
+        label = LABELS.get(metric, metric)
+
+        def cell(case: str, metric: str = metric, label: str = label) -> str:
+            row = by_key.get((metric, case))
+            return "" if row is None else _cell(row, rep, notes, f"{label} / {case}")
+
+        cells = [label, _fmt(PAPER.get((metric, "passive"))), *([cell("passive")] if "passive" in cases else []),
+                 _fmt(PAPER.get((metric, "tdc"))), *[cell(c) for c in cases if c != "passive"]]
+        body.append(cells)
+    return header, body, list(notes.items())
+
+
+def _cell(row: dict[str, Any], rep: Report, notes: dict[str, list[str]], where: str) -> str:
+    cr = rep.runs.get(_scenario_of(row["metric"]), {}).get(row["case"])
+    text = _note(row, rep)
+    ref = ""
+    if text and text != "agrees within 10 %":
+        notes.setdefault(text, []).append(where)
+        ref = f" [{list(notes).index(text) + 1}]"
+    if cr is not None and cr.result.status != "ok":
+        return _ended(cr) + ref
+    if row["simulation"] is None:
+        return "—" + ref
+    d = _diff(row["paper"], row["simulation"])
+    return _fmt(row["simulation"]) + ("" if d is None else f" ({d:+.0f} %)") + ref
+
+
 def _md_cell(x: str) -> str:
     return str(x).replace("|", "\\|").replace("\n", " ")
 
 
-def render_markdown(blocks: list[tuple[str, Any]]) -> str:
+def render_markdown(blocks: list[tuple[str, Any]], embed: bool = False) -> str:
+    """The report as Markdown; ``embed``: figures as base64 PNG data URIs (a self-contained page)."""
     out = []
     for kind, val in blocks:
         if kind == "h1":
@@ -537,6 +616,7 @@ def render_markdown(blocks: list[tuple[str, Any]]) -> str:
             out.append(f"{val}\n")
         elif kind == "li":
             out.append(f"- {val}")
+            continue
         elif kind == "table":
             header, body = val
             out.append("| " + " | ".join(header) + " |")
@@ -545,42 +625,24 @@ def render_markdown(blocks: list[tuple[str, Any]]) -> str:
             out.append("")
         elif kind == "figure":
             caption, path = val
-            out.append(f"![{caption}]({path.name})\n\n*{caption}*\n")
+            src = ("data:image/png;base64," + base64.b64encode(Path(path).read_bytes()).decode("ascii")
+                   if embed else path.name)
+            out.append(f"![{caption}]({src})\n\n*{caption}*\n")
+        if out and out[-1].startswith("- "):
+            out.insert(len(out) - 1, "")
     return "\n".join(out) + "\n"
 
 
+STYLE = ("body{font-family:sans-serif;max-width:1200px;margin:auto;padding:0 1em}table{border-collapse:collapse;"
+         "font-size:13px}td,th{border:1px solid #ccc;padding:3px 6px;vertical-align:top}"
+         "code{background:#f3f3f3;padding:0 2px}img{max-width:100%}")
+
+
 def render_html(blocks: list[tuple[str, Any]]) -> str:
-    """A self-contained page: figures embedded as base64 PNG data URIs."""
-    e = html.escape
-    out = ["<!DOCTYPE html><html><head><meta charset='utf-8'><title>pvi-cosim report</title>",
-           "<style>body{font-family:sans-serif;max-width:1100px;margin:auto}table{border-collapse:collapse;"
-           "font-size:13px}td,th{border:1px solid #ccc;padding:3px 6px}img{max-width:100%}</style></head><body>"]
-    in_list = False
-    for kind, val in blocks:
-        if kind != "li" and in_list:
-            out.append("</ul>")
-            in_list = False
-        if kind in ("h1", "h2", "p"):
-            out.append(f"<{kind}>{e(str(val))}</{kind}>")
-        elif kind == "li":
-            if not in_list:
-                out.append("<ul>")
-                in_list = True
-            out.append(f"<li>{e(val)}</li>")
-        elif kind == "table":
-            header, body = val
-            out.append("<table><tr>" + "".join(f"<th>{e(h)}</th>" for h in header) + "</tr>")
-            out.extend("<tr>" + "".join(f"<td>{e(str(c))}</td>" for c in row) + "</tr>" for row in body)
-            out.append("</table>")
-        elif kind == "figure":
-            caption, path = val
-            data = base64.b64encode(Path(path).read_bytes()).decode("ascii")
-            out.append(f"<figure><img alt='{e(caption)}' src='data:image/png;base64,{data}'>"
-                       f"<figcaption>{e(caption)}</figcaption></figure>")
-    if in_list:
-        out.append("</ul>")
-    out.append("</body></html>")
-    return "\n".join(out)
+    """A self-contained page: the Markdown rendered by the `markdown` library, figures embedded."""
+    body = markdown.markdown(render_markdown(blocks, embed=True), extensions=["tables"])
+    return ("<!DOCTYPE html><html><head><meta charset='utf-8'><title>pvi-cosim report</title>"
+            f"<style>{STYLE}</style></head><body>\n{body}\n</body></html>\n")
 
 
 def write_documents(rep: Report) -> tuple[Path, Path]:
@@ -601,10 +663,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--scenarios", default="scenarios", metavar="DIR",
                         help="folder with hammer.yaml, seismic.yaml, combined.yaml (default %(default)s)")
     parser.add_argument("--quick", action="store_true", help="short runs (not comparable with the paper)")
+    parser.add_argument("--idealised", action="store_true",
+                        help="the idealised rig of before issue #17 (no noise, ideal converter, no levelling)")
     parser.add_argument("--case", action="append", default=None, metavar="NAME", help="run only this case")
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
     args = parser.parse_args(None if argv is None else list(argv))
-    rep = run_all(Path(args.scenarios), Path(args.out), quick=args.quick, progress=not args.quiet, cases=args.case)
+    rep = run_all(Path(args.scenarios), Path(args.out), quick=args.quick, progress=not args.quiet, cases=args.case,
+                  idealised=args.idealised)
     print(f"report: {rep.out / 'report.md'}, {rep.out / 'report.html'}, {rep.out / 'paper_comparison.json'} "
           f"({len(rep.figures)} figures, {rep.wall_s:.0f} s)")
     width = max(len(m) for m, _, _ in METRICS)

@@ -48,3 +48,15 @@ def levelling_params(kind: str, controller: Mapping[str, Any], plant: Mapping[st
     gains = levelling.design(inner, f_c)
     return {**{k: float(f"{v:.4g}") for k, v in gains.items()}, "v_limit": LEVELLING_LIMIT,
             "noise_rms": LEVELLING_NOISE, "noise_seed": NOISE_SEED}
+
+
+def idealised_overrides(experiment: str) -> list[str]:
+    """Scenario overrides (``--set`` form) that turn a shipped scenario back into the idealised rig:
+    no sensor or converter noise, no high-pass, gain 1, an ideal converter in the seismic and combined
+    experiments (the 16-bit one in the hammer), no levelling."""
+    plant = "components.plant.parameters."
+    sets = [f"{plant}sensor_noise_psd=0", f"{plant}sensor_hp_hz=0", f"{plant}adc_noise_rms=0",
+            f"{plant}conditioning_gain=1", "components.levelling.parameters.enabled=false"]
+    if experiment != "hammer":
+        sets.append(f"{plant}adc_bits=0")
+    return sets

@@ -51,7 +51,8 @@ ROLES: dict[str, dict[str, RoleVariable]] = {
         ("mdot", "output", "kg/s", False, INFLOW, "air mass flow into the chamber"),
         ("F_diaphragm", "output", "N", False, UP, "force of the diaphragm on the payload"),
         ("m_gas", "output", "kg", False, "absolute", "air mass in the chamber"),
-        ("x_rel", "output", "m", False, UP, "payload height above the base, x_p − x_base (the levelling sensor's quantity)"),
+        ("x_rel", "output", "m", False, UP,
+         "payload height above the base, x_p − x_base (the levelling sensor's quantity)"),
     ),
     "controller": _table(
         ("acc_sensor", "input", "V", True, UP, "payload accelerometer voltage"),

@@ -65,7 +65,8 @@ def _check_ref(value: str) -> str:
 
 class ComponentModel(_Strict):
     fmu: str = Field(min_length=1, description="built-in FMU name or path to a .fmu (relative to the file)")
-    role: Literal["plant", "controller", "levelling"] | None = Field(default=None, description="checked by roles.check_role")
+    role: Literal["plant", "controller", "levelling"] | None = Field(
+        default=None, description="checked by roles.check_role")
     map: dict[str, str] = Field(default_factory=dict, description="role variable name -> the FMU's name")
     parameters: dict[str, Scalar] = Field(default_factory=dict)
 
