@@ -109,6 +109,7 @@ PASSTHROUGH = {
     "report": ("report", "run the paper's experiments; write report.md, report.html, paper_comparison.json"),
     "calibrate-noise": ("noise_calibration", "fit the converter noise to the paper's TDE error (docs/calibration.md)"),
     "design-levelling": ("levelling", "levelling gains and margins for a controller case (docs/levelling.md)"),
+    "settling-study": ("settling_study", "candidates for the hammer settling-time gap (docs/findings.md)"),
     "tune-pid": ("pid_tuning", "tune the PID baseline for the hammer settling time (docs/pid.md)"),
     "tune-tdc": ("tdc_search", "grid search of TDC gains beating the paper's TDC (docs/findings.md)"),
 }

@@ -99,7 +99,9 @@ def run_loop(law: Law | None, plant_params: Mapping[str, Any] | None, step: floa
     vb = (zeros if v_base is None else np.asarray(v_base, float)).tolist()
     ab = (zeros if a_base is None else np.asarray(a_base, float)).tolist()
     plant = plant_module().PlantModel(dict(plant_params or {}))
-    plant.reset((0.0, xb[0], vb[0], ab[0], f[0]))
+    # The master initialises the FMUs before it applies the external signals (their first values
+    # reach the plant with the first step), so the plant starts from zero inputs here too.
+    plant.reset()
     a_p = np.full(n_steps + 1, np.nan)
     x_p = np.full(n_steps + 1, np.nan)
     acc = np.full(n_steps + 1, np.nan)

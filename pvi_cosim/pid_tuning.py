@@ -5,7 +5,9 @@ The paper compares TDC with the PID of its reference [7] only through the settli
 plant and the same blow as the ``hammer`` scenario, with a robustness constraint so that it is not
 tuned onto the edge of instability:
 
-* plant: ``PviPlant`` defaults (calibrated diaphragm, 16-bit ADC, ±10 V valve), via the
+* plant: the realistic rig of the hammer scenario (:mod:`pvi_cosim.rig`: calibrated diaphragm,
+  accelerometer noise, x1 conditioning gain, 16-bit converter with its calibrated noise, ±10 V
+  valve) with the height levelling designed for each candidate (crossover 0.05 Hz), via the
   plain-Python loop of :mod:`pvi_cosim.loops` (the same modules the FMUs wrap, the master's
   ordering, L = 1 ms);
 * disturbance: the hammer scenario's blow (-200 N half-sine, 8 ms, at t = 1 s);
@@ -40,7 +42,7 @@ from typing import Any
 import numpy as np
 from scipy import optimize
 
-from . import analysis, calibrate, signals
+from . import analysis, calibrate, rig, signals
 from .loops import make_law, run_loop
 
 # The hammer scenario's blow and grid, as the calibration uses them.
@@ -62,13 +64,21 @@ def hammer_force(horizon: float = 8.0, step: float = STEP) -> np.ndarray:
     return signals.Hammer(BLOW_AMPLITUDE, BLOW_WIDTH, [BLOW_TIME]).force(t)
 
 
+#: The hammer scenario's plant (the realistic rig).
+HAMMER_PLANT = rig.plant_params("hammer")
+
+
 def hammer_response(gains: Mapping[str, float] | None, *, horizon: float = 8.0,
-                    plant_params: Mapping[str, Any] | None = None,
-                    law_params: Mapping[str, Any] | None = None) -> dict[str, np.ndarray]:
-    """Payload response to the blow with the PID at ``gains`` (None: passive isolator)."""
+                    plant_params: Mapping[str, Any] | None = HAMMER_PLANT,
+                    law_params: Mapping[str, Any] | None = None, levelled: bool = True) -> dict[str, np.ndarray]:
+    """Payload response to the blow with the PID at ``gains`` (None: passive isolator, no levelling);
+    ``levelled``: with the levelling loop designed for these gains (as the scenarios' pid case)."""
     force = hammer_force(horizon)
     law = None if gains is None else make_law("pid", {**dict(law_params or {}), **gains})
-    return run_loop(law, plant_params, STEP, force=force, stop_if=1e3)
+    lev = None
+    if law is not None and levelled:
+        lev = make_law("levelling", rig.levelling_params("pid", {**dict(law_params or {}), **gains}, plant_params))
+    return run_loop(law, plant_params, STEP, force=force, stop_if=1e3, levelling=lev)
 
 
 def settling(resp: Mapping[str, np.ndarray]) -> float:
@@ -104,7 +114,7 @@ class PidTuning:
 
 
 def tune(start: Mapping[str, float] | None = None, *, horizon: float = 8.0, max_evaluations: int = 300,
-         plant_params: Mapping[str, Any] | None = None) -> PidTuning:
+         plant_params: Mapping[str, Any] | None = HAMMER_PLANT) -> PidTuning:
     """Run the documented search; returns the tuned gains and their figures."""
     t0 = time.perf_counter()
     defaults = make_law("pid").p  # type: ignore[attr-defined]

@@ -23,7 +23,7 @@ SENSOR_NOISE_PSD = 1.0e-14  # V2/Hz: (10 V/g * 1e-8 g/sqrt(Hz))^2
 SENSOR_HP_HZ = round(1.0 / (2.0 * math.pi * 10.0), 4)
 #: The converter's own input noise [V rms at the ADC], calibrated to the paper's TDE error under
 #: seismic input (pvi-cosim calibrate-noise; docs/calibration.md).
-ADC_NOISE_RMS = 5.3e-4
+ADC_NOISE_RMS = 5.34e-4
 NOISE_SEED = 1
 #: Signal-conditioning gain in front of the ds1103 per experiment: x100 puts the payload's seismic
 #: response (about 1e-4 m/s2 under TDC) at about 3 codes per 1e-4 m/s2; the hammer blow (2.2 m/s2)

@@ -8,10 +8,14 @@ time and with a stability margin in M̄'.
 Procedure (``pvi-cosim tune-tdc``):
 
 1. grid ``M̄' x f_n x ζ`` (defaults below);
-2. each point runs the seismic experiment (the ``seismic`` scenario's ground motion, 260 s, ideal
-   converter as in that scenario) and the hammer blow through the plain-Python loop of
-   :mod:`pvi_cosim.loops` (the FMUs' own modules, the master's ordering) and computes the figures
-   exactly as ``pvi-cosim run`` does (:mod:`pvi_cosim.analysis`);
+2. each point runs the seismic experiment (the ``seismic`` scenario's ground motion, 260 s) and the
+   hammer blow on the realistic rig of those scenarios (:mod:`pvi_cosim.rig`: sensor noise, the
+   16-bit converter behind x100 / x1 conditioning gains, the levelling loop designed for the point)
+   through the plain-Python loop of :mod:`pvi_cosim.loops` (the FMUs' own modules, the master's
+   ordering) and computes the figures exactly as ``pvi-cosim run`` does (:mod:`pvi_cosim.analysis`).
+   Sensor noise now limits M̄' (the paper's "lower M̄' until the noise vanishes"): a high M̄' feeds the
+   noise to the valve, and the payload motion it causes shows as a transmissibility peak where the
+   ground has no energy;
 3. score = ``max_i figure_i / target_i`` over the three seismic figures, with the 10-30 Hz target
    ``min(paper TDC, paper passive)``; a point qualifies if score < 1, the hammer settles no later
    than the paper's TDC (0.99 s) and the sampled loop's stability range in M̄'
@@ -34,7 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import analysis, calibrate, pid_tuning, stability
+from . import analysis, calibrate, pid_tuning, rig, stability
 from .loops import make_law, run_loop
 
 TARGETS = {
@@ -45,11 +49,12 @@ TARGETS = {
 HAMMER_TARGET_S = 0.99
 MIN_MARGIN_DB = 6.0
 GRID = {
-    "Mbar_p": (0.1, 0.2, 0.3, 0.45),
+    "Mbar_p": (0.06, 0.1, 0.15, 0.2, 0.3, 0.45),
     "f_n": (3.5014, 7.0, 14.0, 22.0),
     "zeta": (0.7, 1.0, 1.5),
 }
-SEISMIC_PLANT = {"adc_bits": 0}  # as scenarios/seismic.yaml (see docs/findings.md: quantizer drift)
+SEISMIC_PLANT = rig.plant_params("seismic")  # as scenarios/seismic.yaml
+HAMMER_PLANT = rig.plant_params("hammer")
 
 
 @dataclass
@@ -77,42 +82,54 @@ class Candidate:
                 and min(lo, hi) >= MIN_MARGIN_DB)
 
 
-def seismic_figures(params: dict[str, float], seed: int = 1) -> dict[str, float]:
-    """Seismic transmissibility figures of TDC at ``params`` (the seismic scenario's estimator)."""
+def _levelling(params: dict[str, float]):  # noqa: ANN202 - a levelling law
+    return make_law("levelling", rig.levelling_params("tdc", params))
+
+
+def seismic_figures(params: dict[str, float], seed: int = 1, stop: float | None = None) -> dict[str, float]:
+    """Seismic transmissibility figures of TDC at ``params`` (the seismic scenario's estimator);
+    ``stop`` [s]: a shorter record for a first look (all its segments averaged)."""
     t, x, v, a = calibrate.seismic_signals(seed)
+    n = len(t) if stop is None else round(stop / calibrate.STEP) + 1
+    t, x, v, a = t[:n], x[:n], v[:n], a[:n]
     resp = run_loop(make_law("tdc", params), SEISMIC_PLANT, calibrate.STEP, x_base=x, v_base=v, a_base=a,
-                    stop_if=1e3)
-    if not np.all(np.isfinite(resp["a_p"])):
+                    stop_if=1e3, levelling=_levelling(params))
+    if not np.all(np.isfinite(resp["a_p"])) or np.max(np.abs(resp["x_p"])) > STROKE:
         return {k: math.inf for k in TARGETS}
     keep = t >= t[0] + calibrate.SEISMIC_TRANSIENT
+    averages = calibrate.AVERAGES if stop is None else None
     f, T = analysis.transmissibility(a[keep], resp["a_p"][keep], 1.0 / calibrate.STEP,
-                                     resolution=calibrate.RESOLUTION, averages=calibrate.AVERAGES)
+                                     resolution=calibrate.RESOLUTION, averages=averages)
     return analysis.transmissibility_metrics(f, T)
 
 
+STROKE = 0.02  # m, the scenarios' x_p limit
+
+
 def hammer_settling(params: dict[str, float]) -> float:
-    resp = run_loop(make_law("tdc", params), None, pid_tuning.STEP, force=pid_tuning.hammer_force(8.0), stop_if=1e3)
+    resp = run_loop(make_law("tdc", params), HAMMER_PLANT, pid_tuning.STEP, force=pid_tuning.hammer_force(8.0),
+                    stop_if=1e3, levelling=_levelling(params))
     ts = pid_tuning.settling(resp)
     return ts if math.isfinite(ts) else math.inf
 
 
-def evaluate(Mbar_p: float, f_n: float, zeta: float) -> Candidate:
+def evaluate(Mbar_p: float, f_n: float, zeta: float, stop: float | None = None) -> Candidate:
     params = {"Mbar_p": Mbar_p, "f_n": f_n, "zeta": zeta}
-    fig = seismic_figures(params)
+    fig = seismic_figures(params, stop=stop)
     score = max(fig[k] / TARGETS[k] for k in TARGETS)
     low, high = stability.stability_range(None, {"f_n": f_n, "zeta": zeta}, 1e-3, rel_tol=1e-4)
     return Candidate(Mbar_p, f_n, zeta, *(float(fig[k]) for k in TARGETS), hammer_settling(params),
                      float(low), float(high), float(score))
 
 
-def search(grid: dict[str, Sequence[float]] | None = None, *,
-           progress: bool = True) -> tuple[Candidate | None, list[Candidate]]:
+def search(grid: dict[str, Sequence[float]] | None = None, *, progress: bool = True,
+           stop: float | None = None) -> tuple[Candidate | None, list[Candidate]]:
     """Evaluate the grid; returns (the best qualifying candidate or None, every candidate)."""
     g = grid or GRID
     points = list(itertools.product(g["Mbar_p"], g["f_n"], g["zeta"]))
     from tqdm import tqdm
 
-    out = [evaluate(*p) for p in tqdm(points, desc="tdc grid", disable=not progress, unit="pt")]
+    out = [evaluate(*p, stop=stop) for p in tqdm(points, desc="tdc grid", disable=not progress, unit="pt")]
     ok = [c for c in out if c.qualifies]
     return (min(ok, key=lambda c: c.score) if ok else None), out
 
@@ -123,9 +140,11 @@ def main(argv: Sequence[str] | None = None) -> int:
                                      "beat the paper's TDC on every seismic figure (docs/findings.md).")
     parser.add_argument("--json", metavar="PATH", help="also write every candidate to this JSON file")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    parser.add_argument("--stop", type=float, default=None,
+                        help="seismic record [s] for a first look (default: the scenario's 260 s)")
     args = parser.parse_args(None if argv is None else list(argv))
     t0 = time.perf_counter()
-    best, rows = search(progress=not args.quiet)
+    best, rows = search(progress=not args.quiet, stop=args.stop)
     print(f"{'Mbar_p':>7} {'f_n':>7} {'zeta':>5} {'T peak':>8} {'rms1-10':>8} {'rms10-30':>9} {'settle':>7} "
           f"{'margin dB (low/high)':>21} score")
     for c in rows:

@@ -10,10 +10,10 @@ components:
       # The realistic rig (docs/calibration.md "Sensor chain", pvi_cosim/rig.py): PCB 393B31 noise floor,
       # IEPE high-pass, x100 conditioning gain in front of the ds1103's 16-bit +-10 V converter,
       # the converter noise calibrated to the paper's TDE error under seismic input (pvi-cosim calibrate-noise).
-      sensor_noise_psd: 1e-14   # V2/Hz: 1e-7 V/sqrt(Hz) = 0.01 ug/sqrt(Hz) at 10 V/g
+      sensor_noise_psd: 1.0e-14  # V2/Hz: 1e-7 V/sqrt(Hz) = 0.01 ug/sqrt(Hz) at 10 V/g
       sensor_hp_hz: 0.0159           # Hz: IEPE discharge time constant 10 s
       conditioning_gain: 100.0
-      adc_noise_rms: 0.00053          # V at the converter (1.7 LSB)
+      adc_noise_rms: 0.000534         # V at the converter (1.75 LSB; fit 5.336e-4)
       adc_bits: 16
       noise_seed: 1
   controller:
@@ -30,7 +30,7 @@ components:
     role: levelling
     parameters:              # gains per case below (pvi-cosim design-levelling, crossover 0.05 Hz)
       v_limit: 1.0          # V, authority of the levelling command
-      noise_rms: 1e-06        # m, displacement sensor noise
+      noise_rms: 1.0e-6        # m, displacement sensor noise
       noise_seed: 1
 
 connections:

@@ -19,17 +19,32 @@ from pvi_cosim.scenario import Scenario
 ROOT = Path(__file__).resolve().parent.parent
 
 
-@pytest.mark.parametrize("case", ["tdc", "pid", "tdc_tuned"])
-def test_plain_loop_equals_cosimulation(tmp_path, case):
-    # The design searches use the loops; they are only valid if they are the co-simulation.
-    sc = Scenario.load(ROOT / "scenarios" / "hammer.yaml", ["experiment.stop=1.5"])
+@pytest.mark.parametrize(("scenario", "case"), [("hammer", "tdc"), ("hammer", "pid"), ("hammer", "tdc_tuned"),
+                                              ("seismic", "tdc"), ("seismic", "pid")])
+def test_plain_loop_equals_cosimulation(tmp_path, scenario, case):
+    # The design searches use the loops; they are only valid if they are the co-simulation: the
+    # realistic rig (noise, gain, converter) and the levelling loop included.
+    stop = 1.5
+    sc = Scenario.load(ROOT / "scenarios" / f"{scenario}.yaml", [f"experiment.stop={stop}"])
     run = run_scenario(sc, tmp_path, cases=[case], progress=False, plots=False)
-    cosim = run.cases[0].result.columns["plant.a_p"]
-    ctl = sc.system(case).component("controller")
+    cols = run.cases[0].result.columns
+    system = sc.system(case)
+    ctl = system.component("controller")
     params = {k: v for k, v in ctl.parameters.items() if k != "enabled"}
     law = make_law("pid" if "Pid" in ctl.fmu.name else "tdc", params)
-    loop = run_loop(law, None, 1e-3, force=pid_tuning.hammer_force(1.5))
+    lev = make_law("levelling", system.component("levelling").parameters)
+    plant = system.component("plant").parameters
+    if scenario == "hammer":
+        loop = run_loop(law, plant, 1e-3, force=pid_tuning.hammer_force(stop), levelling=lev)
+    else:
+        n = round(stop / 1e-3) + 1
+        loop = run_loop(law, plant, 1e-3, x_base=cols["base_displacement"][:n], v_base=cols["base_velocity"][:n],
+                        a_base=cols["base_acceleration"][:n], levelling=lev)
+    cosim = cols["plant.a_p"]
     assert np.max(np.abs(loop["a_p"] - cosim)) <= 1e-12 * np.max(np.abs(cosim))
+    assert np.array_equal(loop["V_level"], cols["levelling.V_level"])
+    if "controller.Hhat" in cols:
+        assert np.array_equal(loop["Hhat"], cols["controller.Hhat"])
 
 
 def test_pid_tuning_improves_a_feasible_start_and_keeps_its_margin():
