@@ -5,8 +5,11 @@ from __future__ import annotations
 
 import json
 import math
+import shutil
+import subprocess
 from pathlib import Path
 
+import matplotlib.pyplot as plt
 import numpy as np
 import pytest
 
@@ -111,6 +114,32 @@ def test_report_writes_every_figure_and_row(tmp_path, capsys):
     assert "QUICK mode" in md and all(f in md for f in figs)
     assert page.count("data:image/png;base64,") == len(figs) and ".png'" not in page
     assert "tdc_literal" in md and "OUTSIDE the stable range" in md
+    # The compact matrix comes first; tdc_literal shows how it ended instead of numbers; no doubled
+    # phrases; each note once; the HTML is rendered Markdown (a table, no raw backticks or pipes).
+    assert md.index("| figure | paper passive |") < md.index("## Notes") < md.index("## Run status")
+    assert "unstable at t = " in md and "unstable run: unstable" not in md and "run unstable" not in md
+    notes = [line for line in md.splitlines() if line.startswith("- [")]
+    assert len(notes) == len({n.split("] ", 1)[1].rsplit(" (", 1)[0] for n in notes})
+    assert "<table>" in page and "<code>passive</code>" in page and "`" not in page.split("<body>")[1]
+
+
+def test_report_page_renders_in_headless_chromium(tmp_path: Path) -> None:
+    # A reader opens report.html in a browser: render a small page of the report's own renderer
+    # and take a screenshot; the page must show content (not a blank or an error page).
+    exe = shutil.which("chromium") or shutil.which("chromium-browser")
+    if exe is None:
+        pytest.skip("chromium is not installed (apt-get install chromium)")
+    blocks = [("h1", "report"), ("p", "cases `passive` and `tdc`"),
+              ("table", (["figure", "paper", "`tdc`"], [["T peak", "0.1932", "0.27 (+40 %) [1]"]])),
+              ("li", "[1] a note")]
+    page = tmp_path / "report.html"
+    page.write_text(report.render_html(blocks), encoding="utf-8")
+    shot = tmp_path / "shot.png"
+    subprocess.run([exe, "--headless", "--no-sandbox", "--disable-gpu", f"--screenshot={shot}",
+                    "--window-size=800,600", page.as_uri()], check=True, capture_output=True, timeout=120)
+    img = plt.imread(shot)
+    dark = np.mean(img[..., :3], axis=2) < 0.5
+    assert 0.002 < dark.mean() < 0.3  # text and table lines on a white page
 
 
 def test_report_missing_scenario_is_bad_input(tmp_path, capsys):
