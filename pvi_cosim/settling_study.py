@@ -32,6 +32,9 @@ OPTIONS: dict[str, tuple[dict[str, Any], str]] = {
     "high-pass 0.1 Hz": ({"sensor_hp_hz": 0.1}, "accelerometer high-pass at its 0.1 Hz (5 %) lower limit"),
     "high-pass 0.5 Hz": ({"sensor_hp_hz": 0.5}, "a much stiffer coupling, 0.5 Hz"),
     "mode 80 Hz": ({"mode_hz": 80.0, "mode_zeta": 0.02}, "table-top mode at 80 Hz, zeta 0.02, seen by the sensor"),
+    "mode 100 Hz": ({"mode_hz": 100.0, "mode_zeta": 0.02}, "table-top mode at 100 Hz, zeta 0.02"),
+    "mode 100 Hz, zeta 0.05": ({"mode_hz": 100.0, "mode_zeta": 0.05}, "table-top mode at 100 Hz, zeta 0.05"),
+    "mode 120 Hz": ({"mode_hz": 120.0, "mode_zeta": 0.02}, "table-top mode at 120 Hz, zeta 0.02"),
     "mode 150 Hz": ({"mode_hz": 150.0, "mode_zeta": 0.02}, "table-top mode at 150 Hz, zeta 0.02"),
     "mode 300 Hz": ({"mode_hz": 300.0, "mode_zeta": 0.02}, "table-top mode at 300 Hz, zeta 0.02"),
 }
@@ -67,11 +70,14 @@ def settling(resp: Mapping[str, np.ndarray], quantity: str = "a_p") -> float:
 
 
 def passive_seismic(plant: Mapping[str, Any]) -> dict[str, float]:
-    """The passive seismic figures with ``plant`` (the sensor chain does not enter: valve closed)."""
+    """The passive seismic figures read from the payload accelerometer (as the rig measured them: a
+    table-top mode shows there) on the seismic scenario's converter gain; from the true a_p they do
+    not depend on any option here (valve closed)."""
     t, x, v, a = calibrate.seismic_signals(1)
-    resp = run_loop(None, plant, calibrate.STEP, x_base=x, v_base=v, a_base=a)
+    resp = run_loop(None, {**plant, "conditioning_gain": rig.GAIN["seismic"]}, calibrate.STEP,
+                    x_base=x, v_base=v, a_base=a)
     keep = t >= t[0] + calibrate.SEISMIC_TRANSIENT
-    f, T = analysis.transmissibility(a[keep], resp["a_p"][keep], 1.0 / calibrate.STEP,
+    f, T = analysis.transmissibility(a[keep], resp["acc_sensor"][keep] / rig.SENSITIVITY, 1.0 / calibrate.STEP,
                                      resolution=calibrate.RESOLUTION, averages=calibrate.AVERAGES)
     return analysis.transmissibility_metrics(f, T)
 
@@ -85,7 +91,7 @@ def study(horizon: float = 20.0, seismic: bool = False) -> list[dict[str, Any]]:
         for q in QUANTITIES:
             row[f"tdc {q}"] = settling(tdc, q)
             row[f"passive {q}"] = settling(passive, q)
-        if seismic:
+        if seismic and (name == "baseline" or name.startswith("mode")):
             row.update({f"passive {k}": v for k, v in passive_seismic(plant).items()})
         rows.append(row)
     return rows
