@@ -7,7 +7,7 @@ components:
     fmu: PviPlant            # built-in; or a path to any FMI 2.0 co-simulation .fmu
     role: plant              # checked against docs/interfaces.md before the run
     parameters:
-      # The realistic rig (docs/calibration.md "Sensor chain", pvi_cosim/rig.py): PCB 393B31 noise floor,
+      # The realistic rig (docs/calibration.md "Sensor chain", pvi_cosim/design/rig.py): PCB 393B31 noise floor,
       # IEPE high-pass, x100 conditioning gain in front of the ds1103's 16-bit +-10 V converter,
       # the converter noise calibrated to the paper's TDE error under seismic input (pvi-cosim calibrate-noise).
       sensor_noise_psd: 1.0e-14  # V2/Hz: 1e-7 V/sqrt(Hz) = 0.01 ug/sqrt(Hz) at 10 V/g
