@@ -89,15 +89,15 @@ cases:
       controller: {parameters: {enabled: true, f_n: 22.0}}
       levelling: {parameters: {kp: 46.72, ki: 1.129, kd: 343.2, f_filter: 0.15}}
   pid:
-    description: PID baseline, tuned for the hammer settling time with a 6 dB gain margin (docs/pid.md)
+    description: PID baseline, tuned for the hammer settling time with a 6 dB gain margin on the realistic rig (docs/pid.md)
     components:
       controller:
         fmu: PidController
-        parameters: {kp: 9365.0, ki: 238.0, kd: 333.5, a_leak: 0.1}
-      levelling: {parameters: {kp: 623.0, ki: 15.05, kd: 4576.0, f_filter: 0.15}}
+        parameters: {kp: 9400.0, ki: 307.1, kd: 333.4, a_leak: 0.1}
+      levelling: {parameters: {kp: 630.6, ki: 15.24, kd: 4632.0, f_filter: 0.15}}
     record: [plant.a_p, plant.v_p, plant.x_p, plant.acc_sensor, plant.P_chamber, plant.mdot, controller.V_valve, levelling.V_level]
   tdc_tuned:
-    description: TDC gains beating the paper's TDC on every seismic figure and passive in 10-30 Hz (pvi-cosim tune-tdc)
+    description: TDC gains beating the paper's TDC on every seismic figure and passive in 10-30 Hz on the realistic rig (pvi-cosim tune-tdc)
     components:
-      controller: {parameters: {enabled: true, Mbar_p: 0.45, f_n: 22.0, zeta: 1.5}}
-      levelling: {parameters: {kp: 528.0, ki: 12.76, kd: 3878.0, f_filter: 0.15}}
+      controller: {parameters: {enabled: true, Mbar_p: 0.15, f_n: 3.5014, zeta: 1.5}}
+      levelling: {parameters: {kp: 4.778, ki: 0.1155, kd: 35.1, f_filter: 0.15}}

@@ -80,18 +80,19 @@ WHY: dict[tuple[str, str], str] = {
     ("transmissibility_rms_1_10hz", "passive"): "one lightly damped mode cannot meet both band RMS values at "
     "the decay rate the 3.10 s settling time imposes (docs/calibration.md)",
     ("transmissibility_rms_10_30hz", "passive"): "as for 1-10 Hz: a compromise of the two-parameter fit",
-    ("transmissibility_peak", "tdc"): "the simulated rig has no sensor noise, no structural modes and an ideal "
-    "converter in the seismic scenario; the peak sits at the desired dynamics' corner",
+    ("transmissibility_peak", "tdc"): "the peak sits at the desired dynamics' corner (omega_n = 22 rad/s, "
+    "the 6 Hz bin); the realistic rig's noise and levelling barely move it (0.274 idealised, `--idealised`)",
     ("transmissibility_rms_1_10hz", "tdc"): "with omega_n = 22 rad/s the desired dynamics' corner is 3.5 Hz: "
     "|T| in 1-10 Hz is set by it; the paper's rig, with the same printed gains, was somewhat better there",
     ("transmissibility_rms_10_30hz", "tdc"): "above the corner |T| follows the desired dynamics; close to the paper",
     ("settling_time_2pct_s", "tdc"): "the simulated loop realises the desired dynamics (critically damped, "
-    "omega_n = 22 rad/s) almost exactly; the rig's 0.99 s is slower, which this model does not explain "
-    "(un-modeled structure, valve nonlinearity and hammer contact are candidates)",
-    ("tde_error_ratio_seismic", "tdc"): "no sensor noise and an ideal converter: the simulated TDE is more "
-    "accurate than the rig's",
+    "omega_n = 22 rad/s) almost exactly. Of the candidates run by `pvi-cosim settling-study` (orifice valve, "
+    "accelerometer high-pass, table-top mode, the measured quantity) only a lightly damped table-top mode at "
+    "80-120 Hz seen by the accelerometer brings it to 0.7-1.3 s, and then the loop rings at the mode "
+    "(docs/findings.md)",
+    ("tde_error_ratio_seismic", "tdc"): "the converter noise is fitted to this figure (docs/calibration.md)",
     ("tde_error_ratio_hammer", "tdc"): "H - Ĥ = H(t) - H(t - L) up to the differentiators: the 8 ms blow "
-    "(8 samples, valve saturated) dominates the rms of a noise-free record with one blow",
+    "(8 samples, valve saturated) dominates the rms of a record with one blow",
     ("tde_error_ratio_combined", "tdc"): "as for the hammer: the blow dominates H - Ĥ",
 }
 LITERAL_WHY = ("the paper's gains as printed (f_n = 22 Hz) are outside the sampled loop's stable range "
