@@ -482,8 +482,9 @@ def _note(row: dict[str, Any], rep: Report) -> str:
     if cr is None:
         return "not run"
     if cr.result.status != "ok":
-        why = LITERAL_WHY if case == "tdc_literal" else ""
-        return f"{scen} run {_ended(cr)}: {_message(cr)}; {why}".strip().rstrip(";")
+        # The cell says how the run ended and the run-status table gives its message; the note
+        # says why, once for all the case's cells.
+        return LITERAL_WHY if case == "tdc_literal" else f"{scen} run {_ended(cr)}: {_message(cr)}"
     d = _diff(row["paper"], row["simulation"])
     if row["paper"] is None:
         return {"pid": "the paper reports no PID figure (ref. [7]: about 65 % shorter settling than passive)",
@@ -590,7 +591,21 @@ def matrix(rep: Report) -> tuple[list[str], list[list[str]], list[tuple[str, lis
         cells = [label, _fmt(PAPER.get((metric, "passive"))), *([cell("passive")] if "passive" in cases else []),
                  _fmt(PAPER.get((metric, "tdc"))), *[cell(c) for c in cases if c != "passive"]]
         body.append(cells)
-    return header, body, list(notes.items())
+    return header, body, [(text, _compact(where)) for text, where in notes.items()]
+
+
+def _compact(cells: list[str]) -> list[str]:
+    """'every `pid` cell' instead of the list of all of them."""
+    out, done = [], set()
+    for cell in cells:
+        case = cell.rsplit(" / ", 1)[1]
+        if sum(c.endswith(f" / {case}") for c in cells) == len(METRICS):
+            if case not in done:
+                out.append(f"every `{case}` cell")
+                done.add(case)
+        else:
+            out.append(cell)
+    return out
 
 
 def _cell(row: dict[str, Any], rep: Report, notes: dict[str, list[str]], where: str) -> str:
@@ -614,8 +629,12 @@ def _md_cell(x: str) -> str:
 
 def render_markdown(blocks: list[tuple[str, Any]], embed: bool = False) -> str:
     """The report as Markdown; ``embed``: figures as base64 PNG data URIs (a self-contained page)."""
-    out = []
+    out: list[str] = []
+    prev = None
     for kind, val in blocks:
+        if (kind == "li") != (prev == "li") and prev is not None:
+            out.append("")  # a list is a block of its own: blank lines around it
+        prev = kind
         if kind == "h1":
             out.append(f"# {val}\n")
         elif kind == "h2":
@@ -624,7 +643,6 @@ def render_markdown(blocks: list[tuple[str, Any]], embed: bool = False) -> str:
             out.append(f"{val}\n")
         elif kind == "li":
             out.append(f"- {val}")
-            continue
         elif kind == "table":
             header, body = val
             out.append("| " + " | ".join(header) + " |")
@@ -636,8 +654,6 @@ def render_markdown(blocks: list[tuple[str, Any]], embed: bool = False) -> str:
             src = ("data:image/png;base64," + base64.b64encode(Path(path).read_bytes()).decode("ascii")
                    if embed else path.name)
             out.append(f"![{caption}]({src})\n\n*{caption}*\n")
-        if out and out[-1].startswith("- "):
-            out.insert(len(out) - 1, "")
     return "\n".join(out) + "\n"
 
 
