@@ -28,6 +28,7 @@ from fmpy.validation import validate_fmu
 
 from pvi_cosim.app.runner import run_scenario
 from pvi_cosim.core.errors import BadInput, SimulationError
+from pvi_cosim.design import rig
 from pvi_cosim.fmi.fmu import FmuInfo, FmuInstance
 from pvi_cosim.scenario.schema import Scenario
 from pvi_cosim.toolchain import native
@@ -79,7 +80,10 @@ def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, dict[str, tuple[
     and settling time."""
     out: dict[str, dict[str, tuple[np.ndarray, float | None]]] = {}
     for name in ("hammer", "hammer_native_plant", "hammer_native_controller", "hammer_native"):
-        scenario = Scenario.load(SCENARIOS / f"{name}.yaml", ["experiment.stop=5.5"])
+        # The native C plant has the idealised sensor only (no noise PSD, gain, converter noise or
+        # levelling input): compare with hammer.yaml on the idealised rig.
+        extra = rig.idealised_overrides("hammer") if name == "hammer" else []
+        scenario = Scenario.load(SCENARIOS / f"{name}.yaml", ["experiment.stop=5.5", *extra])
         run = run_scenario(scenario, tmp_path_factory.mktemp(name), progress=False, plots=False)
         assert run.status == "ok"
         signal = scenario.model.analysis.payload_acceleration
