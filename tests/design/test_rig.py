@@ -139,3 +139,14 @@ def test_shipped_scenarios_are_the_realistic_rig(name: str) -> None:
         for key, value in rig.plant_params(name).items():
             assert plant[key] == pytest.approx(value), (case, key)
         assert plant.get("adc_bits", 16) == 16 and plant["sensor_noise_psd"] > 0 and plant["adc_noise_rms"] > 0
+
+
+@pytest.mark.parametrize("name", ["hammer", "seismic", "combined"])
+def test_idealised_overrides_restore_the_rig_of_before(name: str) -> None:
+    sc = Scenario.load(ROOT / "scenarios" / f"{name}.yaml", rig.idealised_overrides(name))
+    for case in sc.cases:
+        system = sc.system(case)
+        plant = system.component("plant").parameters
+        assert plant["sensor_noise_psd"] == 0 and plant["adc_noise_rms"] == 0 and plant["sensor_hp_hz"] == 0
+        assert plant["conditioning_gain"] == 1 and plant["adc_bits"] == (16 if name == "hammer" else 0)
+        assert system.component("levelling").parameters["enabled"] is False
