@@ -18,6 +18,7 @@ Rows (hammer scenario, TDC case, L = 1 ms):
 from __future__ import annotations
 
 import argparse
+import copy
 import importlib
 import json
 import math
@@ -78,14 +79,38 @@ class _Marks:
         return float(np.median(rates)), (c1 - c0) / (k1 - k0)
 
 
+#: Plant parameters of the realistic rig (issue #17) that the bench leaves out.
+_RIG_KEYS = ("sensor_noise_psd", "sensor_hp_hz", "conditioning_gain", "adc_noise_rms", "noise_seed")
+
+
+def two_fmu_doc(doc: dict[str, Any]) -> dict[str, Any]:
+    """The bench's system: the scenario's plant and controller only, on the idealised sensor (no levelling
+    FMU, no noise), so that every row times the same two-FMU loop as the plain loop (d) and the native
+    FMUs (e) compute, and the timings stay comparable with the earlier ones (docs/performance.md)."""
+    doc = copy.deepcopy(doc)
+    if "levelling" not in doc.get("components", {}):
+        return doc
+    del doc["components"]["levelling"]
+    plant = doc["components"]["plant"].get("parameters") or {}
+    doc["components"]["plant"]["parameters"] = {k: v for k, v in plant.items() if k not in _RIG_KEYS}
+    doc["connections"] = [c for c in doc.get("connections", []) if "levelling." not in f"{c['from']} {c['to']}"]
+    doc["experiment"]["order"] = [c for c in doc["experiment"].get("order", []) if c != "levelling"]
+    doc["record"]["variables"] = [v for v in doc["record"]["variables"] if not v.startswith("levelling.")]
+    for case in doc.get("cases", {}).values():
+        case.get("components", {}).pop("levelling", None)
+        if "record" in case:
+            case["record"] = [v for v in case["record"] if not v.startswith("levelling.")]
+    return doc
+
+
 def _load(scenario: Path, stop: float, overrides: list[str], case: str = "tdc") -> tuple[Any, dict, dict[str, Any]]:
     """The scenario, its prepared case (`systems[case]`) and its signals as `pvi-cosim run` makes them (arrays or
     streams, `runner.case_signals`; `np.asarray` gives the samples)."""
     from pvi_cosim.scenario.prepare import case_signals, prepare
-    from pvi_cosim.scenario.schema import Scenario
+    from pvi_cosim.scenario.schema import Scenario, load_yaml
     from pvi_cosim.signals import disturbances
 
-    sc = Scenario.load(scenario, [f"experiment.stop={stop}", *overrides])
+    sc = Scenario.from_doc(two_fmu_doc(load_yaml(scenario)), scenario, [f"experiment.stop={stop}", *overrides])
     systems = prepare(sc, [case])
     m = sc.model
     sources = disturbances.build_sources(m.disturbances, sc.where, sc.path.parent)

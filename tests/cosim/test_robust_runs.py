@@ -177,7 +177,7 @@ def test_second_ctrl_c_ends_a_hanging_run_as_interrupted(tmp_path, test_fmus):
 def test_unstable_tdc_loop_is_reported_as_unstable_with_its_time(tmp_path, capsys):
     # Mbar' = 2.0 is beyond the sampled loop's upper bound (1.29 V/(m/s3) at 1 ms, docs/stability.md).
     # With the shipped +-10 V valve limits the loop only chatters at the limits (bounded); without
-    # them it grows until the chamber pressure leaves [0, 2 MPa] shortly after the hammer blow at 1 s.
+    # them it grows until the chamber pressure leaves [0, 2 MPa].
     out = tmp_path / "out"
     rc = main(["run", str(ROOT / "scenarios" / "hammer.yaml"), "--out", str(out), "--quiet", "--no-plots",
                "--case", "tdc", "--set", "experiment.stop=3",
@@ -188,7 +188,9 @@ def test_unstable_tdc_loop_is_reported_as_unstable_with_its_time(tmp_path, capsy
     case = metrics(out)["cases"]["tdc"]
     assert case["status"] == "unstable" and case["partial"] is True
     assert "plant.P_chamber" in case["message"] and "out of range" in case["message"]
-    assert 1.0 < case["stopped_at"] < 2.0
+    # The realistic rig's sensor noise starts the growth at once (stopped at 0.09 s); on the noise-free
+    # rig it waited for the blow at 1 s.
+    assert 0.0 < case["stopped_at"] < 2.0
     data = read_csv(out / "tdc.csv")
     assert data["time"][-1] == pytest.approx(case["stopped_at"])
     assert np.all(np.isfinite(data["plant.x_p"]))
