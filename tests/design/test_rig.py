@@ -150,3 +150,14 @@ def test_idealised_overrides_restore_the_rig_of_before(name: str) -> None:
         assert plant["sensor_noise_psd"] == 0 and plant["adc_noise_rms"] == 0 and plant["sensor_hp_hz"] == 0
         assert plant["conditioning_gain"] == 1 and plant["adc_bits"] == (16 if name == "hammer" else 0)
         assert system.component("levelling").parameters["enabled"] is False
+
+
+def test_tde_error_of_the_noise_calibration_grows_with_the_converter_noise() -> None:
+    # 5 s of the seismic tdc case: the TDE error is the idealised 0.006 plus a part that grows with
+    # the noise referred to the payload; the fitted 5.34e-4 V gives 0.031 over 260 s (docs/calibration.md).
+    from pvi_cosim.design import noise_calibration as nc
+
+    base = rig.plant_params("seismic")
+    ratios = [nc.tde_ratio(nc.seismic_tdc({**base, "adc_noise_rms": n}, stop=5.0))[0] for n in (0.0, 5.34e-4, 2e-3)]
+    assert ratios[0] < ratios[1] < ratios[2]
+    assert 0.02 < ratios[1] < 0.045
