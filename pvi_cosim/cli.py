@@ -20,8 +20,14 @@ def _cmd_build(args: argparse.Namespace) -> int:
     from .build import build_all
     from .native import build_native
 
-    build = build_native if args.native else build_all
-    for name, path in build(Path(args.out) if args.out else None, force=args.force).items():
+    out = Path(args.out) if args.out else None
+    if args.fmi != 2 and not args.native:
+        raise BadInput(f"--fmi {args.fmi}: only the native FMUs are built for FMI 3.0; add --native")
+    if args.native:
+        built = build_native(out, force=args.force, fmi=args.fmi)
+    else:
+        built = build_all(out, force=args.force)
+    for name, path in built.items():
         print(f"{name}: {path}")
     return EXIT_OK
 
@@ -153,6 +159,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--force", action="store_true", help="rebuild even if the cache is up to date")
     p.add_argument("--native", action="store_true",
                    help="build the native C FMUs (NativePviPlant, NativeTdc) with gcc instead (docs/native.md)")
+    p.add_argument("--fmi", type=int, choices=(2, 3), default=2,
+                   help="FMI version of the native FMUs (default 2; 3 writes FMI 3.0 ones, into build/fmus/fmi3)")
     p.set_defaults(func=_cmd_build)
 
     p = sub.add_parser("run", help="run a scenario's cases, write CSVs, metrics.json and figures",

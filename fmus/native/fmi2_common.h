@@ -1,12 +1,14 @@
 /*
- * The FMI 2.0 co-simulation API around one model, shared by the native FMUs (included once by each).
+ * The FMI 2.0 co-simulation API around one model, shared by the native FMUs (included once by each,
+ * through the FMI_COMMON macro of the generated header; fmi3_common.h is the FMI 3.0 twin).
  *
- * The model file defines, before including this header:
- *   - VARS_HEADER's enums (R_*, I_*, B_*, N_REAL, N_INT, N_BOOL), start values and kinds, generated
- *     by pvi_cosim/native.py from the same table as modelDescription.xml;
+ * The model file includes, before this header:
+ *   - its generated <model>_vars.h (pvi_cosim/native.py, from the same table as modelDescription.xml):
+ *     MODEL_NAME, MODEL_GUID, the enums R_*, I_*, B_*, N_REAL, N_INT, N_BOOL, start values and kinds;
  *   - `State`, a plain struct whose first members are STATE_VARIABLES: everything the model needs,
  *     by value, so that fmi2GetFMUstate/fmi2SerializeFMUstate are a copy of it;
- *   - model_defaults(State *), model_exit_init(Instance *), model_do_step(Instance *, t, h).
+ *   - model_defaults(State *), model_exit_init(Instance *), model_do_step(Instance *, t, h), the
+ *     last two returning ST_OK, ST_WARNING or ST_ERROR (the same numbers in FMI 2.0 and 3.0).
  * Variables live in s.r / s.i / s.b indexed by value reference. Setting a parameter sets s.dirty,
  * so the model can re-derive its coefficients at the next doStep, as the Python FMUs do.
  */
@@ -21,6 +23,9 @@
 
 #include "fmi2Functions.h"
 
+/* model-side status codes: fmi2OK, fmi2Warning, fmi2Error */
+enum { ST_OK = fmi2OK, ST_WARNING = fmi2Warning, ST_ERROR = fmi2Error };
+
 /* math.pi of Python (M_PI is not in strict C99) */
 #define PI 3.141592653589793
 
@@ -28,7 +33,7 @@ enum { PHASE_INSTANTIATED, PHASE_INIT, PHASE_STEP, PHASE_TERMINATED };
 
 typedef struct Instance Instance;
 
-static void log_msg(Instance *c, fmi2Status status, const char *fmt, ...);
+static void log_msg(Instance *c, int status, const char *fmt, ...);
 
 #define STATE_MAGIC 0x50564931u /* "PVI1": a serialized state from another build is refused */
 
@@ -39,8 +44,8 @@ typedef struct {
 
 /* ---- provided by the model file ---- */
 static void model_defaults(State *s);
-static fmi2Status model_exit_init(Instance *c);
-static fmi2Status model_do_step(Instance *c, double t, double h);
+static int model_exit_init(Instance *c);
+static int model_do_step(Instance *c, double t, double h);
 
 struct Instance {
     State s;
@@ -50,7 +55,7 @@ struct Instance {
     fmi2CallbackFunctions cb;
 };
 
-static void log_msg(Instance *c, fmi2Status status, const char *fmt, ...) {
+static void log_msg(Instance *c, int status, const char *fmt, ...) {
     if (!c->cb.logger) return;
     if (status == fmi2OK && !c->logging) return;
     char text[1024];
@@ -60,7 +65,7 @@ static void log_msg(Instance *c, fmi2Status status, const char *fmt, ...) {
     va_end(args);
     const char *category = status >= fmi2Error ? "logStatusError" : "logStatusWarning";
     /* the message goes through "%s" so that a '%' in it is not read as a format by the host */
-    c->cb.logger(c->cb.componentEnvironment, c->name, status, category, "%s", text);
+    c->cb.logger(c->cb.componentEnvironment, c->name, (fmi2Status)status, category, "%s", text);
 }
 
 #define INSTANCE(fn)                                                   \
@@ -149,9 +154,9 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component component) {
         log_msg(c, fmi2Error, "fmi2ExitInitializationMode outside initialization mode");
         return fmi2Error;
     }
-    fmi2Status status = model_exit_init(c);
-    if (status <= fmi2Warning) c->phase = PHASE_STEP;
-    return status;
+    int status = model_exit_init(c);
+    if (status <= ST_WARNING) c->phase = PHASE_STEP;
+    return (fmi2Status)status;
 }
 
 fmi2Status fmi2Terminate(fmi2Component component) {
@@ -373,7 +378,7 @@ fmi2Status fmi2DoStep(fmi2Component component, fmi2Real t, fmi2Real h, fmi2Boole
         log_msg(c, fmi2Error, "fmi2DoStep outside step mode (call fmi2ExitInitializationMode first)");
         return fmi2Error;
     }
-    return model_do_step(c, t, h);
+    return (fmi2Status)model_do_step(c, t, h);
 }
 
 fmi2Status fmi2CancelStep(fmi2Component component) {

@@ -1,14 +1,17 @@
 /*
- * NativePviPlant: the PviPlant physics in C, FMI 2.0 co-simulation, no Python.
+ * NativePviPlant: the PviPlant physics in C, FMI 2.0 or 3.0 co-simulation, no Python.
  *
- * A port of fmus/pvi_plant/pvi_plant_model.py with its default model: linear chamber of eq. (2),
- * no Dahl hysteresis, exact discretization of the linear model (integrator 0/2 of the Python plant).
- * The matrix exponential, the output equations, the ADC quantization and the noise generator
- * (CPython's MT19937 seeding, random() and random.gauss) follow the Python code operation by
- * operation, so the two agree to rounding (compiled with -ffp-contract=off). The Python plant's
- * nonlinear chamber, hysteresis and RK4 integrator are not ported and not exposed. docs/native.md.
+ * A port of fmus/pvi_plant/pvi_plant_model.py, all of it: the linear chamber of eq. (2) or the
+ * polytropic chamber with varying volume, the Dahl hysteresis of the diaphragm, RK4 with substeps
+ * and the exact discretization of the linear model. The matrix exponential, the RK4 stages, the
+ * output equations, the ADC quantization and the noise generator (CPython's MT19937 seeding,
+ * random() and random.gauss) follow the Python code operation by operation, so the two agree to
+ * rounding (compiled with -ffp-contract=off). See docs/native.md.
+ *
+ * The generated header NativePviPlant_vars.h (pvi_cosim/native.py) defines the variables, the GUID
+ * or instantiation token, and which FMI API header (FMI_COMMON) wraps the model.
  */
-#include VARS_HEADER
+#include "NativePviPlant_vars.h"
 
 #include <math.h>
 #include <stdint.h>
@@ -19,8 +22,9 @@
 typedef struct {
     STATE_VARIABLES;
     /* coefficients derived from the parameters (configure) */
-    double m, Ap, Vt, P0, RT, n, kd, cd, tau, K, vlim, sens, noise, range, lsb, Bp, Cq, m_gas0;
-    int bits;
+    double m, Ap, Vt, P0, RT, n, kd, cd, Fc, sigma, tau, K, vlim, sens, noise, range, lsb, Bp, Cq, m_gas0;
+    double max_substep;
+    int bits, nonlinear, hyst, method;
     double code_max, code_min;
     /* dynamic states: deviations from static equilibrium */
     double x, v, p, q, dm, Fh;
@@ -35,7 +39,10 @@ typedef struct {
     double gauss_next;
 } State;
 
-#include "fmi2_common.h"
+#include FMI_COMMON
+
+/* integrator codes of pvi_plant_model (AUTO, RK4, EXACT) */
+enum { AUTO, RK4, EXACT };
 
 /* ---- CPython's Mersenne Twister (Modules/_randommodule.c) and random.gauss (Lib/random.py) ---- */
 
@@ -203,10 +210,11 @@ static void expm(double a[NA][NA], double out[NA][NA]) {
 
 /* ---- the model ---- */
 
-/* Checks of pvi_plant_model.validate for the exposed parameters; writes a message, returns 0 if bad. */
+/* pvi_plant_model.validate, in the same order, with the native names; writes a message, returns 0 if bad. */
 static int validate(const State *s, char *msg, size_t size) {
-    static const int positive[] = {R_mass, R_A_eff, R_V_0, R_p_0, R_R_air, R_T_air, R_kappa, R_tau_valve, R_adc_range};
-    static const int nonneg[] = {R_k_membrane, R_c_membrane, R_u_valve_max, R_acc_noise_rms};
+    static const int positive[] = {R_mass, R_A_eff, R_V_0, R_p_0, R_R_air, R_T_air, R_kappa, R_tau_valve,
+                                   R_dt_max, R_adc_range};
+    static const int nonneg[] = {R_k_membrane, R_c_membrane, R_F_hyst, R_k_hyst, R_u_valve_max, R_acc_noise_rms};
     static const int finite[] = {R_K_valve, R_acc_sens, R_z_payload_0};
     size_t used = 0;
     msg[0] = '\0';
@@ -231,6 +239,14 @@ static int validate(const State *s, char *msg, size_t size) {
     }
     if (s->i[I_adc_bits] < 0 || s->i[I_adc_bits] > 32)
         PROBLEM("adc_bits=%d must be in 0..32 (0 = no quantization)", s->i[I_adc_bits]);
+    int solver = s->i[I_solver];
+    if (solver != AUTO && solver != RK4 && solver != EXACT)
+        PROBLEM("solver=%d must be 0 (auto), 1 (RK4) or 2 (exact)", solver);
+    else if (solver == EXACT && (s->b[B_polytropic_chamber] || s->r[R_F_hyst] != 0))
+        PROBLEM("solver=2 (exact discretization) needs a linear model: set polytropic_chamber=false and "
+                "F_hyst=0, or use solver=0 (auto) / 1 (RK4)");
+    if (used == 0 && s->b[B_polytropic_chamber] && s->r[R_V_0] + s->r[R_A_eff] * s->r[R_z_payload_0] <= 0)
+        PROBLEM("z_payload_0 collapses the chamber volume (V_0 + A_eff*z_payload_0 <= 0)");
 #undef PROBLEM
     return used == 0;
 }
@@ -243,8 +259,11 @@ static void configure(State *s) {
     s->P0 = r[R_p_0];
     s->RT = r[R_R_air] * r[R_T_air];
     s->n = r[R_kappa];
+    s->nonlinear = s->b[B_polytropic_chamber];
     s->kd = r[R_k_membrane];
     s->cd = r[R_c_membrane];
+    s->Fc = r[R_F_hyst];
+    s->sigma = r[R_k_hyst];
     s->tau = r[R_tau_valve];
     s->K = r[R_K_valve];
     s->vlim = r[R_u_valve_max];
@@ -252,9 +271,13 @@ static void configure(State *s) {
     s->noise = r[R_acc_noise_rms];
     s->bits = s->i[I_adc_bits];
     s->range = r[R_adc_range];
+    s->max_substep = r[R_dt_max];
+    s->hyst = s->Fc > 0.0;
     s->Bp = s->n * s->Ap * s->P0 / s->Vt;
     s->Cq = s->n * s->RT / s->Vt;
     s->m_gas0 = s->P0 * s->Vt / s->RT;
+    s->method = s->i[I_solver];
+    if (s->method == AUTO) s->method = (s->nonlinear || s->hyst) ? RK4 : EXACT;
     if (s->bits > 0) {
         s->lsb = 2.0 * s->range / ldexp(1.0, s->bits);
         s->code_max = ldexp(1.0, s->bits - 1) - 1.0;
@@ -293,16 +316,27 @@ static void outputs(State *s, double x_b, double v_b, double F_d) {
     s->r[R_acc_meas_V] = y;
 }
 
-static void reset(State *s) {
+/* PlantModel.reset: returns 0 (message in msg) if the polytropic chamber starts collapsed. */
+static int reset(State *s, char *msg, size_t size) {
     mt_seed(s, s->i[I_noise_seed]);
     double x0 = s->r[R_z_payload_0], x_b = s->r[R_z_base];
     s->x = x0;
     s->v = 0.0;
-    s->p = -s->Bp * (x0 - x_b);
+    if (s->nonlinear) {
+        double V = s->Vt + s->Ap * (x0 - x_b);
+        if (V <= 0) {
+            snprintf(msg, size, "initial chamber volume %.17g m3 <= 0 (z_payload_0=%.17g, z_base=%.17g)", V, x0, x_b);
+            return 0;
+        }
+        s->p = s->P0 * pow(s->Vt / V, s->n) - s->P0;
+    } else {
+        s->p = -s->Bp * (x0 - x_b);
+    }
     s->q = 0.0;
     s->dm = 0.0;
     s->Fh = 0.0;
     outputs(s, x_b, s->r[R_dz_base], s->r[R_F_dist]);
+    return 1;
 }
 
 static void transition(State *s, double h) {
@@ -327,68 +361,147 @@ static void transition(State *s, double h) {
     s->have_phi = 1;
 }
 
+/* The exact step: [x, v, p, q, dm]' = rows of exp(M h) . u, summed left to right as in Python. */
+static void step_exact(State *s, double h, double Vc, double F_d, double x_b, double v_b, double a_b) {
+    transition(s, h);
+    double u[NA] = {s->x, s->v, s->p, s->q, s->dm, Vc, F_d, x_b, v_b, a_b};
+    double next[5];
+    for (int i = 0; i < 5; i++) {
+        double sum = 0.0;
+        for (int j = 0; j < NA; j++) sum += s->phi[i][j] * u[j];
+        next[i] = sum;
+    }
+    s->x = next[0], s->v = next[1], s->p = next[2], s->q = next[3], s->dm = next[4];
+}
+
+/* The inputs of one RK4 step: held valve command and force, base on a parabola from s = 0. */
+typedef struct {
+    double Kq, itau, F_d, x_b0, v_b0, a_b;
+} Drive;
+
+/* The `deriv` closure of PlantModel._step_rk4, same expressions in the same order. Returns 0 and
+ * writes a message if the polytropic chamber's volume collapsed. */
+static int deriv(const State *s, const Drive *d, const double y[5], double t_sub, double out[4], char *msg,
+                 size_t size) {
+    double x = y[0], v = y[1], p = y[2], q = y[3], Fh = y[4];
+    double vb = d->v_b0 + d->a_b * t_sub;
+    double xb = d->x_b0 + (d->v_b0 + 0.5 * d->a_b * t_sub) * t_sub;
+    double vr = v - vb;
+    double a = (s->Ap * p + d->F_d - s->kd * (x - xb) - s->cd * vr + Fh) / s->m;
+    double dp;
+    if (s->nonlinear) {
+        double V = s->Vt + s->Ap * (x - xb);
+        if (V <= 0.0) {
+            snprintf(msg, size, "chamber volume collapsed: V=%.17g m3 (z_payload - z_base = %.17g m)", V, x - xb);
+            return 0;
+        }
+        dp = s->n / V * (s->RT * q - (s->P0 + p) * s->Ap * vr);
+    } else {
+        dp = s->Cq * q - s->Bp * vr;
+    }
+    out[0] = a;
+    out[1] = dp;
+    out[2] = (d->Kq - q) * d->itau;
+    out[3] = s->hyst ? s->sigma * (-vr - fabs(vr) * Fh / s->Fc) : 0.0;
+    return 1;
+}
+
+/* PlantModel._step_rk4: classical RK4 over ceil(h / dt_max) equal substeps. */
+static int step_rk4(State *s, double h, double Vc, const Drive *base, char *msg, size_t size) {
+    double n_sub = ceil(h / s->max_substep * (1.0 - 1e-12));
+    long nsub = n_sub < 1.0 ? 1 : (long)n_sub;
+    double dt = h / (double)nsub;
+    Drive d = *base;
+    d.Kq = s->K * Vc;
+    d.itau = 1.0 / s->tau;
+    double x = s->x, v = s->v, p = s->p, q = s->q, dm = s->dm, Fh = s->Fh;
+    double half = 0.5 * dt;
+    double k1[4], k2[4], k3[4], k4[4];
+    for (long k = 0; k < nsub; k++) {
+        double t_sub = (double)k * dt;
+        double y1[5] = {x, v, p, q, Fh};
+        if (!deriv(s, &d, y1, t_sub, k1, msg, size)) return 0;
+        double x2 = x + half * v, v2 = v + half * k1[0], pp2 = p + half * k1[1], qq2 = q + half * k1[2];
+        double F2 = Fh + half * k1[3];
+        double y2[5] = {x2, v2, pp2, qq2, F2};
+        if (!deriv(s, &d, y2, t_sub + half, k2, msg, size)) return 0;
+        double x3 = x + half * v2, v3 = v + half * k2[0], pp3 = p + half * k2[1], qq3 = q + half * k2[2];
+        double F3 = Fh + half * k2[3];
+        double y3[5] = {x3, v3, pp3, qq3, F3};
+        if (!deriv(s, &d, y3, t_sub + half, k3, msg, size)) return 0;
+        double x4 = x + dt * v3, v4 = v + dt * k3[0], pp4 = p + dt * k3[1], qq4 = q + dt * k3[2];
+        double F4 = Fh + dt * k3[3];
+        double y4[5] = {x4, v4, pp4, qq4, F4};
+        if (!deriv(s, &d, y4, t_sub + dt, k4, msg, size)) return 0;
+        double w = dt / 6.0;
+        x += w * (v + 2.0 * (v2 + v3) + v4);
+        v += w * (k1[0] + 2.0 * (k2[0] + k3[0]) + k4[0]);
+        p += w * (k1[1] + 2.0 * (k2[1] + k3[1]) + k4[1]);
+        dm += w * (q + 2.0 * (qq2 + qq3) + qq4);
+        q += w * (k1[2] + 2.0 * (k2[2] + k3[2]) + k4[2]);
+        Fh += w * (k1[3] + 2.0 * (k2[3] + k3[3]) + k4[3]);
+    }
+    s->x = x, s->v = v, s->p = p, s->q = q, s->dm = dm, s->Fh = Fh;
+    return 1;
+}
+
 static void model_defaults(State *s) {
+    char msg[300];
     memset(s, 0, sizeof *s);
     memcpy(s->r, START_REAL, sizeof s->r);
     memcpy(s->i, START_INT, sizeof s->i);
     memcpy(s->b, START_BOOL, sizeof s->b);
     configure(s);
-    reset(s);
+    (void)reset(s, msg, sizeof msg); /* the defaults are linear: cannot fail */
 }
 
-static fmi2Status model_exit_init(Instance *c) {
+static int fail(Instance *c, const char *what, const char *msg) {
+    c->s.failed = 1;
+    log_msg(c, ST_ERROR, "%s%s", what, msg);
+    return ST_ERROR;
+}
+
+static int model_exit_init(Instance *c) {
     State *s = &c->s;
     char msg[800];
-    if (!validate(s, msg, sizeof msg)) {
-        s->failed = 1;
-        log_msg(c, fmi2Error, "invalid %s parameters: %s", MODEL_NAME, msg);
-        return fmi2Error;
-    }
+    if (!validate(s, msg, sizeof msg)) return fail(c, "invalid " MODEL_NAME " parameters: ", msg);
     configure(s);
-    reset(s);
+    if (!reset(s, msg, sizeof msg)) return fail(c, "", msg);
     s->failed = 0;
-    return fmi2OK;
+    return ST_OK;
 }
 
-static fmi2Status model_do_step(Instance *c, double t, double h) {
+static int model_do_step(Instance *c, double t, double h) {
     State *s = &c->s;
     char msg[800];
     if (s->dirty) {
-        if (!validate(s, msg, sizeof msg)) {
-            s->failed = 1;
-            log_msg(c, fmi2Error, "invalid %s parameters: %s", MODEL_NAME, msg);
-            return fmi2Error;
-        }
+        if (!validate(s, msg, sizeof msg)) return fail(c, "invalid " MODEL_NAME " parameters: ", msg);
         configure(s);
     }
     if (s->failed) {
-        log_msg(c, fmi2Error, "cannot step: the plant failed before");
-        return fmi2Error;
+        log_msg(c, ST_ERROR, "cannot step: the plant failed before");
+        return ST_ERROR;
     }
     double V_valve = s->r[R_u_valve_V], x_b = s->r[R_z_base], v_b = s->r[R_dz_base], a_b = s->r[R_ddz_base];
     double F_d = s->r[R_F_dist];
     if (h > 0.0) {
         double lim = s->vlim;
         double Vc = V_valve > lim ? lim : (V_valve < -lim ? -lim : V_valve);
-        transition(s, h);
-        double u[NA] = {s->x, s->v, s->p, s->q, s->dm, Vc, F_d, x_b, v_b, a_b};
-        double next[5];
-        for (int i = 0; i < 5; i++) {
-            double sum = 0.0;
-            for (int j = 0; j < NA; j++) sum += s->phi[i][j] * u[j];
-            next[i] = sum;
+        if (s->method == EXACT) {
+            step_exact(s, h, Vc, F_d, x_b, v_b, a_b);
+        } else {
+            Drive d = {0.0, 0.0, F_d, x_b, v_b, a_b};
+            if (!step_rk4(s, h, Vc, &d, msg, sizeof msg)) return fail(c, "", msg);
         }
-        s->x = next[0], s->v = next[1], s->p = next[2], s->q = next[3], s->dm = next[4];
         if (!isfinite(s->x + s->v + s->p + s->q + s->dm + s->Fh)) {
-            s->failed = 1;
-            log_msg(c, fmi2Error, "non-finite plant state at t=%.9g s: z_payload=%g, vel_payload=%g, p-p_0=%g",
-                    t + h, s->x, s->v, s->p);
-            return fmi2Error;
+            snprintf(msg, sizeof msg, "non-finite plant state at t=%.9g s: z_payload=%g, vel_payload=%g, p-p_0=%g, "
+                     "mdot_in=%g, F_hyst state=%g", t + h, s->x, s->v, s->p, s->q, s->Fh);
+            return fail(c, "", msg);
         }
     } else if (h < 0.0) {
-        log_msg(c, fmi2Error, "negative step size h=%g", h);
-        return fmi2Error;
+        log_msg(c, ST_ERROR, "negative step size h=%g", h);
+        return ST_ERROR;
     }
     outputs(s, x_b + (v_b + 0.5 * a_b * h) * h, v_b + a_b * h, F_d);
-    return fmi2OK;
+    return ST_OK;
 }

@@ -1,12 +1,12 @@
 /*
- * NativeTdc: the discrete time-delay control law of eq. (23) in C, FMI 2.0 co-simulation, no Python.
+ * NativeTdc: the discrete time-delay control law of eq. (23) in C, FMI 2.0 or 3.0 co-simulation, no Python.
  *
  * A port of fmus/tdc_controller/tdc_law.py (TdcLaw.sample), fmus/common/sample_clock.py and the
  * doStep checks of fmus/common/sampled_controller.py, operation by operation, so that it agrees
  * with TdcController to rounding. Timing: doStep(t, h) samples acc_meas_V (its value at t) and the
  * outputs are the command for [t, t+h]. See docs/native.md and docs/controller.md.
  */
-#include VARS_HEADER
+#include "NativeTdc_vars.h"
 
 #include <math.h>
 
@@ -22,7 +22,7 @@ typedef struct {
     int warned_slow;
 } State;
 
-#include "fmi2_common.h"
+#include FMI_COMMON
 
 static void publish(State *s) {
     s->r[R_u_valve_V] = s->v_valve;
@@ -42,9 +42,9 @@ static void model_defaults(State *s) {
     publish(s);
 }
 
-static fmi2Status model_exit_init(Instance *c) {
+static int model_exit_init(Instance *c) {
     (void)c;
-    return fmi2OK;
+    return ST_OK;
 }
 
 /* TdcLaw.sample: one sampling instant with period L. */
@@ -109,7 +109,7 @@ static int due(Instance *c, double t, double h, double period) {
     }
     if (h > period * (1.0 + 1e-9) && !s->warned_slow) {
         s->warned_slow = 1;
-        log_msg(c, fmi2Warning,
+        log_msg(c, ST_WARNING,
                 "%s: communication step %g > T_sample %g: the controller samples at most once per doStep, "
                 "still with L = T_sample in the law", MODEL_NAME, h, period);
     }
@@ -121,27 +121,27 @@ static int due(Instance *c, double t, double h, double period) {
     return 1;
 }
 
-static fmi2Status model_do_step(Instance *c, double t, double h) {
+static int model_do_step(Instance *c, double t, double h) {
     State *s = &c->s;
     double acc = s->r[R_acc_meas_V];
     if (!isfinite(acc)) {
-        log_msg(c, fmi2Error, "%s: non-finite acc_meas_V = %g at t = %g", MODEL_NAME, acc, t);
-        return fmi2Error;
+        log_msg(c, ST_ERROR, "%s: non-finite acc_meas_V = %g at t = %g", MODEL_NAME, acc, t);
+        return ST_ERROR;
     }
     if (s->i[I_jerk_delay] != 0 && s->i[I_jerk_delay] != 1) {
-        log_msg(c, fmi2Error, "%s: jerk_delay must be 0 or 1, got %d", MODEL_NAME, s->i[I_jerk_delay]);
-        return fmi2Error;
+        log_msg(c, ST_ERROR, "%s: jerk_delay must be 0 or 1, got %d", MODEL_NAME, s->i[I_jerk_delay]);
+        return ST_ERROR;
     }
     if (!(h > 0.0)) {
-        log_msg(c, fmi2Error, "%s: step size must be > 0, got %g", MODEL_NAME, h);
-        return fmi2Error;
+        log_msg(c, ST_ERROR, "%s: step size must be > 0, got %g", MODEL_NAME, h);
+        return ST_ERROR;
     }
     double period = s->r[R_T_sample];
     if (period <= 0.0) {
         sample(s, acc, h);
-        return fmi2OK;
+        return ST_OK;
     }
     int take = due(c, t, h, period);
     if (take) sample(s, acc, period);
-    return fmi2OK;
+    return ST_OK;
 }
