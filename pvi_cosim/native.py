@@ -125,7 +125,8 @@ def _compile(cc: str, flags: list[str], sources: Path, model: NativeModel, out: 
     done = subprocess.run(cmd, capture_output=True, text=True)
     if done.returncode != 0:
         errors = [line for line in done.stderr.splitlines() if "error" in line] or done.stderr.splitlines()[-1:]
-        raise BadInput(f"native FMU {model.name} (FMI {fmi}.0): {cc} failed: {errors[0] if errors else done.returncode}")
+        why = errors[0] if errors else done.returncode
+        raise BadInput(f"native FMU {model.name} (FMI {fmi}.0): {cc} failed: {why}")
 
 
 def _build(model: NativeModel, target: Path, digest: str, fmi: int) -> None:

@@ -127,7 +127,8 @@ def build_description_fmi3(model: NativeModel) -> bytes:
     """sources/buildDescription.xml of FMI 3.0: one C99 file, the FMI headers are the importer's."""
     root = ET.Element("fmiBuildDescription", fmiVersion="3.0")
     config = ET.SubElement(root, "BuildConfiguration", modelIdentifier=model.name,
-                           description="cc -std=c99 -shared -fPIC -ffp-contract=off sources/*.c -I<FMI 3.0 headers> -lm")
+                           description="cc -std=c99 -shared -fPIC -ffp-contract=off sources/*.c "
+                                       "-I<FMI 3.0 headers> -lm")
     files = ET.SubElement(config, "SourceFileSet", language="C99", compilerOptions="-ffp-contract=off")
     ET.SubElement(files, "SourceFile", name=model.source)
     ET.SubElement(config, "Library", name="m", description="the C math library (libm on Unix)")
