@@ -114,8 +114,10 @@ def apply(fmu: Path) -> bool:
 
 
 def layer_of(fmu: Path) -> str:
-    """Which layer `fmu`'s linux64 binary is: `lean` or `pythonfmu` (by its exported marker)."""
+    """Which layer `fmu`'s linux64 binary is (behind the shim if there is one): `lean` or `pythonfmu`
+    (by its exported marker)."""
     name = f"{shim.LINUX_BINARIES}{model_identifier(fmu)}.so"
     with zipfile.ZipFile(fmu) as z:
-        data = z.read(name)
+        behind_shim = shim.layer_name(name)
+        data = z.read(behind_shim if behind_shim in z.namelist() else name)
     return "lean" if b"pvilean: could not initialize" in data else "pythonfmu"

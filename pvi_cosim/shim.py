@@ -1,16 +1,21 @@
 """Make pythonfmu FMUs load in C hosts (FMU Compliance Checker, OMSimulator, FMIL-based tools).
 
 pythonfmu's linux64 binary uses libpython without linking it (pythonfmu issue #202), so a C host
-fails with `undefined symbol: _Py_NoneStruct`. `patch_fmu` fixes a built FMU in place:
+fails with `undefined symbol: _Py_NoneStruct`; and an embedded Python that cannot start (a wrong
+PYTHONHOME, a missing libpython) kills the host inside Py_Initialize. `patch_fmu` fixes a built FMU
+in place:
 
-- it compiles `shim/pvishim.c` (with gcc) into `binaries/linux64/libpvishim.so`, with the build
-  interpreter's libpython and home baked in;
-- with patchelf it adds NEEDED entries on `libpvishim.so` and libpython (by soname) to every
-  `binaries/linux64/*.so`, and a RUNPATH `$ORIGIN:<interpreter LIBDIR>` that finds both.
+- the export layer `binaries/linux64/<model>.so` (our lean one or pythonfmu's) moves to
+  `<model>_python.so`, and patchelf gives it a NEEDED entry on libpython (by soname) and a RUNPATH
+  `$ORIGIN:<interpreter LIBDIR>`;
+- `shim/pvishim.c`, compiled with the build interpreter's libpython, version and home baked in,
+  becomes `<model>.so`: it links no Python, so a host can always load it.
 
-At load time the shim promotes libpython to RTLD_GLOBAL (needed by C-extension modules such as
-`math`) and pins the build interpreter's home. In a process that already runs Python (fmpy,
-libcosimpy) it does nothing. See docs/fmu-hosts.md.
+Its fmi2Instantiate loads libpython with RTLD_GLOBAL (needed by C-extension modules such as `math`),
+pins the build interpreter's home and checks that the home has the standard library; if anything
+is missing it logs why (which Python, which home, what to install or set) and returns NULL.
+Otherwise it loads the layer and forwards every FMI call to it. In a process that already runs
+Python (fmpy, libcosimpy) it only forwards. See docs/fmu-hosts.md.
 
 Needs a shared libpython (Py_ENABLE_SHARED), gcc and patchelf (the PyPI wheel) at build time;
 `unavailable_reason()` says why the patch cannot be applied here, and the FMU is then left as
@@ -31,7 +36,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 SHIM_SOURCE = Path(__file__).resolve().parent / "shim" / "pvishim.c"
-SHIM_NAME = "libpvishim.so"
+LAYER_SUFFIX = "_python.so"  # <model>.so is the shim, <model>_python.so the export layer behind it
 LINUX_BINARIES = "binaries/linux64/"
 
 
@@ -44,6 +49,7 @@ class PythonLib:
     libdir: Path  # its folder, put on the FMU binary's RUNPATH
     home: Path  # sys.base_prefix: PYTHONHOME for the embedded interpreter
     executable: Path | None = None  # the base interpreter (not a venv's): the embedded sys.executable
+    version: str = f"{sys.version_info[0]}.{sys.version_info[1]}"  # lib/python<version>/ holds the stdlib
 
 
 def python_lib() -> PythonLib | None:
@@ -128,71 +134,87 @@ def build_shim(dest: Path, lib: PythonLib, cc: str) -> Path:
             "/* written by pvi_cosim/shim.py */\n"
             f"#define PVI_LIBPYTHON_SONAME {_c_string(lib.soname)}\n"
             f"#define PVI_LIBPYTHON_PATH {_c_string(str(lib.path))}\n"
+            f"#define PVI_PYTHON_VERSION {_c_string(lib.version)}\n"
             f"#define PVI_PYTHON_HOME {_c_string(str(lib.home))}\n"
             f"#define PVI_PYTHON_HOME_W {_c_string(str(lib.home), wide=True)}\n"
             + (f"#define PVI_PYTHON_EXECUTABLE_W {_c_string(str(lib.executable), wide=True)}\n"
                if lib.executable else "")
         )
-        cmd = [cc, "-std=c11", "-O2", "-Wall", "-fPIC", "-shared", f"-I{tmp}", "-o", str(dest),
-               str(SHIM_SOURCE), "-ldl"]
+        # RUNPATH (new dtags) on LIBDIR: dlopen(soname) from the shim searches it; -fvisibility=hidden
+        # keeps everything but the FMI functions private
+        cmd = [cc, "-std=c11", "-O2", "-Wall", "-Wextra", "-fPIC", "-shared", "-fvisibility=hidden",
+               f"-I{tmp}", f"-I{_fmi_headers()}", f"-Wl,--enable-new-dtags,-rpath,{lib.libdir}", "-o", str(dest),
+               str(SHIM_SOURCE), "-ldl", "-lpthread"]
         done = subprocess.run(cmd, capture_output=True, text=True)
         if done.returncode != 0:
             raise RuntimeError(f"building the shim failed: {' '.join(cmd)}\n{done.stderr}")
     return dest
 
 
+def _fmi_headers() -> Path:
+    import fmpy
+
+    return Path(fmpy.__file__).parent / "c-code"
+
+
 def patch_binary(so: Path, lib: PythonLib, tool: str) -> None:
-    """Add NEEDED libpvishim.so and libpython, and RUNPATH $ORIGIN:<LIBDIR>, to `so` in place."""
-    cmd = [tool, "--add-needed", lib.soname, "--add-needed", SHIM_NAME,
-           "--set-rpath", f"$ORIGIN:{lib.libdir}", str(so)]
+    """Add NEEDED libpython and RUNPATH $ORIGIN:<LIBDIR> to the export layer `so` in place."""
+    cmd = [tool, "--add-needed", lib.soname, "--set-rpath", f"$ORIGIN:{lib.libdir}", str(so)]
     done = subprocess.run(cmd, capture_output=True, text=True)
     if done.returncode != 0:
         raise RuntimeError(f"patchelf failed on {so}: {' '.join(cmd)}\n{done.stderr}")
 
 
-def patch_fmu(fmu: Path) -> bool:
-    """Give `fmu`'s linux64 binaries the shim (rewrites the zip). False if not possible here."""
+def patch_fmu(fmu: Path, lib: PythonLib | None = None) -> bool:
+    """Put the shim in front of `fmu`'s linux64 export layer (rewrites the zip). False if not possible here.
+
+    `lib` overrides the libpython baked into the shim (tests use one that cannot be found)."""
     if unavailable_reason() is not None:
         return False
-    lib, cc, tool = python_lib(), compiler(), patchelf()
+    lib, cc, tool = lib or python_lib(), compiler(), patchelf()
     assert lib is not None and cc is not None and tool is not None
     fmu = Path(fmu)
     with zipfile.ZipFile(fmu) as zin:
         entries = [(info, zin.read(info.filename)) for info in zin.infolist()]
-    data_of = {info.filename: data for info, data in entries}
-    names = list(data_of)
-    targets = [n for n in names if n.startswith(LINUX_BINARIES) and n.endswith(".so")
-               and "/" not in n[len(LINUX_BINARIES):] and n != LINUX_BINARIES + SHIM_NAME]
+    names = {info.filename for info, _ in entries}
+    targets = {n for n in names if n.startswith(LINUX_BINARIES) and n.endswith(".so")
+               and "/" not in n[len(LINUX_BINARIES):] and not n.endswith(LAYER_SUFFIX)
+               and n[:-3] + LAYER_SUFFIX not in names}
     if not targets:
         return False
     with tempfile.TemporaryDirectory(prefix="pvi-patch-") as tmp:
-        shim = build_shim(Path(tmp) / SHIM_NAME, lib, cc)
-        patched: dict[str, bytes] = {}
-        for name in targets:
-            so = Path(tmp) / Path(name).name
-            so.write_bytes(data_of[name])
-            patch_binary(so, lib, tool)
-            patched[name] = so.read_bytes()
-        shim_bytes = shim.read_bytes()
+        shim = build_shim(Path(tmp) / "pvishim.so", lib, cc).read_bytes()
+        layers: dict[str, bytes] = {}
+        for info, data in entries:
+            if info.filename in targets:
+                so = Path(tmp) / "layer.so"
+                so.write_bytes(data)
+                patch_binary(so, lib, tool)
+                layers[info.filename] = so.read_bytes()
     partial = fmu.with_suffix(".shim")
     with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as zout:
         for info, data in entries:
-            if info.filename == LINUX_BINARIES + SHIM_NAME:
+            if info.filename not in targets:
+                zout.writestr(info, data)
                 continue
-            zout.writestr(info, patched.get(info.filename, data))
-            if info.filename == targets[-1]:
-                shim_info = zipfile.ZipInfo(LINUX_BINARIES + SHIM_NAME, date_time=info.date_time)
-                shim_info.compress_type = zipfile.ZIP_DEFLATED
-                shim_info.external_attr = 0o755 << 16
-                zout.writestr(shim_info, shim_bytes)
+            zout.writestr(info, shim)
+            layer_info = zipfile.ZipInfo(info.filename[:-3] + LAYER_SUFFIX, date_time=info.date_time)
+            layer_info.compress_type = zipfile.ZIP_DEFLATED
+            layer_info.external_attr = 0o755 << 16
+            zout.writestr(layer_info, layers[info.filename])
     os.replace(partial, fmu)
     return True
 
 
+def layer_name(binary: str) -> str:
+    """The export layer behind the shim `binaries/linux64/<model>.so`."""
+    return binary[:-3] + LAYER_SUFFIX
+
+
 def is_patched(fmu: Path) -> bool:
-    """Whether `fmu` ships the shim."""
+    """Whether `fmu`'s linux64 binary is the shim (with the export layer beside it)."""
     with zipfile.ZipFile(fmu) as z:
-        return LINUX_BINARIES + SHIM_NAME in z.namelist()
+        return any(n.startswith(LINUX_BINARIES) and n.endswith(LAYER_SUFFIX) for n in z.namelist())
 
 
 def describe() -> str:
@@ -204,7 +226,7 @@ def describe() -> str:
     assert lib is not None
     return "\n".join([
         f"build interpreter:  {sys.executable} (Python {sys.version.split()[0]})",
-        f"libpython (NEEDED): {lib.soname}, found through RUNPATH {lib.libdir}",
+        f"libpython:          {lib.soname} (Python {lib.version}), found through RUNPATH {lib.libdir}",
         f"pinned home:        {lib.home} (Py_SetPythonHome, unless PYTHONHOME is set)",
         f"sys.executable:     {lib.executable} (Py_SetProgramName, with the home)",
         f"shim compiler:      {compiler()}; patchelf: {patchelf()}",

@@ -137,13 +137,18 @@ def test_c_host_fmus_have_the_lean_export_layer(fmus: dict[str, Path]) -> None:
     assert {lean.layer_of(p) for p in fmus.values()} == {expected}
 
 
-def test_host_has_no_python_and_fmu_binary_needs_shim(host: Path, fmus: dict[str, Path]) -> None:
+def test_host_has_no_python_and_fmu_binary_is_the_shim(host: Path, fmus: dict[str, Path], tmp_path: Path) -> None:
+    """The host links no Python; the FMU's <model>.so (the shim) neither; the layer behind it needs libpython."""
     tool = shim.patchelf()
     assert tool is not None
-    host_needed = subprocess.run([tool, "--print-needed", str(host)], capture_output=True, text=True, check=True)
-    assert "python" not in host_needed.stdout
-    with zipfile.ZipFile(fmus["PviPlant"]) as z:
-        assert "binaries/linux64/libpvishim.so" in z.namelist()
+
+    def needed(path: Path) -> str:
+        return subprocess.run([tool, "--print-needed", str(path)], capture_output=True, text=True, check=True).stdout
+
+    assert "python" not in needed(host)
+    unzip = _unzip(fmus["PviPlant"], tmp_path / "u")
+    assert "python" not in needed(unzip / "binaries/linux64/PviPlant.so")
+    assert "libpython" in needed(unzip / "binaries/linux64/PviPlant_python.so")
     assert shim.is_patched(fmus["TdcController"])
 
 
@@ -163,6 +168,55 @@ def test_unpatched_fmu_fails_in_c_host(host: Path, tmp_path: Path, monkeypatch: 
                           capture_output=True, text=True, timeout=60)
     assert done.returncode == 3
     assert "undefined symbol" in done.stderr
+
+
+def _instantiate_fails(host: Path, fmu: Path, tmp_path: Path, env: dict[str, str]) -> str:
+    """Run `fmu` in the C host under `env`: fmi2Instantiate must return NULL, the host must live on to say so."""
+    md = read_model_description(str(fmu))
+    fmu_dir = _unzip(fmu, tmp_path / "u")
+    done = subprocess.run([str(host), str(fmu_dir), md.coSimulation.modelIdentifier, md.guid, "1", "0.001"],
+                          env={**MINIMAL_ENV, **env}, capture_output=True, text=True, timeout=60)
+    assert done.returncode == 3, done.stderr  # the host's own exit code for a failed FMI call, not a crash
+    assert "fmi2Instantiate returned NULL" in done.stderr
+    assert "Fatal Python error" not in done.stderr
+    return done.stderr
+
+
+def test_bad_pythonhome_is_an_fmi_error_not_a_crash(host: Path, fmus: dict[str, Path], tmp_path: Path) -> None:
+    """With PYTHONHOME pointing elsewhere, Py_Initialize would abort the host (init_fs_encoding)."""
+    lib = shim.python_lib()
+    assert lib is not None
+    bad = tmp_path / "no-python-here"
+    bad.mkdir()
+    log = _instantiate_fails(host, fmus["TdcController"], tmp_path, {"PYTHONHOME": str(bad)})
+    assert f"its home {bad} (from PYTHONHOME) has no standard library" in log
+    assert f"{bad}/lib/python{lib.version}/os.py is missing" in log
+    assert "Unset PYTHONHOME, or set it to the prefix of a Python" in log and str(lib.home) in log
+
+
+def test_missing_libpython_is_an_fmi_error_not_a_crash(host: Path, tmp_path: Path) -> None:
+    """A shim whose libpython is nowhere (as on a machine without the build's Python) says so and returns NULL."""
+    lib = shim.python_lib()
+    if shim.unavailable_reason() is not None or lib is None:
+        pytest.skip(f"no C-host support here: {shim.unavailable_reason()}")
+    gone = tmp_path / "gone"
+    hidden = shim.PythonLib(soname="libpython-hidden.so.1.0", path=gone / "libpython-hidden.so.1.0", libdir=gone,
+                            home=lib.home, executable=lib.executable, version=lib.version)
+    fmu = tmp_path / "TdcController.fmu"
+    script = build.FMU_SOURCES / build.BUILTIN["TdcController"] / "TdcController.py"
+    build.build_script(script, fmu, build.source_files("TdcController")[1:])
+    # rebuild the shim of this FMU around the hidden libpython: unpatch (layer back in place), patch again
+    with zipfile.ZipFile(fmu) as z:
+        entries = {i.filename: z.read(i.filename) for i in z.infolist()}
+    layer = entries.pop("binaries/linux64/TdcController_python.so")
+    entries["binaries/linux64/TdcController.so"] = layer
+    with zipfile.ZipFile(fmu, "w") as z:
+        for name, data in entries.items():
+            z.writestr(name, data)
+    assert shim.patch_fmu(fmu, hidden)
+    log = _instantiate_fails(host, fmu, tmp_path, {})
+    assert "cannot load the Python library it embeds: libpython-hidden.so.1.0" in log
+    assert "install that Python (with its shared library libpython-hidden.so.1.0)" in log
 
 
 def test_shim_compiles_with_awkward_home(tmp_path: Path) -> None:

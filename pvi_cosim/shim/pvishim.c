@@ -1,40 +1,78 @@
 /*
- * pvishim: lets a pythonfmu FMU run in a C host (see docs/fmu-hosts.md).
+ * pvishim: the linux64 binary a C host loads for a pythonfmu FMU (see docs/fmu-hosts.md).
  *
- * pythonfmu's linux64 binary calls into libpython but does not link it (pythonfmu issue #202). At
- * build time, pvi_cosim.build adds this library and libpython as NEEDED entries of the FMU's .so
- * (with RUNPATH $ORIGIN and the build interpreter's LIBDIR), so that the .so itself relocates even
- * when a host dlopen()s it with RTLD_LOCAL. That is not enough for Python's C-extension modules
- * (math, _struct, ...): they are dlopen()ed later by the interpreter and look Python's symbols up
- * in the global scope, where a privately loaded libpython is not. This constructor, which runs
- * before the FMU's code, therefore
- *   1. does nothing if the process already runs an initialized Python (fmpy, libcosimpy, ...);
- *   2. otherwise promotes libpython to RTLD_GLOBAL (the copy just loaded, else the build's file);
- *   3. pins the interpreter the FMU was built for: if that libpython is the build interpreter's
- *      file, and unless PYTHONHOME is set, it calls
- *      Py_SetPythonHome(<build interpreter's sys.base_prefix>), so that the stdlib is not looked for
- *      beside whatever `python3` is first on the host's PATH, and Py_SetProgramName(<its base
- *      executable>) so that sys.executable is that interpreter, not the PATH's `python3`. The
- *      host's environment is not changed (setenv("PYTHONHOME", ..., 0) only if libpython has no
- *      Py_SetPythonHome).
+ * The FMU's binaries/linux64/<model>.so is this small library; the export layer that runs the
+ * Python slave (our lean layer or pythonfmu's) sits beside it as <model>_python.so. This library
+ * does not link libpython, so a host can always load it, and its fmi2Instantiate first makes
+ * sure the embedded Python can start. Only then does it load the layer and hand every FMI call
+ * through to it. A Python that cannot start would otherwise kill the host inside Py_Initialize
+ * ("Fatal Python error: init_fs_encoding: ..."), with no FMI status returned.
+ *
+ * At the first fmi2Instantiate:
+ *   1. if the process already runs an initialized Python (fmpy, libcosimpy, ...), it goes to 4;
+ *   2. it loads libpython with RTLD_GLOBAL (the copy already loaded, else the soname through this
+ *      library's RUNPATH, else the build interpreter's file): Python's C-extension modules (math,
+ *      _struct, ...) look Python's symbols up in the global scope. If no libpython loads, it
+ *      logs why and returns NULL;
+ *   3. it finds the home the interpreter will use: $PYTHONHOME if set, else the build
+ *      interpreter's sys.base_prefix if this libpython is the build's file (pinned with
+ *      Py_SetPythonHome, and Py_SetProgramName with its executable, so that the stdlib and
+ *      sys.executable are not those of whatever `python3` is first on the host's PATH). If that
+ *      home lacks the standard library (lib/pythonX.Y/os.py, encodings/), it logs which Python,
+ *      which home and what to install or set, and returns NULL;
+ *   4. it loads <model>_python.so (RTLD_LOCAL) and forwards fmi2Instantiate and all later calls.
+ * The checks are repeated for every instantiation until one succeeds; libpython and the layer
+ * stay loaded for the life of the process (the interpreter is never finalized).
  * Set PVI_SHIM_DEBUG=1 to have it report what it did on stderr.
  *
  * pvishim_config.h (written by pvi_cosim/shim.py) defines PVI_LIBPYTHON_SONAME,
- * PVI_LIBPYTHON_PATH, PVI_PYTHON_HOME (narrow) and PVI_PYTHON_HOME_W (wide) string literals, and
- * PVI_PYTHON_EXECUTABLE_W (wide) if the build interpreter's executable is known.
+ * PVI_LIBPYTHON_PATH, PVI_PYTHON_VERSION ("3.11"), PVI_PYTHON_HOME (narrow) and PVI_PYTHON_HOME_W
+ * (wide) string literals, and PVI_PYTHON_EXECUTABLE_W (wide) if the build interpreter's executable
+ * is known.
  */
 #define _GNU_SOURCE
 #include <dlfcn.h>
 #include <limits.h>
 #include <link.h>
+#include <pthread.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/stat.h>
 #include <wchar.h>
 
+#include "fmi2FunctionTypes.h"
 #include "pvishim_config.h"
 
-static void *libpython_handle; /* never closed: libpython must outlive every FMU instance */
+#define EXPORT __attribute__((visibility("default")))
+
+static void debug(const char *what, const char *detail) {
+    const char *flag = getenv("PVI_SHIM_DEBUG");
+    if (flag && *flag && *flag != '0') fprintf(stderr, "pvishim: %s%s%s\n", what, detail ? ": " : "", detail ? detail : "");
+}
+
+/* ---- the export layer's functions, forwarded ---- */
+
+#define LAYER_FUNCTIONS(X)                                                                                 \
+    X(fmi2Instantiate) X(fmi2FreeInstance) X(fmi2SetDebugLogging) X(fmi2SetupExperiment)                   \
+    X(fmi2EnterInitializationMode) X(fmi2ExitInitializationMode) X(fmi2Terminate) X(fmi2Reset)             \
+    X(fmi2SetReal) X(fmi2SetInteger) X(fmi2SetBoolean) X(fmi2SetString) X(fmi2GetReal) X(fmi2GetInteger)   \
+    X(fmi2GetBoolean) X(fmi2GetString) X(fmi2DoStep) X(fmi2GetFMUstate) X(fmi2SetFMUstate)                 \
+    X(fmi2FreeFMUstate) X(fmi2SerializedFMUstateSize) X(fmi2SerializeFMUstate) X(fmi2DeSerializeFMUstate)  \
+    X(fmi2GetDirectionalDerivative) X(fmi2SetRealInputDerivatives) X(fmi2GetRealOutputDerivatives)        \
+    X(fmi2CancelStep) X(fmi2GetStatus) X(fmi2GetRealStatus) X(fmi2GetIntegerStatus)                        \
+    X(fmi2GetBooleanStatus) X(fmi2GetStringStatus)
+
+static struct {
+#define MEMBER(name) name##TYPE *name;
+    LAYER_FUNCTIONS(MEMBER)
+#undef MEMBER
+} layer;
+
+static pthread_mutex_t load_lock = PTHREAD_MUTEX_INITIALIZER;
+static void *libpython_handle, *layer_handle; /* never closed */
+
+/* ---- step 2: libpython ---- */
 
 /* Whether `handle` is the build interpreter's libpython file (not one found elsewhere). */
 static int is_build_libpython(void *handle) {
@@ -45,40 +83,63 @@ static int is_build_libpython(void *handle) {
     return strcmp(loaded, built) == 0;
 }
 
-static void debug(const char *what, const char *detail) {
-    const char *flag = getenv("PVI_SHIM_DEBUG");
-    if (flag && *flag && *flag != '0') fprintf(stderr, "pvishim: %s%s%s\n", what, detail ? ": " : "", detail ? detail : "");
+static int python_running(void) {
+    int (*is_initialized)(void) = (int (*)(void))dlsym(RTLD_DEFAULT, "Py_IsInitialized");
+    return is_initialized && is_initialized();
 }
 
-__attribute__((constructor)) static void pvishim_init(void) {
-    int (*is_initialized)(void) = (int (*)(void))dlsym(RTLD_DEFAULT, "Py_IsInitialized");
-    if (is_initialized && is_initialized()) {
-        debug("Python already initialized in this process; nothing to do", NULL);
-        return;
-    }
-    libpython_handle = dlopen(PVI_LIBPYTHON_SONAME, RTLD_NOW | RTLD_NOLOAD | RTLD_GLOBAL);
-    if (!libpython_handle) libpython_handle = dlopen(PVI_LIBPYTHON_PATH, RTLD_NOW | RTLD_GLOBAL);
+static int load_libpython(char *why, size_t size) {
+    if (libpython_handle) return 1;
+    libpython_handle = dlopen(PVI_LIBPYTHON_SONAME, RTLD_NOW | RTLD_GLOBAL);
     if (!libpython_handle) {
-        debug("could not load libpython", dlerror());
+        char first[512];
+        snprintf(first, sizeof first, "%s", dlerror());
+        libpython_handle = dlopen(PVI_LIBPYTHON_PATH, RTLD_NOW | RTLD_GLOBAL);
+        if (!libpython_handle) {
+            snprintf(why, size,
+                     "cannot load the Python library it embeds: %s (and %s: %s). This FMU was built with Python "
+                     PVI_PYTHON_VERSION " at " PVI_PYTHON_HOME "; install that Python (with its shared library "
+                     PVI_LIBPYTHON_SONAME ") at the same path, or add the folder that holds " PVI_LIBPYTHON_SONAME
+                     " to LD_LIBRARY_PATH, or use the native FMUs (docs/native.md)",
+                     first, PVI_LIBPYTHON_PATH, dlerror());
+            return 0;
+        }
+    }
+    debug("libpython loaded with RTLD_GLOBAL", PVI_LIBPYTHON_SONAME);
+    return 1;
+}
+
+/* ---- step 3: the home and its standard library ---- */
+
+static int is_file(const char *path) {
+    struct stat st;
+    return stat(path, &st) == 0 && S_ISREG(st.st_mode);
+}
+
+/* Pins the build interpreter's home unless PYTHONHOME is set; the home Python will use goes to `home`
+ * ("" if it cannot be known: another libpython and no PYTHONHOME, Python then searches by itself). */
+static void choose_home(char *home, size_t size, const char **source) {
+    const char *env = getenv("PYTHONHOME");
+    home[0] = '\0';
+    if (env && *env) {
+        /* PYTHONHOME=prefix[:exec_prefix]: the stdlib is under prefix */
+        size_t n = strcspn(env, ":");
+        snprintf(home, size, "%.*s", (int)n, env);
+        *source = "PYTHONHOME";
         return;
     }
-    debug("libpython promoted to RTLD_GLOBAL", PVI_LIBPYTHON_SONAME);
     if (!is_build_libpython(libpython_handle)) {
         debug("libpython is not the build interpreter's; its home is not pinned", PVI_LIBPYTHON_PATH);
-        return;
-    }
-    if (getenv("PYTHONHOME")) {
-        debug("PYTHONHOME is set; left as it is", getenv("PYTHONHOME"));
+        *source = "none";
         return;
     }
     void (*set_home)(const wchar_t *) = (void (*)(const wchar_t *))dlsym(libpython_handle, "Py_SetPythonHome");
     if (set_home) {
-        static const wchar_t home[] = PVI_PYTHON_HOME_W; /* Py_SetPythonHome keeps the pointer */
-        set_home(home);
+        static const wchar_t pinned[] = PVI_PYTHON_HOME_W; /* Py_SetPythonHome keeps the pointer */
+        set_home(pinned);
         debug("Py_SetPythonHome", PVI_PYTHON_HOME);
 #ifdef PVI_PYTHON_EXECUTABLE_W
-        void (*set_program)(const wchar_t *) =
-            (void (*)(const wchar_t *))dlsym(libpython_handle, "Py_SetProgramName");
+        void (*set_program)(const wchar_t *) = (void (*)(const wchar_t *))dlsym(libpython_handle, "Py_SetProgramName");
         if (set_program) {
             static const wchar_t program[] = PVI_PYTHON_EXECUTABLE_W;
             set_program(program);
@@ -89,4 +150,142 @@ __attribute__((constructor)) static void pvishim_init(void) {
         setenv("PYTHONHOME", PVI_PYTHON_HOME, 0);
         debug("PYTHONHOME set", PVI_PYTHON_HOME);
     }
+    snprintf(home, size, "%s", PVI_PYTHON_HOME);
+    *source = "the build interpreter";
 }
+
+static int check_home(char *why, size_t size) {
+    char home[PATH_MAX], path[PATH_MAX + 64];
+    const char *source = "";
+    choose_home(home, sizeof home, &source);
+    if (!home[0]) return 1;
+    static const char *const needed[] = {"os.py", "encodings/__init__.py"};
+    for (size_t k = 0; k < sizeof needed / sizeof *needed; k++) {
+        snprintf(path, sizeof path, "%s/lib/python" PVI_PYTHON_VERSION "/%s", home, needed[k]);
+        if (is_file(path)) continue;
+        snprintf(why, size,
+                 "the embedded Python " PVI_PYTHON_VERSION " (%s) cannot start: its home %s (from %s) has no standard "
+                 "library (%s is missing). %s",
+                 PVI_LIBPYTHON_SONAME, home, source, path,
+                 strcmp(source, "PYTHONHOME") == 0
+                     ? "Unset PYTHONHOME, or set it to the prefix of a Python " PVI_PYTHON_VERSION " installation "
+                       "(this FMU was built with " PVI_PYTHON_HOME ")"
+                     : "Reinstall Python " PVI_PYTHON_VERSION " at " PVI_PYTHON_HOME ", or set PYTHONHOME to the "
+                       "prefix of a Python " PVI_PYTHON_VERSION " installation");
+        return 0;
+    }
+    debug("standard library found under", home);
+    return 1;
+}
+
+/* ---- step 4: the export layer ---- */
+
+static int load_layer(char *why, size_t size) {
+    Dl_info self;
+    char path[PATH_MAX + 16];
+    if (!dladdr((void *)&load_layer, &self) || !self.dli_fname) {
+        snprintf(why, size, "cannot find its own file (dladdr failed)");
+        return 0;
+    }
+    snprintf(path, sizeof path, "%s", self.dli_fname);
+    char *dot = strrchr(path, '.');
+    if (!dot || strcmp(dot, ".so") != 0) {
+        snprintf(why, size, "its file %s does not end in .so", self.dli_fname);
+        return 0;
+    }
+    snprintf(dot, sizeof path - (size_t)(dot - path), "_python.so");
+    layer_handle = dlopen(path, RTLD_NOW | RTLD_LOCAL);
+    if (!layer_handle) {
+        snprintf(why, size, "cannot load its Python export layer: %s", dlerror());
+        return 0;
+    }
+#define RESOLVE(name) layer.name = (name##TYPE *)dlsym(layer_handle, #name);
+    LAYER_FUNCTIONS(RESOLVE)
+#undef RESOLVE
+    if (!layer.fmi2Instantiate) {
+        snprintf(why, size, "its Python export layer %s has no fmi2Instantiate", path);
+        return 0;
+    }
+    debug("export layer loaded", path);
+    return 1;
+}
+
+/* All the steps, once they succeed; 1 if the layer is ready, else 0 with the reason in `why`. */
+static int prepare(char *why, size_t size) {
+    int ok = 1;
+    pthread_mutex_lock(&load_lock);
+    if (!layer_handle) {
+        if (python_running()) debug("Python already initialized in this process; no checks", NULL);
+        else ok = load_libpython(why, size) && check_home(why, size);
+        ok = ok && load_layer(why, size);
+    }
+    pthread_mutex_unlock(&load_lock);
+    return ok;
+}
+
+/* ---- the FMI 2.0 API ---- */
+
+EXPORT const char *fmi2GetTypesPlatform(void) { return "default"; }
+EXPORT const char *fmi2GetVersion(void) { return "2.0"; }
+
+EXPORT fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String guid,
+                                     fmi2String resources, const fmi2CallbackFunctions *functions,
+                                     fmi2Boolean visible, fmi2Boolean loggingOn) {
+    char why[2048];
+    if (!prepare(why, sizeof why)) {
+        if (functions && functions->logger)
+            functions->logger(functions->componentEnvironment, instanceName, fmi2Error, "logStatusError",
+                              "%s: %s", instanceName ? instanceName : "FMU", why);
+        else
+            fprintf(stderr, "pvishim: %s\n", why);
+        return NULL;
+    }
+    return layer.fmi2Instantiate(instanceName, fmuType, guid, resources, functions, visible, loggingOn);
+}
+
+EXPORT void fmi2FreeInstance(fmi2Component c) {
+    if (layer.fmi2FreeInstance) layer.fmi2FreeInstance(c);
+}
+
+/* Each remaining function hands its arguments to the layer's; fmi2Error if the layer lacks it. */
+#define FORWARD(name, params, args)                          \
+    EXPORT fmi2Status name params {                          \
+        return layer.name ? layer.name args : fmi2Error;     \
+    }
+
+typedef const fmi2ValueReference *VRs;
+FORWARD(fmi2SetDebugLogging, (fmi2Component c, fmi2Boolean on, size_t n, const fmi2String cats[]), (c, on, n, cats))
+FORWARD(fmi2SetupExperiment, (fmi2Component c, fmi2Boolean td, fmi2Real tol, fmi2Real t0, fmi2Boolean sd, fmi2Real t1),
+        (c, td, tol, t0, sd, t1))
+FORWARD(fmi2EnterInitializationMode, (fmi2Component c), (c))
+FORWARD(fmi2ExitInitializationMode, (fmi2Component c), (c))
+FORWARD(fmi2Terminate, (fmi2Component c), (c))
+FORWARD(fmi2Reset, (fmi2Component c), (c))
+FORWARD(fmi2SetReal, (fmi2Component c, VRs vr, size_t n, const fmi2Real v[]), (c, vr, n, v))
+FORWARD(fmi2SetInteger, (fmi2Component c, VRs vr, size_t n, const fmi2Integer v[]), (c, vr, n, v))
+FORWARD(fmi2SetBoolean, (fmi2Component c, VRs vr, size_t n, const fmi2Boolean v[]), (c, vr, n, v))
+FORWARD(fmi2SetString, (fmi2Component c, VRs vr, size_t n, const fmi2String v[]), (c, vr, n, v))
+FORWARD(fmi2GetReal, (fmi2Component c, VRs vr, size_t n, fmi2Real v[]), (c, vr, n, v))
+FORWARD(fmi2GetInteger, (fmi2Component c, VRs vr, size_t n, fmi2Integer v[]), (c, vr, n, v))
+FORWARD(fmi2GetBoolean, (fmi2Component c, VRs vr, size_t n, fmi2Boolean v[]), (c, vr, n, v))
+FORWARD(fmi2GetString, (fmi2Component c, VRs vr, size_t n, fmi2String v[]), (c, vr, n, v))
+FORWARD(fmi2DoStep, (fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean no_set), (c, t, h, no_set))
+FORWARD(fmi2GetFMUstate, (fmi2Component c, fmi2FMUstate *s), (c, s))
+FORWARD(fmi2SetFMUstate, (fmi2Component c, fmi2FMUstate s), (c, s))
+FORWARD(fmi2FreeFMUstate, (fmi2Component c, fmi2FMUstate *s), (c, s))
+FORWARD(fmi2SerializedFMUstateSize, (fmi2Component c, fmi2FMUstate s, size_t *n), (c, s, n))
+FORWARD(fmi2SerializeFMUstate, (fmi2Component c, fmi2FMUstate s, fmi2Byte b[], size_t n), (c, s, b, n))
+FORWARD(fmi2DeSerializeFMUstate, (fmi2Component c, const fmi2Byte b[], size_t n, fmi2FMUstate *s), (c, b, n, s))
+FORWARD(fmi2GetDirectionalDerivative,
+        (fmi2Component c, VRs u, size_t nu, VRs z, size_t nz, const fmi2Real dv[], fmi2Real dz[]),
+        (c, u, nu, z, nz, dv, dz))
+FORWARD(fmi2SetRealInputDerivatives, (fmi2Component c, VRs vr, size_t n, const fmi2Integer o[], const fmi2Real v[]),
+        (c, vr, n, o, v))
+FORWARD(fmi2GetRealOutputDerivatives, (fmi2Component c, VRs vr, size_t n, const fmi2Integer o[], fmi2Real v[]),
+        (c, vr, n, o, v))
+FORWARD(fmi2CancelStep, (fmi2Component c), (c))
+FORWARD(fmi2GetStatus, (fmi2Component c, const fmi2StatusKind k, fmi2Status *v), (c, k, v))
+FORWARD(fmi2GetRealStatus, (fmi2Component c, const fmi2StatusKind k, fmi2Real *v), (c, k, v))
+FORWARD(fmi2GetIntegerStatus, (fmi2Component c, const fmi2StatusKind k, fmi2Integer *v), (c, k, v))
+FORWARD(fmi2GetBooleanStatus, (fmi2Component c, const fmi2StatusKind k, fmi2Boolean *v), (c, k, v))
+FORWARD(fmi2GetStringStatus, (fmi2Component c, const fmi2StatusKind k, fmi2String *v), (c, k, v))
