@@ -21,8 +21,8 @@ from pvi_cosim.engines.libcosim import simulate_libcosim  # noqa: E402
 ROOT = Path(__file__).resolve().parents[2]
 
 
-def _hammer(stop: float) -> tuple[Scenario, dict[str, System], dict[str, np.ndarray]]:
-    sc = Scenario.load(ROOT / "scenarios" / "hammer.yaml", [f"experiment.stop={stop}", "experiment.algorithm=jacobi"])
+def _hammer(stop: float, name: str = "hammer") -> tuple[Scenario, dict[str, System], dict[str, np.ndarray]]:
+    sc = Scenario.load(ROOT / "scenarios" / f"{name}.yaml", [f"experiment.stop={stop}", "experiment.algorithm=jacobi"])
     m = sc.model
     sources = disturbances.build_sources(m.disturbances, sc.where, sc.path.parent)
     return sc, prepare(sc), disturbances.evaluate(sources, signal_grid(sc), sc.where)
@@ -46,6 +46,21 @@ def test_hammer_equals_our_jacobi_master(case: str) -> None:
         assert np.max(np.abs(x - y)) <= 1e-10 * max(1.0, float(np.max(np.abs(x)))), name
     # The blow must be in the compared window, or equality would be trivial.
     assert np.max(np.abs(ours.columns["plant.a_p"])) > 1.0
+
+
+@pytest.mark.parametrize("name", ["hammer_native", "hammer_native_full"])
+def test_native_fmus_under_libcosim(name: str) -> None:
+    """The native C FMUs (FMI 2.0; the full plant model in hammer_native_full) in OSP libcosim, against our master."""
+    sc, systems, sigs = _hammer(1.5, name)
+    m = sc.model
+    kw = dict(stop=1.5, step=m.experiment.step, algorithm="jacobi", signals=sigs, record=list(m.record.variables),
+              output_interval=m.record.interval, limits=dict(m.limits))
+    ours, peer = simulate(systems["tdc"], **kw), simulate_libcosim(systems["tdc"], **kw)
+    assert ours.ok and peer.ok, (ours.message, peer.message)
+    for col, x in ours.columns.items():
+        # as above: h from a difference of time points, agreement to rounding
+        assert np.max(np.abs(x - peer.columns[col])) <= 1e-10 * max(1.0, float(np.max(np.abs(x)))), col
+    assert np.max(np.abs(ours.columns["plant.acc_payload"])) > 1.0
 
 
 def test_discrete_loop_matches_hand_sequence(test_fmus: dict[str, Path]) -> None:
