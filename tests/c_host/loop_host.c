@@ -16,6 +16,7 @@
  *   FMI          2 or 3
  *   -P VR=BITS   plant Float64 parameter, set before initialization (repeatable)
  *   -C VR=BITS   controller Float64 parameter (repeatable)
+ *   -B VR=0|1    plant Boolean parameter (repeatable)
  *   -w VR,VR,VR,VR  plant sensor output, controller sensor input, controller command output,
  *                   plant valve input
  *   -F VR        plant force input
@@ -95,6 +96,8 @@ typedef struct {
     fmi3SetFloat64TYPE *setFloat64;
     fmi3GetFloat64TYPE *getFloat64;
     fmi3DoStepTYPE *doStep3;
+    fmi2SetBooleanTYPE *setBoolean2;
+    fmi3SetBooleanTYPE *setBoolean3;
 } Fmu;
 
 static void logger2(fmi2ComponentEnvironment env, fmi2String instance, fmi2Status status, fmi2String category,
@@ -148,6 +151,7 @@ static int load(Fmu *f, int fmi, const char *dir, const char *id, const char *gu
         f->setReal2 = (fmi2SetRealTYPE *)lib_sym(f->lib, "fmi2SetReal");
         f->getReal2 = (fmi2GetRealTYPE *)lib_sym(f->lib, "fmi2GetReal");
         f->doStep2 = (fmi2DoStepTYPE *)lib_sym(f->lib, "fmi2DoStep");
+        f->setBoolean2 = (fmi2SetBooleanTYPE *)lib_sym(f->lib, "fmi2SetBoolean");
         f->inst = instantiate(name, fmi2CoSimulation, guid, "file:///", &callbacks, fmi2False, fmi2False);
     } else {
         fmi3InstantiateCoSimulationTYPE *instantiate =
@@ -155,6 +159,7 @@ static int load(Fmu *f, int fmi, const char *dir, const char *id, const char *gu
         f->setFloat64 = (fmi3SetFloat64TYPE *)lib_sym(f->lib, "fmi3SetFloat64");
         f->getFloat64 = (fmi3GetFloat64TYPE *)lib_sym(f->lib, "fmi3GetFloat64");
         f->doStep3 = (fmi3DoStepTYPE *)lib_sym(f->lib, "fmi3DoStep");
+        f->setBoolean3 = (fmi3SetBooleanTYPE *)lib_sym(f->lib, "fmi3SetBoolean");
         f->inst = instantiate(name, guid, NULL, fmi3False, fmi3False, fmi3False, fmi3False, NULL, 0, NULL, logger3,
                               NULL);
     }
@@ -175,6 +180,13 @@ static int get_reals(Fmu *f, const unsigned *vr, size_t n, double *v) {
     return (int)f->getFloat64(f->inst, vr, n, v, n);
 }
 
+static int set_bools(Fmu *f, const unsigned *vr, size_t n, const int *v) {
+    if (f->fmi == 2) return (int)f->setBoolean2(f->inst, vr, n, v);
+    fmi3Boolean b[MAX_VARS];
+    for (size_t k = 0; k < n; k++) b[k] = v[k] ? fmi3True : fmi3False;
+    return (int)f->setBoolean3(f->inst, vr, n, b, n);
+}
+
 static int do_step(Fmu *f, double t, double h) {
     if (f->fmi == 2) return (int)f->doStep2(f->inst, t, h, fmi2True);
     fmi3Boolean event = fmi3False, terminate = fmi3False, early = fmi3False;
@@ -182,18 +194,21 @@ static int do_step(Fmu *f, double t, double h) {
     return (int)f->doStep3(f->inst, t, h, fmi3True, &event, &terminate, &early, &last);
 }
 
-static int initialize(Fmu *f, const unsigned *pvr, const double *pval, size_t np) {
+static int initialize(Fmu *f, const unsigned *pvr, const double *pval, size_t np, const unsigned *bvr,
+                      const int *bval, size_t nb) {
     if (f->fmi == 2) {
         CHECK(((fmi2SetupExperimentTYPE *)lib_sym(f->lib, "fmi2SetupExperiment"))(f->inst, fmi2False, 0.0, 0.0,
                                                                                  fmi2False, 0.0),
               "fmi2SetupExperiment");
         if (np) CHECK(set_reals(f, pvr, np, pval), "setting parameters");
+        if (nb) CHECK(set_bools(f, bvr, nb, bval), "setting Boolean parameters");
         CHECK(((fmi2EnterInitializationModeTYPE *)lib_sym(f->lib, "fmi2EnterInitializationMode"))(f->inst),
               "fmi2EnterInitializationMode");
         CHECK(((fmi2ExitInitializationModeTYPE *)lib_sym(f->lib, "fmi2ExitInitializationMode"))(f->inst),
               "fmi2ExitInitializationMode");
     } else {
         if (np) CHECK(set_reals(f, pvr, np, pval), "setting parameters");
+        if (nb) CHECK(set_bools(f, bvr, nb, bval), "setting Boolean parameters");
         CHECK(((fmi3EnterInitializationModeTYPE *)lib_sym(f->lib, "fmi3EnterInitializationMode"))(
                   f->inst, fmi3False, 0.0, 0.0, fmi3False, 0.0),
               "fmi3EnterInitializationMode");
@@ -242,6 +257,8 @@ int main(int argc, char **argv) {
     int fmi = atoi(argv[1]);
     long steps = strtol(argv[8], NULL, 10);
     double h = from_bits(argv[9]);
+    unsigned bvr[MAX_VARS];
+    int bval[MAX_VARS], nb = 0;
     unsigned ppvr[MAX_VARS], cpvr[MAX_VARS], wires[4] = {0}, force_vr = 0, ovr[MAX_VARS];
     double ppval[MAX_VARS], cpval[MAX_VARS], oval[MAX_VARS], blow[3] = {0.0, 0.0, 1.0};
     int npp = 0, ncp = 0, nw = 0, no = 0, has_force = 0;
@@ -249,7 +266,10 @@ int main(int argc, char **argv) {
         const char *opt = argv[a], *arg = argv[a + 1];
         if (!strcmp(opt, "-P") && npp < MAX_VARS && parse_param(arg, &ppvr[npp], &ppval[npp])) npp++;
         else if (!strcmp(opt, "-C") && ncp < MAX_VARS && parse_param(arg, &cpvr[ncp], &cpval[ncp])) ncp++;
-        else if (!strcmp(opt, "-w")) nw = parse_list(arg, wires, 4);
+        else if (!strcmp(opt, "-B") && nb < MAX_VARS && strchr(arg, '=')) {
+            bvr[nb] = (unsigned)strtoul(arg, NULL, 10);
+            bval[nb++] = atoi(strchr(arg, '=') + 1);
+        } else if (!strcmp(opt, "-w")) nw = parse_list(arg, wires, 4);
         else if (!strcmp(opt, "-F")) force_vr = (unsigned)strtoul(arg, NULL, 10), has_force = 1;
         else if (!strcmp(opt, "-o")) no = parse_list(arg, ovr, MAX_VARS);
         else if (!strcmp(opt, "-k")) {
@@ -274,8 +294,8 @@ int main(int argc, char **argv) {
     Fmu plant, ctrl;
     int rc = load(&plant, fmi, argv[2], argv[3], argv[4], "plant");
     if (!rc) rc = load(&ctrl, fmi, argv[5], argv[6], argv[7], "controller");
-    if (!rc) rc = initialize(&plant, ppvr, ppval, (size_t)npp);
-    if (!rc) rc = initialize(&ctrl, cpvr, cpval, (size_t)ncp);
+    if (!rc) rc = initialize(&plant, ppvr, ppval, (size_t)npp, bvr, bval, (size_t)nb);
+    if (!rc) rc = initialize(&ctrl, cpvr, cpval, (size_t)ncp, NULL, NULL, 0);
     if (rc) return rc;
 
     double sensor, command;

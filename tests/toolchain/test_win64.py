@@ -2,8 +2,9 @@
 
 tests/c_host/loop_host.c is compiled twice, with gcc (dlopen) and with x86_64-w64-mingw32-gcc
 (LoadLibraryA/GetProcAddress). Both run the closed-loop hammer case (NativeTdc + NativePviPlant,
-a -200 N blow at 1 s, 2500 steps of 1 ms) on the same FMUs, FMI 2.0 and FMI 3.0, the linux64 one
-natively and the win64 one under wine; numbers cross as IEEE-754 bit patterns. The outputs must agree
+a -200 N blow at 1 s, 2500 steps of 1 ms; the linear plant of hammer_native.yaml and the full one of
+hammer_native_full.yaml) on the same FMUs, FMI 2.0 and FMI 3.0, the linux64 one natively and the
+win64 one under wine; numbers cross as IEEE-754 bit patterns. The outputs must agree
 to 1e-12 relative (measured: bit-identical, docs/fmu-hosts.md). The linux64 run must also be our
 master's run of scenarios/hammer_native.yaml (the same loop), so the host runs the real case.
 """
@@ -77,7 +78,10 @@ def hosts(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     return {"linux": out / "loop_host", "win": out / "loop_host.exe"}
 
 
-def _args(fmi: int, dirs: dict[str, Path], to_path) -> list[str]:  # noqa: ANN001
+FULL = {"F_hyst": 5.0, "k_hyst": 1e5}  # hammer_native_full.yaml's plant, with polytropic_chamber on
+
+
+def _args(fmi: int, dirs: dict[str, Path], to_path, full: bool = False) -> list[str]:  # noqa: ANN001
     plant, ctrl = (read_model_description(str(dirs[n])) for n in ("NativePviPlant", "NativeTdc"))
     pv = {v.name: v.valueReference for v in plant.modelVariables}
     cv = {v.name: v.valueReference for v in ctrl.modelVariables}
@@ -86,6 +90,10 @@ def _args(fmi: int, dirs: dict[str, Path], to_path) -> list[str]:  # noqa: ANN00
             to_path(dirs["NativeTdc"]), "NativeTdc", token(ctrl), str(STEPS), _bits(H)]
     for name, value in TDC.items():
         args += ["-C", f"{cv[name]}={_bits(value)}"]
+    if full:
+        args += ["-B", f"{pv['polytropic_chamber']}=1"]
+        for name, value in FULL.items():
+            args += ["-P", f"{pv[name]}={_bits(value)}"]
     args += ["-w", f"{pv['acc_meas_V']},{cv['acc_meas_V']},{cv['u_valve_V']},{pv['u_valve_V']}",
              "-F", str(pv["F_dist"]), "-k", ",".join(_bits(x) for x in (1.0, -200.0, 0.008)),
              "-o", ",".join(str(pv[n]) for n in OUTPUTS)]
@@ -97,48 +105,53 @@ def _parse(stdout: str) -> np.ndarray:
     return np.array(rows)
 
 
-def _run_linux(hosts: dict[str, Path], fmi: int, dirs: dict[str, Path]) -> np.ndarray:
-    done = subprocess.run([str(hosts["linux"]), *_args(fmi, dirs, str)], capture_output=True, text=True,
+def _run_linux(hosts: dict[str, Path], fmi: int, dirs: dict[str, Path], full: bool) -> np.ndarray:
+    done = subprocess.run([str(hosts["linux"]), *_args(fmi, dirs, str, full)], capture_output=True, text=True,
                           timeout=120)
     assert done.returncode == 0, done.stderr
     return _parse(done.stdout)
 
 
-def _run_wine(hosts: dict[str, Path], fmi: int, dirs: dict[str, Path], prefix: Path) -> np.ndarray:
+def _run_wine(hosts: dict[str, Path], fmi: int, dirs: dict[str, Path], prefix: Path, full: bool) -> np.ndarray:
     wine = _wine()
     if wine is None:
         pytest.skip("wine is not installed (Debian: apt-get install wine64): the win64 DLLs cannot be run here")
     # a fresh prefix in a temp folder, no debug chatter, no Mono/Gecko install prompts
     env = {**os.environ, "WINEDEBUG": "-all", "WINEPREFIX": str(prefix), "WINEDLLOVERRIDES": "mscoree,mshtml="}
     env.pop("DISPLAY", None)
-    done = subprocess.run([wine, str(hosts["win"]), *_args(fmi, dirs, lambda p: "Z:" + str(p).replace("/", "\\"))],
+    args = _args(fmi, dirs, lambda p: "Z:" + str(p).replace("/", "\\"), full)
+    done = subprocess.run([wine, str(hosts["win"]), *args],
                           capture_output=True, text=True, timeout=300, env=env)
     assert done.returncode == 0, done.stderr[-2000:]
     return _parse(done.stdout)
 
 
 @pytest.fixture(scope="module")
-def runs(fmus, hosts, tmp_path_factory: pytest.TempPathFactory) -> dict[tuple[str, int], np.ndarray]:  # noqa: ANN001
+def runs(fmus, hosts, tmp_path_factory: pytest.TempPathFactory) -> dict[tuple, np.ndarray]:  # noqa: ANN001
     prefix = tmp_path_factory.mktemp("wineprefix")
     out = {}
     for fmi in (2, 3):
-        out["linux", fmi] = _run_linux(hosts, fmi, fmus[fmi])
-        out["win", fmi] = _run_wine(hosts, fmi, fmus[fmi], prefix)
+        for full in (False, True):
+            out["linux", fmi, full] = _run_linux(hosts, fmi, fmus[fmi], full)
+            out["win", fmi, full] = _run_wine(hosts, fmi, fmus[fmi], prefix, full)
     return out
 
 
+@pytest.mark.parametrize("full", [False, True], ids=["linear", "full"])
 @pytest.mark.parametrize("fmi", [2, 3])
-def test_win64_dlls_under_wine_equal_linux64(runs, fmi: int) -> None:  # noqa: ANN001
-    lin, win = runs["linux", fmi], runs["win", fmi]
+def test_win64_dlls_under_wine_equal_linux64(runs, fmi: int, full: bool) -> None:  # noqa: ANN001
+    lin, win = runs["linux", fmi, full], runs["win", fmi, full]
     assert lin.shape == (STEPS + 1, len(OUTPUTS) + 1)
     assert np.max(np.abs(lin[:, 1])) > 1.0  # the blow happened (payload acceleration in m/s2)
-    # Same C code, -ffp-contract=off, only +-*/ and exactly rounded libm calls on this path: the
-    # bound is the issue's; measured 0 (bit-identical)
+    # Same C code, -ffp-contract=off; this path uses +-*/, fabs, ceil and the host's cos (the blow),
+    # plus pow(1, n) = 1 for the polytropic start: the bound is the issue's; measured 0 (bit-identical)
     np.testing.assert_allclose(win, lin, rtol=1e-12, atol=1e-300)
 
 
-def test_fmi3_twins_give_the_fmi2_numbers(runs) -> None:  # noqa: ANN001
-    np.testing.assert_allclose(runs["linux", 3], runs["linux", 2], rtol=1e-12, atol=1e-300)
+@pytest.mark.parametrize("full", [False, True], ids=["linear", "full"])
+def test_fmi3_twins_give_the_fmi2_numbers(runs, full: bool) -> None:  # noqa: ANN001
+    np.testing.assert_allclose(runs["linux", 3, full], runs["linux", 2, full], rtol=1e-12, atol=1e-300)
+    assert not np.array_equal(runs["linux", 2, True], runs["linux", 2, False])  # the full model is on
 
 
 def test_loop_host_runs_the_hammer_scenario(runs, tmp_path: Path) -> None:  # noqa: ANN001
@@ -146,7 +159,7 @@ def test_loop_host_runs_the_hammer_scenario(runs, tmp_path: Path) -> None:  # no
     scenario = Scenario.load(SCENARIOS / "hammer_native.yaml", [f"experiment.stop={STEPS * H}"])
     run = run_scenario(scenario, tmp_path, cases=["tdc"], progress=False, plots=False)
     master = np.asarray(run.cases[0].result.columns["plant.acc_payload"])
-    host = runs["linux", 2][:, 1]
+    host = runs["linux", 2, False][:, 1]
     assert master.shape == host.shape
     # numpy's sin for the hammer force against the C library's: last-bit differences at most
     assert np.sqrt(np.mean((master - host) ** 2)) <= 1e-9 * np.sqrt(np.mean(master**2))
