@@ -3,7 +3,7 @@
  * through the FMI_COMMON macro of the generated header; fmi3_common.h is the FMI 3.0 twin).
  *
  * The model file includes, before this header:
- *   - its generated <model>_vars.h (pvi_cosim/native.py, from the same table as modelDescription.xml):
+ *   - its generated <model>_vars.h (pvi_cosim/toolchain/native_models.py, from the same table as modelDescription.xml):
  *     MODEL_NAME, MODEL_GUID, the enums R_*, I_*, B_*, N_REAL, N_INT, N_BOOL, start values and kinds;
  *   - `State`, a plain struct whose first members are STATE_VARIABLES: everything the model needs,
  *     by value, so that fmi2GetFMUstate/fmi2SerializeFMUstate are a copy of it;

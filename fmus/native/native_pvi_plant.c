@@ -8,7 +8,7 @@
  * random() and random.gauss) follow the Python code operation by operation, so the two agree to
  * rounding (compiled with -ffp-contract=off). See docs/native.md.
  *
- * The generated header NativePviPlant_vars.h (pvi_cosim/native.py) defines the variables, the GUID
+ * The generated header NativePviPlant_vars.h (pvi_cosim/toolchain/native_models.py) defines the variables, the GUID
  * or instantiation token, and which FMI API header (FMI_COMMON) wraps the model.
  */
 #include "NativePviPlant_vars.h"

@@ -1,5 +1,5 @@
 /*
- * A minimal FMI 2.0 co-simulation host in C, for tests/test_c_host.py.
+ * A minimal FMI 2.0 co-simulation host in C, for tests/toolchain/test_c_host.py.
  *
  * It has no Python of its own: it dlopen()s the FMU's binaries/linux64/<id>.so with RTLD_LOCAL (as
  * FMIL-based tools, the FMU Compliance Checker and OMSimulator do) and runs the full calling

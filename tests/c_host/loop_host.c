@@ -7,7 +7,7 @@
  * averaged over the step (as pvi_cosim.signals.Hammer holds it: the exact integral of the
  * half-sine, so the impulse is right) go to the plant, which then steps [t_k, t_k + h]. Compiled with gcc (dlopen) for linux64
  * and with x86_64-w64-mingw32-gcc (LoadLibraryA/GetProcAddress) for win64, where tests run it
- * under wine. tests/test_win64.py compares the two runs.
+ * under wine. tests/toolchain/test_win64.py compares the two runs.
  *
  * Numbers cross the command line and stdout as the 16 hex digits of their IEEE-754 bits, so no
  * C runtime's decimal conversion can change a bit (msvcrt's strtod and printf are not glibc's).

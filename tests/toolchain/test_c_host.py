@@ -227,7 +227,7 @@ def test_shim_compiles_with_awkward_home(tmp_path: Path) -> None:
     lib = shim.python_lib()
     assert lib is not None
     odd = shim.PythonLib(soname=lib.soname, path=lib.path, libdir=lib.libdir, home=Path('/opt/py "é\\x"/3'))
-    out = shim.build_shim(tmp_path / "libpvishim.so", odd, cc)
+    out = shim.build_shim(tmp_path / "pvishim.so", odd, cc)
     assert str(odd.home).encode() in out.read_bytes()
 
 

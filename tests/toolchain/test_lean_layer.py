@@ -2,7 +2,7 @@
 
 Both layers are built from the same slave scripts ($PVI_COSIM_EXPORT_LAYER); a short hammer run
 must give byte-identical CSVs, a failing FMU the same statuses and messages, and the lean FMUs must
-pass fmpy's validation and round-trip their FMU state. The C host (tests/test_c_host.py) runs the
+pass fmpy's validation and round-trip their FMU state. The C host (tests/toolchain/test_c_host.py) runs the
 default layer, which is the lean one.
 """
 

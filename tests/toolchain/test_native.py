@@ -1,4 +1,4 @@
-"""The native C FMUs (fmus/native, pvi_cosim/native.py) against the Python ones.
+"""The native C FMUs (fmus/native, pvi_cosim/toolchain/native.py) against the Python ones.
 
 The hammer scenarios with a native plant, a native controller or both must reproduce the all-Python
 run (payload acceleration within 1e-6 relative rms, the same 2 % settling time to the millisecond);
