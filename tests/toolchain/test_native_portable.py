@@ -122,3 +122,17 @@ def test_fmi_option_of_the_cli(tmp_path: Path) -> None:
     assert read_model_description(str(tmp_path / "NativeTdc.fmu")).fmiVersion == "3.0"
     bad = subprocess.run([*exe, "build", "--fmi", "3"], capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and "--fmi 3: only the native FMUs" in bad.stderr
+
+
+def test_without_the_cross_compiler_linux64_only_and_said_once(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from pvi_cosim.toolchain import build
+
+    monkeypatch.setattr(native, "cross_compiler", lambda: None)
+    monkeypatch.setattr(build, "_warned", set())
+    with pytest.warns(RuntimeWarning, match="linux64 binaries only: no x86_64-w64-mingw32-gcc") as caught:
+        fmus = native.build_native(tmp_path)
+    assert len([w for w in caught if "mingw" in str(w.message)]) == 1  # once for both FMUs
+    for name, fmu in fmus.items():
+        with zipfile.ZipFile(fmu) as z:
+            names = z.namelist()
+        assert f"binaries/linux64/{name}.so" in names and not any(n.endswith(".dll") for n in names)
