@@ -114,10 +114,13 @@ def test_200_runs_leak_no_descriptors_folders_threads_or_libraries(tmp_path, tes
     assert not list(private.iterdir()), "extracted FMU folders left behind"
     assert threads1 <= threads0, "watchdog threads left running"
     # Every instance's library is unloaded except those of FMUs that reported fmi2Fatal, which the
-    # standard forbids freeing (one library copy each).
+    # standard forbids freeing: a Python FMU's linux64 binary is two files, the shim and the export
+    # layer it loads (docs/fmu-hosts.md), so two mapped copies each.
     fatal = sum(1 for i in range(200) if any(x in str(runs[i % len(runs)][0]) for x in ("fatal.yaml", "initfatal")))
     assert abandoned1 - abandoned0 == fatal
-    assert len(libs1 - libs0) <= abandoned1 - abandoned0
+    new = libs1 - libs0
+    assert len(new) <= 2 * (abandoned1 - abandoned0)
+    assert sum(1 for lib in new if "_python.so" in lib) <= abandoned1 - abandoned0
     assert not any("Accumulator" in lib or "PviPlant" in lib for lib in libs1 - libs0)  # earlier tests may hold theirs
     # pythonfmu keeps some of each instance's Python objects (measured ~30 KB per run); bound it.
     assert rss1 - rss0 < 64 * 1024, f"RSS grew by {(rss1 - rss0) / 1024:.1f} MB"

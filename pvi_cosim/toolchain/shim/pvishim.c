@@ -21,8 +21,8 @@
  *      home lacks the standard library (lib/pythonX.Y/os.py, encodings/), it logs which Python,
  *      which home and what to install or set, and returns NULL;
  *   4. it loads <model>_python.so (RTLD_LOCAL) and forwards fmi2Instantiate and all later calls.
- * The checks are repeated for every instantiation until one succeeds; libpython and the layer
- * stay loaded for the life of the process (the interpreter is never finalized).
+ * The checks are repeated for every instantiation until one succeeds; libpython stays loaded for
+ * the life of the process (the interpreter is never finalized), the layer as long as this library.
  * Set PVI_SHIM_DEBUG=1 to have it report what it did on stderr.
  *
  * pvishim_config.h (written by pvi_cosim/shim.py) defines PVI_LIBPYTHON_SONAME,
@@ -70,7 +70,14 @@ static struct {
 } layer;
 
 static pthread_mutex_t load_lock = PTHREAD_MUTEX_INITIALIZER;
-static void *libpython_handle, *layer_handle; /* never closed */
+/* libpython is never closed: an initialized interpreter must outlive every FMU instance. The layer
+ * goes when the host unloads this library (each FMU extracted anew would otherwise stay mapped). */
+static void *libpython_handle, *layer_handle;
+
+__attribute__((destructor)) static void unload_layer(void) {
+    if (layer_handle) dlclose(layer_handle);
+    layer_handle = NULL;
+}
 
 /* ---- step 2: libpython ---- */
 
