@@ -136,3 +136,53 @@ def test_without_the_cross_compiler_linux64_only_and_said_once(tmp_path: Path, m
         with zipfile.ZipFile(fmu) as z:
             names = z.namelist()
         assert f"binaries/linux64/{name}.so" in names and not any(n.endswith(".dll") for n in names)
+
+
+def test_fmi3_plant_state_round_trip_and_refusals(built, tmp_path: Path) -> None:  # noqa: ANN001
+    """FMI 3.0 get/set/serialize of the FMU state (the C struct and the time), and the setters' rules."""
+    from fmpy.fmi1 import FMICallException
+    from fmpy.fmi3 import FMU3Slave
+
+    fmu = built[3]["NativePviPlant"]
+    md = read_model_description(str(fmu))
+    with zipfile.ZipFile(fmu) as z:
+        z.extractall(tmp_path / "u")
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    slave = FMU3Slave(guid=md.instantiationToken, unzipDirectory=str(tmp_path / "u"),
+                      modelIdentifier="NativePviPlant", instanceName="state")
+    slave.instantiate()
+    try:
+        slave.setBoolean([vr["polytropic_chamber"]], [True])
+        slave.setFloat64([vr["acc_noise_rms"], vr["F_hyst"]], [0.01, 5.0])
+        slave.enterInitializationMode(startTime=0.0)
+        slave.exitInitializationMode()
+        outs = [vr["acc_meas_V"], vr["z_payload"], vr["time"]]
+        slave.setFloat64([vr["u_valve_V"]], [2.0])
+        for k in range(50):
+            slave.doStep(k * 1e-3, 1e-3)
+        state = slave.getFMUState()
+        blob = slave.serializeFMUState(state)
+
+        def run() -> list[list[float]]:
+            rows = []
+            for k in range(50, 80):
+                slave.doStep(k * 1e-3, 1e-3)
+                rows.append(slave.getFloat64(outs))
+            return rows
+
+        first = run()
+        slave.setFMUState(state)
+        second = run()
+        restored = slave.deserializeFMUState(blob)
+        slave.setFMUState(restored)
+        third = run()
+        assert first == second == third
+        assert first[-1][1] > 0.0 and first[-1][2] == pytest.approx(0.08)  # the payload rose; time is restored too
+        with pytest.raises(FMICallException, match="fmi3SetFloat64"):
+            slave.setFloat64([vr["mass"]], [90.0])  # fixed after initialization
+        with pytest.raises(FMICallException, match="fmi3SetFloat64"):
+            slave.setFloat64([vr["acc_meas_V"]], [1.0])  # an output
+        slave.freeFMUState(state)
+        slave.freeFMUState(restored)
+    finally:
+        slave.freeInstance()
