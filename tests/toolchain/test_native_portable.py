@@ -186,3 +186,25 @@ def test_fmi3_plant_state_round_trip_and_refusals(built, tmp_path: Path) -> None
         slave.freeFMUState(restored)
     finally:
         slave.freeInstance()
+
+
+@pytest.mark.parametrize("scenario", ["hammer_native", "hammer_native_full"])
+def test_fmi3_twins_under_our_master(built, tmp_path: Path, scenario: str) -> None:  # noqa: ANN001
+    """The FMI 3.0 FMUs in place of the FMI 2.0 ones in our master: the same numbers."""
+    from pvi_cosim.app.runner import run_scenario
+    from pvi_cosim.scenario.schema import Scenario
+
+    scenarios = Path(__file__).resolve().parents[2] / "scenarios"
+    overrides = ["experiment.stop=2.5", f"components.plant.fmu={built[3]['NativePviPlant']}"]
+    if scenario == "hammer_native":
+        overrides.append(f"components.controller.fmu={built[3]['NativeTdc']}")
+    cols = {}
+    for label, extra in (("fmi2", []), ("fmi3", overrides[1:])):
+        sc = Scenario.load(scenarios / f"{scenario}.yaml", [overrides[0], *extra])
+        run = run_scenario(sc, tmp_path / label, progress=False, plots=False)
+        assert run.status == "ok", [c.message for c in run.cases]
+        cols[label] = {c.name: dict(c.result.columns) for c in run.cases}
+    for case, columns in cols["fmi2"].items():
+        assert np.max(np.abs(columns["plant.acc_payload"])) > 1.0  # the blow happened
+        for name, values in columns.items():
+            np.testing.assert_allclose(cols["fmi3"][case][name], values, rtol=1e-12, atol=1e-300, err_msg=name)
