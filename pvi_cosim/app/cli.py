@@ -28,8 +28,14 @@ def _cmd_build(args: argparse.Namespace) -> int:
     from pvi_cosim.toolchain.build import build_all
     from pvi_cosim.toolchain.native import build_native
 
-    build = build_native if args.native else build_all
-    for name, path in build(Path(args.out) if args.out else None, force=args.force).items():
+    out = Path(args.out) if args.out else None
+    if args.fmi != 2 and not args.native:
+        raise BadInput(f"--fmi {args.fmi}: only the native FMUs are built for FMI 3.0; add --native")
+    if args.native:
+        built = build_native(out, force=args.force, fmi=args.fmi)
+    else:
+        built = build_all(out, force=args.force)
+    for name, path in built.items():
         print(f"{name}: {path}")
     return EXIT_OK
 
@@ -117,6 +123,11 @@ def _passthrough(module: str) -> Callable[[argparse.Namespace], int]:
 PASSTHROUGH = {
     "calibrate": ("design.calibrate", "fit the diaphragm to the paper's passive figures (docs/calibration.md)"),
     "report": ("app.report", "run the paper's experiments; write report.md, report.html, paper_comparison.json"),
+    "calibrate-noise": ("design.noise_calibration",
+                        "fit the converter noise to the paper's TDE error (docs/calibration.md)"),
+    "design-levelling": ("design.levelling_study",
+                         "levelling gains and margins for a controller case (docs/levelling.md)"),
+    "settling-study": ("design.settling_study", "candidates for the hammer settling-time gap (docs/findings.md)"),
     "tune-pid": ("design.pid_tuning", "tune the PID baseline for the hammer settling time (docs/pid.md)"),
     "tune-tdc": ("design.tdc_search", "grid search of TDC gains beating the paper's TDC (docs/findings.md)"),
 }
@@ -163,6 +174,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--force", action="store_true", help="rebuild even if the cache is up to date")
     p.add_argument("--native", action="store_true",
                    help="build the native C FMUs (NativePviPlant, NativeTdc) with gcc instead (docs/native.md)")
+    p.add_argument("--fmi", type=int, choices=(2, 3), default=2,
+                   help="FMI version of the native FMUs (default 2; 3 writes FMI 3.0 ones, into build/fmus/fmi3)")
     p.set_defaults(func=_cmd_build)
 
     p = sub.add_parser("run", help="run a scenario's cases, write CSVs, metrics.json and figures",

@@ -40,3 +40,8 @@ def tdc_module() -> ModuleType:
 def pid_module() -> ModuleType:
     """``pid_law`` (the law of the PidController FMU)."""
     return _module("pid_law", FMU_SOURCES / "pid_controller" / "pid_law.py")
+
+
+def levelling_module() -> ModuleType:
+    """``levelling_law`` (the law of the LevellingController FMU)."""
+    return _module("levelling_law", FMU_SOURCES / "levelling_controller" / "levelling_law.py")
