@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 
 from pvi_cosim.io.atomic import read_csv
 
@@ -21,16 +22,20 @@ import pvi_plant_model  # noqa: E402
 from pid_law import PidLaw, PidParams  # noqa: E402
 from tdc_law import TdcLaw, TdcParams  # noqa: E402
 
-#: hammer.yaml's laws, written out (its cases tdc, tdc_tuned, pid).
-LAWS = {"tdc": lambda: TdcLaw(TdcParams(Mbar_p=0.04, zeta=1.0, f_n=3.50141, a_leak=0.1)),
-        "tdc_tuned": lambda: TdcLaw(TdcParams(Mbar_p=0.45, zeta=1.5, f_n=22.0, a_leak=0.1)),
-        "pid": lambda: PidLaw(PidParams(kp=9365.0, ki=238.0, kd=333.5, a_leak=0.1))}
+
+def _law(case: str) -> TdcLaw | PidLaw:
+    """hammer.yaml's control law of `case`, with the gains read from the YAML file (data, not code)."""
+    doc = yaml.safe_load((ROOT / "scenarios" / "hammer.yaml").read_text())
+    ctl = doc["cases"][case]["components"]["controller"]
+    params = {**(doc["components"]["controller"]["parameters"] if "fmu" not in ctl else {}), **ctl["parameters"]}
+    params.pop("enabled", None)
+    return PidLaw(PidParams(**params)) if ctl.get("fmu") == "PidController" else TdcLaw(TdcParams(**params))
 
 
 def _plain_loop(case: str, stop: float = 2.5, h: float = 1e-3) -> tuple[np.ndarray, np.ndarray]:
-    """a_p of hammer.yaml's `case` as a plain loop: the law samples the sensor at t_k, the plant
-    model steps over [t_k, t_k + h] holding the command and the blow's mean force over the step."""
-    plant, law = pvi_plant_model.PlantModel(), LAWS[case]()
+    """a_p of hammer.yaml's `case` on the idealised rig as a plain loop: the law samples the sensor at
+    t_k, the plant model steps over [t_k, t_k + h] holding the command and the blow's mean force."""
+    plant, law = pvi_plant_model.PlantModel(), _law(case)
     t = np.arange(round(stop / h) + 1) * h
     lo, hi = np.clip(t - 1.0, 0.0, 0.008), np.clip(t + h - 1.0, 0.0, 0.008)
     force = -200.0 * 0.008 / np.pi * (np.cos(np.pi * lo / 0.008) - np.cos(np.pi * hi / 0.008)) / h
@@ -84,16 +89,12 @@ def test_every_shipped_scenario_runs(tmp_path, name, stop, hammer_at):
         assert "tde_error_ratio" not in doc["cases"]["passive"]
         assert "tde_error_ratio" not in doc["cases"]["pid"]
         # The passive isolator rings for ~3 s (it has not settled within this short record); the
-        # tuned PID and both TDC designs settle within 0.1 s (docs/findings.md): the reference
-        # run's values to the record's 1 ms, and exactly those of a plain loop of the plant model
-        # and the control laws, without the master, the FMUs or the runner (measured: the same to
-        # 1e-16 s, a_p to 2e-15 m/s2).
+        # tuned PID and both TDC designs settle within 0.1 s on the realistic rig (docs/findings.md):
+        # the reference run's values to the record's 1 ms (regression guard; the independent check
+        # is test_settling_times_are_the_plain_loops_on_the_idealised_rig).
         assert doc["cases"]["passive"]["settling_time_2pct_s"] is None
-        for case, golden in (("tdc", 0.0973), ("pid", 0.0720), ("tdc_tuned", 0.0855)):
-            settle = doc["cases"][case]["settling_time_2pct_s"]
-            assert settle == pytest.approx(golden, abs=1e-3), case
-            t, a = _plain_loop(case)
-            assert settle == pytest.approx(_settling(t, a), rel=1e-9, abs=1e-12), case
+        for case, golden in (("tdc", 0.0988), ("pid", 0.0580), ("tdc_tuned", 0.0975)):
+            assert doc["cases"][case]["settling_time_2pct_s"] == pytest.approx(golden, abs=1e-3), case
     assert "case" in p.stdout and "passive" in p.stdout
 
 
@@ -169,3 +170,24 @@ def test_passive_transmissibility_metrics_are_the_analytic_ones(tmp_path, capsys
     # it is read in the right bin, 3.5 Hz (f_n = 3.26 Hz).
     assert m["transmissibility_peak_freq"] == pytest.approx(f[f >= 0.4][np.argmax(T[f >= 0.4])], abs=1e-9) == 3.5
     assert 0.6 < m["transmissibility_peak"] / T[f >= 0.4].max() < 0.9
+
+
+def test_settling_times_are_the_plain_loops_on_the_idealised_rig(tmp_path, capsys):
+    # The co-simulation (master, FMUs, runner, metrics) on the idealised rig (no sensor noise, no
+    # levelling: pvi_cosim.design.rig.idealised_overrides) against a plain loop of the plant model and
+    # the laws and a settling time computed here. Measured: a_p to 2.0e-15 m/s2, settling to 2.2e-16 s
+    # (TDC 0.0973 s, PID 0.0579 s, tuned TDC 0.0947 s).
+    from pvi_cosim.app.cli import main
+    from pvi_cosim.design.rig import idealised_overrides
+    from pvi_cosim.io.atomic import read_csv as read
+
+    sets = [x for o in idealised_overrides("hammer") for x in ("--set", o)]
+    assert main(["run", str(ROOT / "scenarios" / "hammer.yaml"), "--out", str(tmp_path), "--quiet", "--no-plots",
+                 "--case", "tdc", "--case", "pid", "--case", "tdc_tuned", "--set", "experiment.stop=2.5", *sets]) == 0
+    capsys.readouterr()
+    doc = json.loads((tmp_path / "metrics.json").read_text())
+    for case in ("tdc", "pid", "tdc_tuned"):
+        t, a = _plain_loop(case)
+        cosim = read(tmp_path / f"{case}.csv")["plant.a_p"]
+        assert np.max(np.abs(cosim - a)) <= 1e-12 * np.max(np.abs(a)), case
+        assert doc["cases"][case]["settling_time_2pct_s"] == pytest.approx(_settling(t, a), rel=1e-9), case

@@ -115,8 +115,9 @@ def test_report_writes_every_figure_and_row(tmp_path, capsys, passive_isolator):
     for case in ("tdc", "pid", "tdc_tuned"):
         assert (keyed[("transmissibility_rms_1_10hz", case)]["simulation"]
                 < 0.1 * keyed[("transmissibility_rms_1_10hz", "passive")]["simulation"])
-    # ... and the settling times are tests/test_cli.py's (checked there against a plain loop), to 1 ms.
-    for case, golden in (("tdc", 0.0973), ("pid", 0.0720), ("tdc_tuned", 0.0855)):
+    # ... and the settling times are tests/app/test_cli.py's realistic-rig values, to 1 ms (the
+    # co-simulation's settling is checked there against a plain loop on the idealised rig).
+    for case, golden in (("tdc", 0.0988), ("pid", 0.0580), ("tdc_tuned", 0.0975)):
         assert keyed[("settling_time_2pct_s", case)]["simulation"] == pytest.approx(golden, abs=1e-3)
     for metric in ("tde_error_ratio_seismic", "tde_error_ratio_hammer", "tde_error_ratio_combined"):
         assert keyed[(metric, "tdc")]["simulation"] > 0

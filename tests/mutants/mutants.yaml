@@ -180,7 +180,7 @@
   why: the settling time quantised to the next sample (no interpolation of the band crossing)
   tests:
     - tests/analysis/test_analysis.py::test_settling_time_of_decaying_sinusoid
-    - "tests/app/test_cli.py::test_every_shipped_scenario_runs[hammer-2.5-None]"
+    - tests/app/test_cli.py::test_settling_times_are_the_plain_loops_on_the_idealised_rig
 
 - id: ssp-inputs-not-shifted
   file: pvi_cosim/io/ssp_export.py
