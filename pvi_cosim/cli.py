@@ -33,20 +33,27 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
     if args.step_timeout is not None and not (0 < args.step_timeout <= 86400):
         raise BadInput(f"--step-timeout: {args.step_timeout:g} is not a number of seconds in (0, 86400]")
+    formats = None
+    if args.format is not None:
+        from .io.result_formats import parse_formats
+
+        formats = parse_formats(args.format)
     if Path(args.scenario).suffix.lower() == ".ssp":
         from .ssp_import import load_ssp
 
         with load_ssp(Path(args.scenario), args.set, args.scenario_file) as scenario:
             out_dir = Path(args.out) if args.out else Path("results") / scenario.name
             run = run_scenario(scenario, out_dir, cases=args.case or None, progress=not args.quiet,
-                               plots=not args.no_plots, step_timeout=args.step_timeout, engine=args.engine)
+                               plots=not args.no_plots, step_timeout=args.step_timeout, engine=args.engine,
+                               formats=formats)
     else:
         if args.scenario_file:
             raise BadInput("--scenario: only for an SSP archive (run SCENARIO.ssp --scenario FILE.yaml)")
         scenario = Scenario.load(Path(args.scenario), args.set)
         out_dir = Path(args.out) if args.out else Path("results") / scenario.name
         run = run_scenario(scenario, out_dir, cases=args.case or None, progress=not args.quiet,
-                           plots=not args.no_plots, step_timeout=args.step_timeout, engine=args.engine)
+                           plots=not args.no_plots, step_timeout=args.step_timeout, engine=args.engine,
+                               formats=formats)
     print_summary(run)
     status = run.status
     bad = next((c for c in run.cases if c.result.status == "interrupted" or not c.as_expected), None)
@@ -171,6 +178,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "overrides experiment.step_timeout")
     p.add_argument("--engine", choices=["ours", "libcosim"], default="ours",
                    help="master: ours (default) or OSP libcosim (Jacobi only; docs/master.md)")
+    p.add_argument("--format", metavar="LIST", help="result files, any of csv,mat,mf4,parquet "
+                   "(default: the scenario's record.formats, else csv; docs/scenarios.md)")
     p.set_defaults(func=_cmd_run)
 
     for name, func, what, default in (

@@ -22,6 +22,7 @@ from . import disturbances, saturation
 from .checks import check_system, fmu_info, load_infos
 from .engines import ENGINES, simulate_with
 from .errors import BadInput, OutputError
+from .io.result_formats import ResultFiles
 from .master import RunResult, step_count
 from .metrics import case_metrics
 from .scenario import Scenario
@@ -116,13 +117,15 @@ def param_value(system: System, ref: str, default: Any = None) -> Any:
 def run_scenario(scenario: Scenario, out_dir: Path, *, cases: list[str] | None = None,
                  progress: bool = True, plots: bool = True,
                  on_case: Callable[[CaseRun], None] | None = None,
-                 step_timeout: float | None = None, engine: str = "ours") -> ScenarioRun:
+                 step_timeout: float | None = None, engine: str = "ours",
+                 formats: tuple[str, ...] | None = None) -> ScenarioRun:
     """Run the scenario's cases in order, writing results into `out_dir` as each case ends.
 
     `step_timeout` [s] (default: the scenario's `experiment.step_timeout`) arms the master's step
     watchdog: a step that does not complete in time writes this case's rows as a partial result and
     ends the process with exit code 1 (see pvi_cosim.watchdog). `engine` names the master
-    (`pvi_cosim.engines`): "ours" or "libcosim" (no watchdog there)."""
+    (`pvi_cosim.engines`): "ours" or "libcosim" (no watchdog there). `formats`: the result files
+    (`pvi_cosim.io.result_formats.FORMATS`; default the scenario's `record.formats`, else csv)."""
     if engine not in ENGINES:
         raise BadInput(f"--engine: {engine!r} is not one of {', '.join(ENGINES)}")
     if engine != "ours" and (step_timeout is not None or scenario.model.experiment.step_timeout is not None):
@@ -134,12 +137,16 @@ def run_scenario(scenario: Scenario, out_dir: Path, *, cases: list[str] | None =
     check_output_dir(out_dir)
     run = ScenarioRun(scenario.name, out_dir)
     timeout = step_timeout if step_timeout is not None else m.experiment.step_timeout
+    formats = formats or tuple(m.record.formats or ("csv",))
+    files = ResultFiles(out_dir, scenario.name, formats)
 
     def finish(case: str, result: RunResult, metrics: dict[str, Any]) -> CaseRun:
         expect = m.cases[case].expect
         if expect != "ok":
             metrics["expect"] = expect
-        cr = CaseRun(case, result, metrics, write_csv(out_dir / f"{case}.csv", result), expect)
+        csv = write_csv(out_dir / f"{case}.csv", result) if "csv" in formats else None
+        files.write(case, result.time, result.columns, systems[case])
+        cr = CaseRun(case, result, metrics, csv, expect)
         run.cases.append(cr)
         write_json(out_dir / "metrics.json", run.metrics_doc())
         return cr
@@ -241,17 +248,18 @@ def _read_umask() -> int:
 _UMASK = _read_umask()  # read once: os.umask can only be read by setting it, which races with threads
 
 
-def _atomic_write(path: Path, write: Callable[[Any], None]) -> Path:
+def _atomic_write(path: Path, write: Callable[[Any], None], *, binary: bool = False) -> Path:
     """Write through a unique temporary file in the same folder, fsync it, then rename it over
     `path`: a reader (or a crash, Ctrl-C or power loss) never sees a half-written file under the
-    final name, and two runs writing the same folder do not share a temporary file."""
+    final name, and two runs writing the same folder do not share a temporary file. `write` gets a
+    text file handle, or with `binary` a binary one (MAT, MF4, Parquet writers)."""
     try:
         fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".partial")
     except OSError as exc:
         raise OutputError(f"{path}: cannot write results ({exc.strerror or exc})") from None
     try:
         os.fchmod(fd, 0o666 & ~_UMASK)  # mkstemp makes 0600 files; results are ordinary files
-        with os.fdopen(fd, "w", newline="") as fh:
+        with os.fdopen(fd, "wb") if binary else os.fdopen(fd, "w", newline="") as fh:
             write(fh)
             fh.flush()
             os.fsync(fh.fileno())

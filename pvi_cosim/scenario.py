@@ -133,6 +133,8 @@ class ExperimentModel(_Strict):
 class RecordModel(_Strict):
     interval: Finite | None = Field(default=None, gt=0)
     variables: list[str] = Field(default_factory=list)
+    formats: list[Literal["csv", "mat", "mf4", "parquet"]] | None = Field(
+        default=None, min_length=1, description="result files (docs/scenarios.md); default csv")
 
     _v = field_validator("variables")(lambda cls, v: [_check_ref(x) for x in v])
 

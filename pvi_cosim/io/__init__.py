@@ -1,0 +1,1 @@
+"""Files in and out: result formats, measurement readers, SSP archives."""
