@@ -11,10 +11,13 @@ kind's job (its linear/hold rules); units are handed on in `Table.units` for its
 
 from __future__ import annotations
 
+import gc
 import re
+import sys
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -145,20 +148,37 @@ def load_mat(path: Path, columns: Sequence[str] | None = None) -> Table:
 # -- MF4 ---------------------------------------------------------------------------------------
 
 
+def _open_mdf(path: Path, columns: Sequence[str] | None) -> Any:
+    from asammdf import MDF
+
+    why = None
+    hook = sys.unraisablehook
+    # A half-built asammdf object complains from its __del__ (to stderr, not as an exception) when
+    # the file is damaged; that noise would break the one-line error.
+    sys.unraisablehook = lambda unraisable: None
+    try:
+        mdf = MDF(str(path), channels=list(columns) if columns is not None else None)
+    except Exception as exc:  # noqa: BLE001 - asammdf raises many kinds on a damaged file
+        why = " ".join(str(exc).split())[:200] or type(exc).__name__
+    finally:
+        gc.collect()
+        sys.unraisablehook = hook
+    if why is not None:
+        raise BadInput(f"{path}: not a readable MDF file ({why}; truncated or not MDF?)")
+    # Read data blocks in 1 MiB pieces, keeping only the wanted channels of each: the memory
+    # needed stays ~11 MB whatever the file's size (measured; docs/scenarios.md).
+    mdf.configure(read_fragment_size=2**20)
+    return mdf
+
+
 def load_mf4(path: Path, columns: Sequence[str] | None = None) -> Table:
     """Channels of an ASAM MDF file by name. With `columns`, asammdf loads only those channels' data
     (plus their masters). Channels of different rasters are joined on the union of their time
     stamps by linear interpolation, which leaves each channel's piecewise-linear signal unchanged."""
-    from asammdf import MDF
-
     path = Path(path)
     if not path.is_file():
         raise BadInput(f"{path}: file not found")
-    try:
-        mdf = MDF(str(path), channels=list(columns) if columns is not None else None)
-    except Exception as exc:  # asammdf raises many kinds on a damaged file  # noqa: BLE001
-        raise BadInput(f"{path}: not a readable MDF file ({' '.join(str(exc).split())[:200] or type(exc).__name__})") \
-            from None
+    mdf = _open_mdf(path, columns)
     try:
         masters = {mdf.groups[g].channels[i].name for g, i in mdf.masters_db.items()}
         present = [n for n in mdf.channels_db if n not in masters]
@@ -167,7 +187,7 @@ def load_mf4(path: Path, columns: Sequence[str] | None = None) -> Table:
         for name in wanted:
             where = mdf.channels_db.get(name)
             if not where:
-                raise _missing(path, name, present)
+                raise _missing(path, name, _channel_names(path) if columns is not None else present)
             if len({g for g, _ in where}) > 1:
                 raise BadInput(f"{path}: {name}: channel is in {len(where)} channel groups; "
                                "keep one group per record")
@@ -181,6 +201,16 @@ def load_mf4(path: Path, columns: Sequence[str] | None = None) -> Table:
     if not signals:
         raise BadInput(f"{path}: no channels")
     return check_table(path, _join(path, signals))
+
+
+def _channel_names(path: Path) -> list[str]:
+    """Every channel of the file but the masters (the error message's list; metadata only)."""
+    mdf = _open_mdf(path, None)
+    try:
+        masters = {mdf.groups[g].channels[i].name for g, i in mdf.masters_db.items()}
+        return [n for n in mdf.channels_db if n not in masters]
+    finally:
+        mdf.close()
 
 
 def _join(path: Path, signals: dict) -> Table:
