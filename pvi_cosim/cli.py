@@ -84,7 +84,8 @@ def _cmd_export_ssp(args: argparse.Namespace) -> int:
     from .ssp_export import export_ssp
 
     scenario = Scenario.load(Path(args.scenario), args.set)
-    print(export_ssp(scenario, _export_case(scenario, args.case), Path(args.output)))
+    print(export_ssp(scenario, _export_case(scenario, args.case), Path(args.output),
+                     self_contained=args.self_contained))
     return EXIT_OK
 
 
@@ -191,6 +192,10 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--case", metavar="NAME", help="the case to export (needed when there are several)")
         p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a scenario value")
         p.add_argument("-o", "--output", default=default, metavar="FILE", help=f"output file (default: {default})")
+        if name == "export-ssp":
+            p.add_argument("--self-contained", action="store_true",
+                           help="put the disturbance signals into the archive as a signal-source FMU: "
+                                "no system inputs, any SSP tool runs the experiment (docs/ssp.md)")
         p.set_defaults(func=func)
 
     for name, (module, text) in PASSTHROUGH.items():

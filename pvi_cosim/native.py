@@ -135,6 +135,17 @@ TDC = NativeModel(
 #: Native FMUs: model name -> model.
 NATIVE: dict[str, NativeModel] = {m.name: m for m in (PLANT, TDC)}
 
+#: The signal source of self-contained SSP archives (pvi_cosim/io/signal_source.py): it needs its
+#: signals.csv in resources/, so it is built here but is not a scenario's built-in FMU.
+SIGNAL_SOURCE = NativeModel(
+    "PviSignalSource", "signal_source.c",
+    "Replays the disturbance signals of resources/signals.csv with the table semantics (native C)",
+    tuple(_out(n, u, d) for n, u, d in (
+        ("F_d", "N", "disturbance force on the payload"), ("x_base", "m", "base displacement"),
+        ("v_base", "m/s", "base velocity"), ("a_base", "m/s2", "base acceleration"))),
+)
+_MODELS: dict[str, NativeModel] = {**NATIVE, SIGNAL_SOURCE.name: SIGNAL_SOURCE}
+
 
 def _c_name(v: Var) -> str:
     return {"Real": "R_", "Integer": "I_", "Boolean": "B_"}[v.type] + v.name
@@ -249,14 +260,14 @@ def fmi_headers() -> Path:
 
 
 def source_files(name: str) -> list[Path]:
-    model = NATIVE[name]
+    model = _MODELS[name]
     return [NATIVE_SOURCES / model.source, NATIVE_SOURCES / "fmi2_common.h"]
 
 
 def source_hash(name: str) -> str:
     digest = hashlib.sha256()
     digest.update(f"{_RECIPE}:{' '.join(CFLAGS)}:{sys.platform}".encode())
-    digest.update(header(NATIVE[name]).encode())
+    digest.update(header(_MODELS[name]).encode())
     for path in source_files(name):
         if not path.is_file():
             raise BadInput(f"{path}: C source of native FMU {name!r} is missing")
@@ -268,12 +279,12 @@ def source_hash(name: str) -> str:
 
 def build_native_fmu(name: str, out_dir: Path | None = None, *, force: bool = False) -> Path:
     """Compile native FMU `name` into `<out_dir>/<name>.fmu` unless an up-to-date one is there."""
-    if name not in NATIVE:
+    if name not in _MODELS:
         raise BadInput(f"unknown native FMU {name!r}; native FMUs are {', '.join(sorted(NATIVE))}")
     if not sys.platform.startswith("linux"):
         raise BadInput(f"native FMU {name}: the build makes binaries/linux64 only, not {sys.platform}")
     wanted = source_hash(name)
-    return cached_build(name, wanted, lambda target: _compile(NATIVE[name], target, wanted), out_dir, force=force)
+    return cached_build(name, wanted, lambda target: _compile(_MODELS[name], target, wanted), out_dir, force=force)
 
 
 def _compile(model: NativeModel, target: Path, digest: str) -> None:

@@ -92,9 +92,13 @@ def _connector(parent: ET.Element, name: str, kind: str, type_: str, unit: str |
         t.set("unit", unit)
 
 
-def _scenario_yaml(scenario: Scenario, fmu_names: dict[str, str], csv_names: dict[str, str]) -> str:
-    """The scenario as YAML, with FMU and CSV paths pointing into the archive."""
+def _scenario_yaml(scenario: Scenario, fmu_names: dict[str, str], csv_names: dict[str, str],
+                   source: str | None = None) -> str:
+    """The scenario as YAML, with FMU and CSV paths pointing into the archive (and a signal
+    `source` component last in the Gauss-Seidel order: it must feed step k with signal[k])."""
     doc = scenario.model.model_dump(by_alias=True, exclude_none=True, mode="json")
+    if source is not None and doc["experiment"].get("order"):
+        doc["experiment"]["order"].append(source)
     for name, comp in doc["components"].items():
         if name in fmu_names:
             comp["fmu"] = fmu_names[name]
@@ -105,8 +109,11 @@ def _scenario_yaml(scenario: Scenario, fmu_names: dict[str, str], csv_names: dic
 
 
 def build_ssd(scenario: Scenario, case: str, system: System, fmu_names: dict[str, str],
-              csv_names: dict[str, str]) -> ET.Element:
-    """The SystemStructure.ssd root element of `case` (FMU archive names given by `fmu_names`)."""
+              csv_names: dict[str, str], source: str | None = None) -> ET.Element:
+    """The SystemStructure.ssd root element of `case` (FMU archive names given by `fmu_names`).
+
+    With `source` (the component name of the signal-source FMU in `fmu_names`), the disturbance
+    signals come from that component's outputs instead of system input connectors."""
     m = scenario.model
     infos = {c.name: fmu_info(c.fmu) for c in system.components}
     root = ET.Element(_q("ssd", "SystemStructureDescription"), version="1.0", name=scenario.name,
@@ -126,7 +133,7 @@ def build_ssd(scenario: Scenario, case: str, system: System, fmu_names: dict[str
     for refs in system.inputs.values():
         driven.update((r.component, r.variable) for r in refs)
 
-    if system.inputs:
+    if system.inputs and source is None:
         conns = ET.SubElement(sysel, _q("ssd", "Connectors"))
         for signal, refs in system.inputs.items():
             var = infos[refs[0].component].variable(refs[0].variable)
@@ -148,12 +155,21 @@ def build_ssd(scenario: Scenario, case: str, system: System, fmu_names: dict[str
             v = info.variable(pname)
             if v.causality != "input":
                 _connector(conns, v.name, "parameter", v.type, use(v.unit))
+    if source is not None:
+        from .io import signal_source
+
+        el = ET.SubElement(elements, _q("ssd", "Component"), name=source,
+                           type="application/x-fmu-sharedlibrary", source=fmu_names[source])
+        conns = ET.SubElement(el, _q("ssd", "Connectors"))
+        for signal, unit in signal_source.UNITS.items():
+            _connector(conns, signal, "output", "Real", use(unit))
 
     connections = ET.SubElement(sysel, _q("ssd", "Connections"))
     for signal, refs in system.inputs.items():
         for r in refs:
             # fmpy's reader needs system-side ends without an element attribute (not an empty one).
-            ET.SubElement(connections, _q("ssd", "Connection"), startConnector=SIGNAL_CONNECTORS[signal],
+            start = {"startElement": source} if source is not None else {}
+            ET.SubElement(connections, _q("ssd", "Connection"), **start, startConnector=SIGNAL_CONNECTORS[signal],
                           endElement=r.component, endConnector=r.variable)
     for c in system.connections:
         ET.SubElement(connections, _q("ssd", "Connection"), startElement=c.source.component,
@@ -163,20 +179,15 @@ def build_ssd(scenario: Scenario, case: str, system: System, fmu_names: dict[str
         sysel.remove(connections)
 
     params = [(comp, name, value) for comp in system.components for name, value in comp.parameters.items()]
-    if params:
+    if params and source is None:
         # ParameterBindings belong before the System's Elements (TElement: Connectors, ..., ParameterBindings).
-        bindings = ET.Element(_q("ssd", "ParameterBindings"))
-        binding = ET.SubElement(bindings, _q("ssd", "ParameterBinding"))
-        values = ET.SubElement(binding, _q("ssd", "ParameterValues"))
-        pset = ET.SubElement(values, _q("ssv", "ParameterSet"), version="1.0", name=case)
-        plist = ET.SubElement(pset, _q("ssv", "Parameters"))
-        for comp, name, value in params:
-            v = infos[comp.name].variable(name)
-            p = ET.SubElement(plist, _q("ssv", "Parameter"), name=f"{comp.name}.{name}")
-            tv = ET.SubElement(p, _q("ssv", _SSP_TYPES.get(v.type, "Real")), value=_fmt(_typed(v.type, value)))
-            if v.type == "Real" and v.unit:
-                tv.set("unit", use(v.unit))
-        sysel.insert(list(sysel).index(elements), bindings)
+        sysel.insert(list(sysel).index(elements), _bindings(case, params, infos, use, qualified=True))
+    elif params:
+        # On each component, with bare names: libcosim (0.0.6) applies those and ignores system-level ones.
+        for el in elements:
+            own = [p for p in params if p[0].name == el.get("name")]
+            if own:
+                el.append(_bindings(case, own, infos, use, qualified=False))
 
     if units:
         uel = ET.SubElement(root, _q("ssd", "Units"))
@@ -193,9 +204,27 @@ def build_ssd(scenario: Scenario, case: str, system: System, fmu_names: dict[str
     info_el = ET.SubElement(ann, f"{{{PVI_NS}}}Scenario", case=case, stepSize=repr(exp.step),
                             algorithm=exp.algorithm)
     if exp.order:
-        info_el.set("order", " ".join(exp.order))
-    info_el.text = _scenario_yaml(scenario, fmu_names, csv_names)
+        info_el.set("order", " ".join([*exp.order, *([source] if source else [])]))
+    info_el.text = _scenario_yaml(scenario, fmu_names, csv_names, source)
     return root
+
+
+def _bindings(case: str, params: list[tuple[Any, str, Any]], infos: dict[str, FmuInfo],
+              use: Any, qualified: bool) -> ET.Element:
+    """An inline ssd:ParameterBindings of `params` (component, name, value); names `component.name`
+    when `qualified` (a system-level binding), else bare (a component's own)."""
+    bindings = ET.Element(_q("ssd", "ParameterBindings"))
+    binding = ET.SubElement(bindings, _q("ssd", "ParameterBinding"))
+    values = ET.SubElement(binding, _q("ssd", "ParameterValues"))
+    pset = ET.SubElement(values, _q("ssv", "ParameterSet"), version="1.0", name=case)
+    plist = ET.SubElement(pset, _q("ssv", "Parameters"))
+    for comp, name, value in params:
+        v = infos[comp.name].variable(name)
+        p = ET.SubElement(plist, _q("ssv", "Parameter"), name=f"{comp.name}.{name}" if qualified else name)
+        tv = ET.SubElement(p, _q("ssv", _SSP_TYPES.get(v.type, "Real")), value=_fmt(_typed(v.type, value)))
+        if v.type == "Real" and v.unit:
+            tv.set("unit", use(v.unit))
+    return bindings
 
 
 def _typed(type_: str, value: Any) -> Any:
@@ -226,12 +255,36 @@ def validate_ssd(xml: bytes, where: str, member: str = "SystemStructure.ssd",
         raise BadInput(f"{where}: {member} line {err.line}: {err.message}")
 
 
-def export_ssp(scenario: Scenario, case: str, out: Path) -> Path:
-    """Write `case` of `scenario` as an SSP archive at `out`; returns `out`."""
+def export_ssp(scenario: Scenario, case: str, out: Path, *, self_contained: bool = False) -> Path:
+    """Write `case` of `scenario` as an SSP archive at `out`; returns `out`.
+
+    `self_contained`: the case's disturbance signals go into the archive as a signal-source FMU
+    (`pvi_cosim.io.signal_source`) connected to the FMU inputs they drive, so the system has no
+    input connectors and any SSP tool runs the whole experiment."""
     out = Path(out)
     if case not in scenario.model.cases:
         raise BadInput(f"{scenario.where}: no case {case!r} (cases: {', '.join(scenario.cases)})")
     system = prepare(scenario, [case])[case]
+    with tempfile.TemporaryDirectory(prefix="pvi-ssp-export-") as tmp:
+        source = _signal_source(scenario, system, Path(tmp)) if self_contained and system.inputs else None
+        return _write_ssp(scenario, case, system, out, source)
+
+
+def _signal_source(scenario: Scenario, system: System, tmp: Path) -> tuple[str, Path]:
+    """(component name, FMU file) of the case's signal source, written into `tmp`."""
+    from . import disturbances
+    from .io.signal_source import write_signal_source
+    from .runner import signal_grid
+
+    names = {c.name for c in system.components}
+    name = next(n for n in ("signals", "signal_source", "pvi_signals") if n not in names)
+    sources = disturbances.build_sources(scenario.model.disturbances, scenario.where, scenario.path.parent)
+    grid = signal_grid(scenario)
+    signals = disturbances.evaluate(sources, grid, scenario.where)
+    return name, write_signal_source(tmp / "signals.fmu", grid, {k: signals[k] for k in system.inputs})
+
+
+def _write_ssp(scenario: Scenario, case: str, system: System, out: Path, source: tuple[str, Path] | None) -> Path:
     fmu_names: dict[str, str] = {}
     files: dict[str, Path] = {}
     for comp in system.components:
@@ -248,7 +301,10 @@ def export_ssp(scenario: Scenario, case: str, out: Path) -> Path:
             arc = f"resources/{name}_{p.name}"
             files[arc] = p
             csv_names[name] = arc
-    root = build_ssd(scenario, case, system, fmu_names, csv_names)
+    if source is not None:
+        fmu_names[source[0]] = arc = f"resources/{source[0]}.fmu"
+        files[arc] = source[1]
+    root = build_ssd(scenario, case, system, fmu_names, csv_names, source[0] if source else None)
     ET.indent(root)
     xml = ET.tostring(root, encoding="UTF-8", xml_declaration=True)
     validate_ssd(xml, str(out))
@@ -268,7 +324,7 @@ def export_ssp(scenario: Scenario, case: str, out: Path) -> Path:
 
 
 def fmpy_parameter_set(ssp: Path) -> Any:
-    """The archive's system-level parameter values as an fmpy ParameterSet for
+    """The archive's parameter values (system- and component-level) as an fmpy ParameterSet for
     `fmpy.ssp.simulate_ssp(..., parameter_set=...)`, which does not apply the SSD's bindings itself.
 
     Values are converted to Python types: fmpy sets a Boolean as `value != 0.0`, which is True for
@@ -278,13 +334,15 @@ def fmpy_parameter_set(ssp: Path) -> Any:
 
     ssd = read_ssd(str(ssp))
     out = ParameterSet(name="pvi-cosim")
-    for binding in ssd.system.parameterBindings:
-        prefix = binding.prefix or ""
-        for pset in binding.parameterValues:
-            for p in pset.parameters:
-                p.name = prefix + p.name
-                p.value = _typed(p.type, p.value) if p.type in ("Real", "Integer", "Boolean") else p.value
-                out.parameters.append(p)
+    owners = [("", ssd.system)] + [(f"{c.name}.", c) for c in ssd.system.elements]
+    for owner, element in owners:  # system-level bindings (plain export), component-level (self-contained)
+        for binding in element.parameterBindings:
+            prefix = owner + (binding.prefix or "")
+            for pset in binding.parameterValues:
+                for p in pset.parameters:
+                    p.name = prefix + p.name
+                    p.value = _typed(p.type, p.value) if p.type in ("Real", "Integer", "Boolean") else p.value
+                    out.parameters.append(p)
     return out
 
 
