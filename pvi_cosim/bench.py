@@ -531,6 +531,53 @@ def seismic_cost(*, log: Any = print) -> dict[str, Any]:
     return res
 
 
+def formats_cost(length: float, run_s: float, run_what: str, *, n_signals: int = 15,
+                 log: Any = print) -> dict[str, Any]:
+    """Seconds and bytes to write one `length` s x 1 kHz x `n_signals` result in each format, against
+    `run_s`, the time of the run that produced it; and the MF4 reader taking one channel back."""
+    import shutil
+    import tracemalloc
+
+    from .io.measurements import load_mf4
+    from .io.result_formats import Column, write_mat, write_mf4, write_parquet
+    from .master import RunResult
+    from .runner import write_csv
+
+    n = round(length * 1000) + 1
+    rng = np.random.default_rng(18)  # seeded: the same content (and compressibility) every time
+    t = np.arange(n) * 1e-3
+    cols = {f"plant.s{i}": np.cumsum(rng.standard_normal(n)) * 1e-6 for i in range(n_signals)}
+    info = [Column(name, "m/s2", "benchmark signal", "plant", name[6:], "output") for name in cols]
+    out_dir = Path(tempfile.mkdtemp(prefix="pvi-bench-formats-"))
+    writers = {
+        "csv": lambda p: write_csv(p, RunResult(t, cols)),
+        "mat": lambda p: write_mat(p, t, cols, info),
+        "mf4": lambda p: write_mf4(p, [("case", t, cols, info)]),
+        "parquet": lambda p: write_parquet(p, t, cols, info, "case"),
+    }
+    res: dict[str, Any] = {"rows": n, "signals": n_signals, "run_s": run_s, "run": run_what, "formats": {}}
+    log(f"  {n} rows x {n_signals} signals ({length:g} s at 1 kHz) against the run itself, {run_s:.1f} s ({run_what}):")
+    try:
+        for fmt, write in writers.items():
+            path = out_dir / f"case.{fmt}"
+            t0 = time.perf_counter()
+            write(path)
+            wall = time.perf_counter() - t0
+            size = path.stat().st_size / 1e6
+            res["formats"][fmt] = {"write_s": wall, "size_mb": size, "share_of_run": wall / run_s}
+            log(f"    {fmt:<8} {wall:6.2f} s  {size:7.1f} MB  {100 * wall / run_s:5.1f} % of the run")
+        tracemalloc.start()
+        t0 = time.perf_counter()
+        load_mf4(out_dir / "case.mf4", ["plant.s7"])
+        wall, peak = time.perf_counter() - t0, tracemalloc.get_traced_memory()[1] / 1e6
+        tracemalloc.stop()
+        res["mf4_read_one_channel"] = {"read_s": wall, "peak_mb": peak}
+        log(f"    MF4 reader, 1 of {n_signals} channels: {wall:.2f} s, {peak:.1f} MB peak (Python allocations)")
+    finally:
+        shutil.rmtree(out_dir, ignore_errors=True)
+    return res
+
+
 def sweep_line(*, log: Any = print) -> dict[str, Any] | None:
     measure_speedup = _optional("pvi_cosim.sweep", "measure_speedup")
     if measure_speedup is None:
@@ -596,6 +643,13 @@ def run_bench(*, quick: bool = False, stop: float | None = None, json_path: Path
     if not quick:
         log("cost of the seismic scenario:")
         doc["seismic"] = seismic_cost(log=log)
+    log("result formats (pvi-cosim run --format):")
+    if "seismic" in doc:
+        seis = doc["seismic"]
+        run_s, what = seis["wall_s"] / len(seis["cases"]), "one seismic case: seismic.yaml's wall time / cases"
+    else:
+        run_s, what = a.us_per_step * 1e-6 * 26_000, "row a's time per step x 26000 steps"
+    doc["formats"] = formats_cost(26.0 if quick else 260.0, run_s, what, log=log)
     log("growth with simulated length (our master, [controller, plant], hammer scenario, passive case):")
     doc["growth"] = growth([stop, 10 * stop] if quick else [10.0, 100.0, 1000.0], log=log)
     doc["sweep"] = sweep_line(log=log)

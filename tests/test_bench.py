@@ -35,6 +35,10 @@ def test_bench_quick_writes_json(tmp_path: Path, capsys: pytest.CaptureFixture[s
             assert value is None
         else:
             assert math.isfinite(value) and value > 0, (key, value)
+    # every result format was written and timed against the run, and the MF4 reader took one channel back
+    assert set(doc["formats"]["formats"]) == {"csv", "mat", "mf4", "parquet"}
+    assert all(f["write_s"] > 0 and f["size_mb"] > 0 for f in doc["formats"]["formats"].values())
+    assert doc["formats"]["mf4_read_one_channel"]["peak_mb"] > 0
     # the plain loop computes what the master computes
     assert doc["notes"]["a_vs_d_max_rel_diff_a_p"] <= 1e-12
     text = capsys.readouterr().out
