@@ -139,8 +139,8 @@ def _band_mask(f: np.ndarray, lo: float, hi: float) -> np.ndarray:
     return (f >= lo - tol) & (f <= hi + tol)
 
 
-def transmissibility_metrics(f: np.ndarray, T: np.ndarray, peak_f_min: float = 0.4
-                             ) -> dict[str, float]:
+def transmissibility_metrics(f: np.ndarray, T: np.ndarray, peak_f_min: float = 0.4,
+                             peak_f_max: float | None = None) -> dict[str, float]:
     """Scalar figures of merit of a transmissibility (Fig. 8 and Table 3 of the paper).
 
     Returns
@@ -148,7 +148,9 @@ def transmissibility_metrics(f: np.ndarray, T: np.ndarray, peak_f_min: float = 0
     dict
         ``transmissibility_peak``: max ``|T|`` over the bins with ``f >= peak_f_min`` (default
         0.4 Hz, which skips the DC and first bin at 0.2 Hz resolution, where the mean removal and
-        the window leave no information); ``transmissibility_peak_freq`` [Hz]: where it occurs;
+        the window leave no information) and ``f <= peak_f_max`` (default: every bin; a record
+        band-limited below the grid's Nyquist has no ground motion above its band, where |T| is
+        noise over nothing); ``transmissibility_peak_freq`` [Hz]: where it occurs;
         ``transmissibility_rms_1_10hz`` and ``transmissibility_rms_10_30hz``: RMS of ``|T|`` over
         the bins with ``1 <= f <= 10`` and ``10 <= f <= 30`` Hz (edges inclusive), i.e.
         ``sqrt(mean(|T|**2))`` over those bins.
@@ -156,7 +158,7 @@ def transmissibility_metrics(f: np.ndarray, T: np.ndarray, peak_f_min: float = 0
     f = np.asarray(f, dtype=float)
     mag = np.abs(np.asarray(T))
     out: dict[str, float] = {}
-    sel = np.flatnonzero(f >= peak_f_min)
+    sel = np.flatnonzero((f >= peak_f_min) & (f <= (math.inf if peak_f_max is None else peak_f_max)))
     if sel.size == 0 or np.all(np.isnan(mag[sel])):
         out["transmissibility_peak"] = math.nan
         out["transmissibility_peak_freq"] = math.nan

@@ -19,6 +19,7 @@ KINDS: dict[str, type] = {
     "band_limited": signals.BandLimitedRandom,
     "jumping": signals.Jumping,
     "csv": signals.CsvRecord,
+    "record": signals.Record,
 }
 FORCE_KINDS = ("hammer",)
 
@@ -38,11 +39,12 @@ def build_sources(spec: dict[str, dict[str, Any]], where: str, base_dir: Path) -
             if p not in fields:
                 raise BadInput(f"{key}.{p}: unknown key for a {kind} disturbance "
                                f"(keys: {', '.join(sorted(fields))})")
-        if kind == "csv" and "path" in params:
+        if kind in ("csv", "record") and "path" in params:
             p = Path(str(params["path"]))
             params["path"] = str(p if p.is_absolute() else base_dir / p)
             if not Path(params["path"]).is_file():
-                raise BadInput(f"{key}.path: CSV file {params['path']} not found")
+                raise BadInput(f"{key}.path: {kind.upper() if kind == 'csv' else 'record'} file {params['path']} "
+                               "not found")
         types = {f.name: str(f.type) for f in dataclasses.fields(cls)}
         try:
             for p, v in params.items():

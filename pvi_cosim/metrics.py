@@ -43,7 +43,8 @@ def case_metrics(result: RunResult, analysis_cfg: AnalysisModel, *, force_time: 
         except ValueError as exc:
             out["transmissibility_note"] = str(exc)
         else:
-            out.update({k: _finite_or_none(v) for k, v in analysis.transmissibility_metrics(f, T).items()})
+            figures = analysis.transmissibility_metrics(f, T, peak_f_max=analysis_cfg.peak_f_max)
+            out.update({k: _finite_or_none(v) for k, v in figures.items()})
     tde = analysis_cfg.tde
     if tde_enabled and tde is not None and tde.hhat in cols and tde.vc_prime in cols and tde.acceleration in cols:
         mbar_p = float((controller_params or {}).get(tde.mbar_p.partition(".")[2], 0.04))

@@ -152,6 +152,8 @@ class AnalysisModel(_Strict):
     transient: Finite = Field(default=10.0, ge=0, description="seconds discarded before spectra")
     resolution: Finite = Field(default=0.2, gt=0)
     averages: Count | None = Field(default=50, gt=0)
+    peak_f_max: Finite | None = Field(default=None, gt=0, description="Hz: the transmissibility peak is sought "
+                                      "below this (a band-limited record has no ground motion above its band)")
     tde: TdeModel | None = Field(default_factory=TdeModel)
 
 

@@ -295,7 +295,7 @@ def _write_ssp(scenario: Scenario, case: str, system: System, out: Path, source:
         fmu_names[comp.name] = arc
     csv_names: dict[str, str] = {}
     for name, spec in scenario.model.disturbances.items():
-        if spec.get("kind") == "csv" and "path" in spec:
+        if spec.get("kind") in ("csv", "record") and "path" in spec:
             p = Path(str(spec["path"]))
             p = p if p.is_absolute() else scenario.path.parent / p
             arc = f"resources/{name}_{p.name}"

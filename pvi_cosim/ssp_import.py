@@ -320,7 +320,7 @@ def _scenario(ssd: _Ssd, root: Path, overrides: list[str], scenario_file: Path |
         experiment.update(doc.get("experiment") or {})
         base_dir = scenario_file.parent
     for spec in run.get("disturbances", {}).values():
-        if isinstance(spec, dict) and spec.get("kind") == "csv" and "path" in spec:
+        if isinstance(spec, dict) and spec.get("kind") in ("csv", "record") and "path" in spec:
             p = Path(str(spec["path"]))
             spec["path"] = str(p if p.is_absolute() else base_dir / p)
     if "step" not in experiment:
