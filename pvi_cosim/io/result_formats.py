@@ -17,7 +17,8 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import BadInput
+from pvi_cosim.core.errors import BadInput
+from pvi_cosim.io.atomic import atomic_write
 
 #: Result formats by name (`--format`, `record.formats`); csv is the default.
 FORMATS = ("csv", "mat", "mf4", "parquet")
@@ -58,7 +59,7 @@ def parse_formats(text: str | Iterable[str], where: str = "--format") -> tuple[s
 
 def describe_columns(system: Any, names: Iterable[str]) -> list[Column]:
     """Column descriptions of `names` ("component.variable" or a signal name) from `system`'s FMUs."""
-    from ..checks import fmu_info
+    from pvi_cosim.fmi.checks import fmu_info
 
     out = []
     for name in names:
@@ -77,9 +78,7 @@ def describe_columns(system: Any, names: Iterable[str]) -> list[Column]:
 
 
 def _atomic(path: Path, write: Any) -> Path:
-    from ..runner import _atomic_write  # moves to pvi_cosim/io/atomic.py with the layout
-
-    return _atomic_write(path, write, binary=True)
+    return atomic_write(path, write, binary=True)
 
 
 def _latin1(text: str) -> str:

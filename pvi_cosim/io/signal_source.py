@@ -33,7 +33,7 @@ def signals_csv(time: np.ndarray, signals: dict[str, np.ndarray]) -> bytes:
 
 def write_signal_source(out: Path, time: np.ndarray, signals: dict[str, np.ndarray]) -> Path:
     """A copy of the built PviSignalSource FMU at `out`, with `signals` (scenario signal names) on `time`."""
-    from ..native import SIGNAL_SOURCE, build_native_fmu
+    from pvi_cosim.toolchain.native import SIGNAL_SOURCE, build_native_fmu
 
     built = build_native_fmu(SIGNAL_SOURCE.name)
     out = Path(out)

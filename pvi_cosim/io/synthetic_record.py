@@ -17,16 +17,17 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import PviCosimError
+from pvi_cosim.core.errors import PviCosimError
+from pvi_cosim.io.atomic import atomic_write
 
 COMMAND = "python -m pvi_cosim.io.synthetic_record"
 
 
 def ground_acceleration(scenario_path: Path) -> tuple[np.ndarray, np.ndarray, str]:
     """The scenario's base acceleration on its grid, and a description of where it came from."""
-    from .. import disturbances
-    from ..runner import signal_grid
-    from ..scenario import Scenario
+    from pvi_cosim.scenario.prepare import signal_grid
+    from pvi_cosim.scenario.schema import Scenario
+    from pvi_cosim.signals import disturbances
 
     scenario = Scenario.load(scenario_path, [])
     m = scenario.model
@@ -40,8 +41,6 @@ def ground_acceleration(scenario_path: Path) -> tuple[np.ndarray, np.ndarray, st
 def write_record(out: Path, scenario_path: Path, rate: float) -> Path:
     from asammdf import MDF, Signal
     from scipy import signal as sp_signal
-
-    from ..runner import _atomic_write  # moves to pvi_cosim/io/atomic.py with the layout
 
     grid, acc, origin = ground_acceleration(scenario_path)
     factor = round(1.0 / ((grid[1] - grid[0]) * rate))
@@ -66,7 +65,7 @@ def write_record(out: Path, scenario_path: Path, rate: float) -> Path:
     mdf.save(buf, compression=2)  # transposed deflate (MDF 4.10 DZ blocks)
     mdf.close()
     out.parent.mkdir(parents=True, exist_ok=True)
-    return _atomic_write(out, lambda fh: fh.write(buf.getbuffer()), binary=True)
+    return atomic_write(out, lambda fh: fh.write(buf.getbuffer()), binary=True)
 
 
 def main(argv: list[str] | None = None) -> int:
