@@ -65,7 +65,7 @@ def test_metric_registry_feeds_the_summary_and_the_sweep():
 
 
 def test_disturbance_kind_registry():
-    assert kinds.names() == ["hammer", "band_limited", "jumping", "csv"]
+    assert kinds.names() == ["hammer", "band_limited", "jumping", "csv", "record"]
     assert kinds.get("hammer").drives == kinds.FORCE
     assert kinds.get("csv").path_keys == ("path",)
     assert disturbances.has_force({"b": {"kind": "hammer"}})
