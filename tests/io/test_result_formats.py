@@ -101,3 +101,15 @@ def test_record_formats_in_scenario_and_unknown_format(tmp_path: Path) -> None:
     p = cli("run", str(ROOT / "scenarios" / "hammer.yaml"), "--format", "csv,hdf5")
     assert p.returncode == 2 and p.stderr.strip().splitlines() == [
         "pvi-cosim: error: --format: 'hdf5' is not a result format (csv, mat, mf4, parquet)"]
+
+
+def test_mat_opens_in_a_reader_of_the_layout(hammer_run: Path) -> None:
+    """DyMat, a third-party Python reader of Dymola/OpenModelica result files, reads ours."""
+    dymat = pytest.importorskip("DyMat", reason="DyMat (a reader of the Dymola result layout) is not installed")
+    csv = read_csv(hammer_run / "tdc.csv")
+    d = dymat.DyMatFile(str(hammer_run / "tdc.mat"))
+    np.testing.assert_array_equal(d.abscissa("plant.a_p", valuesOnly=True), csv["time"])
+    for name in list(csv)[1:]:
+        np.testing.assert_array_equal(d.data(name), csv[name])
+    assert d.description("plant.a_p").endswith("[m/s2]")
+    assert list(d.data("controller.Mbar_p")) == [0.04, 0.04]  # a parameter: its first and last value
