@@ -9,6 +9,7 @@ with `time` and the recorded variables under their own names.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import re
 import sys
 from pathlib import Path
@@ -24,6 +25,7 @@ from pvi_cosim.cosim.master import simulate
 from pvi_cosim.fmi.checks import fmu_info
 from pvi_cosim.fmi.fmu import FmuInfo
 from pvi_cosim.io.atomic import write_csv
+from pvi_cosim.io.result_formats import describe_columns, parse_formats, write_files
 from pvi_cosim.signals.table_kind import TableSource, table_signals
 
 
@@ -46,6 +48,8 @@ def add_parser(sub: Any, epilog: str) -> None:
     p.add_argument("--fmu-log", nargs="?", const="on", metavar="CATEGORIES",
                    help="switch the FMU's logging on (optionally only these comma-separated categories)")
     p.add_argument("-o", "--output", metavar="OUT.csv", help="result file (default: <FMU name>_out.csv)")
+    p.add_argument("--format", metavar="LIST", help="result files, any of csv,mat,mf4,parquet (default csv): "
+                   "OUT with each format's suffix (docs/scenarios.md, Result files)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
 
@@ -114,6 +118,7 @@ def run(args: argparse.Namespace) -> int:
     for name in record:
         info.variable(name)
     system = System([Component(comp, path, params)], [], inputs)
+    formats = parse_formats(args.format) if args.format is not None else None  # refused before the run
     logging: Any = False
     if args.fmu_log:
         logging = True if args.fmu_log == "on" else [c.strip() for c in args.fmu_log.split(",") if c.strip()]
@@ -122,7 +127,13 @@ def run(args: argparse.Namespace) -> int:
                       tolerance=args.tolerance, fmu_logging={comp: logging}, progress=not args.quiet)
     out = Path(args.output) if args.output else Path(f"{path.stem}_out.csv")
     own = RunResult(time=result.time, columns={n: result.columns[f"{comp}.{n}"] for n in record})
-    write_csv(out, own)
+    if formats is None:
+        write_csv(out, own)
+    else:
+        described = describe_columns(system, [f"{comp}.{n}" for n in record])
+        named = [dataclasses.replace(c, name=n) for n, c in zip(record, described, strict=True)]
+        written = write_files(out, formats, comp, own.time, own.columns, named)
+        out = written[0] if len(written) == 1 else out.with_suffix(".*")
     if result.status == "interrupted":
         print(f"pvi-cosim: interrupted: {result.message} (partial results in {out})", file=sys.stderr)
         return EXIT_INTERRUPTED

@@ -15,24 +15,15 @@ import gc
 import re
 import sys
 from collections.abc import Sequence
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from pvi_cosim.core.errors import BadInput
+from pvi_cosim.signals.tables import Table, read_mat, register_reader
 
-TIME_NAMES = ("time", "Time", "t")
-
-
-@dataclass
-class Table:
-    """Samples of named columns over one time vector (same shape as the `table` kind's Table)."""
-
-    time: np.ndarray
-    columns: dict[str, np.ndarray]
-    units: dict[str, str | None] = field(default_factory=dict)
+TIME_NAMES = ("time", "Time", "t")  # what a result layout or a Parquet table calls its time
 
 
 def check_table(path: Path, table: Table) -> Table:
@@ -109,29 +100,14 @@ def _mat_result(path: Path, d: dict, columns: Sequence[str] | None) -> Table:
     for n in wanted:
         m = _UNIT.search(descs[index[n]])
         units[n] = m.group(1).strip() or None if m else None
-    return check_table(path, Table(column(time_name), {n: column(n) for n in wanted}, units))
-
-
-def _mat_plain(path: Path, d: dict, columns: Sequence[str] | None) -> Table:
-    vectors = {k: np.asarray(v) for k, v in d.items() if not k.startswith("__") and isinstance(v, np.ndarray)
-               and v.dtype.kind in "fiu" and v.ndim <= 2 and min(v.shape, default=0) == 1}
-    time_name = next((n for n in TIME_NAMES if n in vectors), None)
-    if time_name is None:
-        raise BadInput(f"{path}: time: neither the result layout (Aclass) nor a time vector named "
-                       f"{' or '.join(TIME_NAMES)}")
-    t = vectors[time_name].ravel().astype(np.float64)
-    names = [k for k, v in vectors.items() if k != time_name and v.size == t.size] if columns is None else columns
-    out = {}
-    for n in names:
-        if n not in vectors:
-            raise _missing(path, n, [k for k in vectors if k != time_name])
-        out[n] = vectors[n].ravel().astype(np.float64)
-    return check_table(path, Table(t, out, {n: None for n in out}))
+    return check_table(path, Table(path, column(time_name), {n: column(n) for n in wanted}, units,
+                                   available=[n for n in names if n != time_name]))
 
 
 def load_mat(path: Path, columns: Sequence[str] | None = None) -> Table:
     """A `.mat` file: the Dymola/OpenModelica result layout (units from the `[unit]` of its
-    descriptions), else plain vectors next to one named `time` (or `t`), without units."""
+    descriptions), else what `tables.read_mat` reads (a `time` vector and equally long vectors, or
+    one matrix whose first column is time)."""
     import scipy.io
 
     path = Path(path)
@@ -142,7 +118,7 @@ def load_mat(path: Path, columns: Sequence[str] | None = None) -> Table:
         raise BadInput(f"{path}: not a readable MAT file ({why})") from None
     if "Aclass" in d:
         return _mat_result(path, d, columns)
-    return _mat_plain(path, d, columns)
+    return check_table(path, read_mat(path, columns))
 
 
 # -- MF4 ---------------------------------------------------------------------------------------
@@ -228,10 +204,20 @@ def _join(path: Path, signals: dict) -> Table:
         np.unique(np.concatenate([s.timestamps for s in signals.values()]).astype(np.float64))
     cols = {n: np.asarray(s.samples, dtype=np.float64) if same else
             np.interp(time, s.timestamps, s.samples.astype(np.float64)) for n, s in signals.items()}
-    return Table(time, cols, {n: (s.unit or None) for n, s in signals.items()})
+    return Table(path, time, cols, {n: (s.unit or None) for n, s in signals.items()})
 
 
 # -- Parquet -----------------------------------------------------------------------------------
+
+
+def _parquet_schema(path: Path) -> Any:
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    try:
+        return pq.read_schema(str(path))
+    except (pa.ArrowException, OSError) as exc:
+        raise BadInput(f"{path}: not a readable Parquet file ({' '.join(str(exc).split())[:200]})") from None
 
 
 def load_parquet(path: Path, columns: Sequence[str] | None = None) -> Table:
@@ -241,10 +227,7 @@ def load_parquet(path: Path, columns: Sequence[str] | None = None) -> Table:
     import pyarrow.parquet as pq
 
     path = Path(path)
-    try:
-        schema = pq.read_schema(str(path))
-    except (pa.ArrowException, OSError) as exc:
-        raise BadInput(f"{path}: not a readable Parquet file ({' '.join(str(exc).split())[:200]})") from None
+    schema = _parquet_schema(path)
     names = list(schema.names)
     if not names:
         raise BadInput(f"{path}: time: the table has no columns")
@@ -270,11 +253,28 @@ def load_parquet(path: Path, columns: Sequence[str] | None = None) -> Table:
         meta = schema.field(name).metadata or {}
         return meta.get(b"unit", b"").decode() or None
 
-    return check_table(path, Table(values(time_name), {n: values(n) for n in wanted}, {n: unit(n) for n in wanted}))
+    return check_table(path, Table(path, values(time_name), {n: values(n) for n in wanted},
+                                   {n: unit(n) for n in wanted}, available=[n for n in names if n != time_name]))
 
 
-#: Readers by file extension (the `table` kind's dispatcher registers these besides its CSV reader).
+def available_columns(path: Path) -> list[str] | None:
+    """The signal columns of an MF4 or Parquet file from its metadata alone (no samples read);
+    None for the formats that are read whole (CSV, MAT). BadInput for an unreadable file."""
+    suffix = Path(path).suffix.lower()
+    if suffix in (".mf4", ".mdf"):
+        return _channel_names(Path(path))
+    if suffix == ".parquet":
+        names = _parquet_schema(Path(path)).names
+        time_name = next((n for n in TIME_NAMES if n in names), names[0] if names else None)
+        return [n for n in names if n != time_name]
+    return None
+
+
+#: Readers by file extension; `tables.load_table` (the `table` kind, `simulate --input-file`) reads
+#: them too once this module is imported (signals.table_kind does).
 READERS = {".mat": load_mat, ".mf4": load_mf4, ".mdf": load_mf4, ".parquet": load_parquet}
+for _ext, _reader in READERS.items():
+    register_reader(_ext, _reader)
 
 
 def check_unit(path: Path, column: str, unit: str | None, expected: str | None, same: object = None) -> None:

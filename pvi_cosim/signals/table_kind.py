@@ -10,14 +10,17 @@ time stamp is a discontinuity; outside the table the end values hold.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Literal
 
 import numpy as np
 
+from pvi_cosim.core import si_units
 from pvi_cosim.core.errors import BadInput
 from pvi_cosim.fmi.fmu import Variable
+from pvi_cosim.signals.measurements import available_columns  # also registers the MAT-layout, MF4, Parquet readers
 from pvi_cosim.signals.tables import Table, check_fits, load_table
 
 Interpolation = Literal["linear", "hold"]
@@ -32,27 +35,37 @@ class TableSource:
     columns: dict[str, Interpolation] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        self._table: Table | None = None
+        self._tables: dict[tuple[str, ...] | None, Table] = {}
 
     @property
     def table(self) -> Table:
-        """The checked table, read once."""
-        if self._table is None:
-            self._table = load_table(self.path)
-        return self._table
+        """The checked table with every column, read once."""
+        return self.table_of(None)
+
+    def table_of(self, columns: Sequence[str] | None) -> Table:
+        """The checked table with `columns` only (None: all), read once per set: an MF4 or Parquet
+        file of a rig run holds many channels, and only those the scenario routes are read."""
+        key = None if columns is None else tuple(sorted(set(columns)))
+        if key not in self._tables:
+            self._tables[key] = load_table(self.path, None if key is None else list(key))
+        return self._tables[key]
 
 
 def check_table(source: TableSource, key: str) -> None:
     """Read the table up front so that a bad file is refused before any FMU is instantiated."""
     try:
-        table = source.table
+        # MF4 and Parquet: the channel list from the metadata now, the routed channels' samples
+        # (checked as every table is) when the signals are made, still before any FMU runs.
+        names = available_columns(Path(source.path))
+        if names is None:
+            names = list(source.table.columns)
     except BadInput as exc:
         raise BadInput(f"{key}: {exc}") from None
     base = key.removesuffix(".path")
     for name in source.columns:
-        if name not in table.columns:
+        if name not in names:
             raise BadInput(f"{base}.columns.{name}: {source.path} has no column {name!r} "
-                           f"(columns: {', '.join(table.columns)})")
+                           f"(columns: {', '.join(names)})")
 
 
 def hold_for(source: TableSource, column: str, target: Variable) -> bool:
@@ -75,12 +88,24 @@ def table_signals(sources: Mapping[str, object], routes: Mapping[str, list[tuple
     row and column). Names that are not `<table disturbance>.<column>` are left alone.
     """
     out: dict[str, np.ndarray] = {}
+    used: dict[str, set[str]] = {}
+    for name in routes:
+        dist, sep, column = name.partition(".")
+        if sep and isinstance(sources.get(dist), TableSource):
+            used.setdefault(dist, set()).add(column)
     for name, targets in routes.items():
         dist, sep, column = name.partition(".")
         source = sources.get(dist)
         if not sep or not isinstance(source, TableSource):
             continue
-        table = source.table
+        have = available_columns(Path(source.path))
+        if have is not None and column not in have:
+            raise BadInput(f"{where}: inputs.{name}: {source.path} has no column {column!r} "
+                           f"(columns: {', '.join(have)})")
+        try:
+            table = source.table_of(sorted(used[dist])) if have is not None else source.table
+        except BadInput as exc:
+            raise BadInput(f"{where}: inputs.{name}: {exc}") from None
         if column not in table.columns:
             raise BadInput(f"{where}: inputs.{name}: {source.path} has no column {column!r} "
                            f"(columns: {', '.join(table.columns)})")
@@ -89,5 +114,9 @@ def table_signals(sources: Mapping[str, object], routes: Mapping[str, list[tuple
                 check_fits(table, column, var.type, key)
             except BadInput as exc:
                 raise BadInput(f"{where}: inputs.{name}: {exc}") from None
+            match = si_units.compare(table.units.get(column), var.unit)
+            if not match.ok:
+                raise BadInput(f"{where}: inputs.{name}: {source.path}: column {column!r} is recorded in "
+                               f"'{table.units[column]}', {key} is in '{var.unit}' ({match.detail})")
         out[name] = table.sample(column, grid, hold=hold_for(source, column, targets[0][1]))
     return out

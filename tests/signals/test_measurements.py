@@ -138,7 +138,7 @@ def test_truncated_file_refused(tmp_path: Path, fmt: str) -> None:
 def test_wrong_layout_refused(tmp_path: Path) -> None:
     path = tmp_path / "nothing.mat"
     scipy.io.savemat(str(path), {"x": np.arange(3.0), "y": np.arange(3.0)})
-    with pytest.raises(BadInput, match=r"nothing\.mat: time: neither the result layout \(Aclass\) nor a time vector"):
+    with pytest.raises(BadInput, match=r"nothing\.mat: expected a 'time' vector or exactly one matrix"):
         load_mat(path)
     path = tmp_path / "other.mat"
     scipy.io.savemat(str(path), {"Aclass": np.array(["Adymosim", "1.4", "", "binTrans"])}, format="4")
