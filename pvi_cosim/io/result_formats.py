@@ -70,8 +70,9 @@ def describe_columns(system: Any, names: Iterable[str]) -> list[Column]:
             continue
         try:
             v = fmu_info(system.component(comp).fmu).variables.get(var)
-        except KeyError:
-            v = None
+        except KeyError:  # not a component: a table disturbance's signal `<table>.<column>`
+            out.append(Column(name, None, f"signal {name} of the scenario's disturbances", None, name, "input"))
+            continue
         out.append(Column(name, getattr(v, "unit", None) or None, (getattr(v, "description", "") or "").strip(),
                           comp, var, getattr(v, "causality", "") or "local"))
     return out
@@ -131,6 +132,14 @@ def write_mat(path: Path, time: np.ndarray, columns: dict[str, np.ndarray], info
     return _atomic(Path(path), lambda fh: scipy.io.savemat(fh, doc, format="4"))
 
 
+def _typed(values: np.ndarray) -> np.ndarray:
+    """Integers stay integers and Booleans 0/1 (as the CSV writes them); everything else float64."""
+    v = np.asarray(values)
+    if v.dtype.kind == "b":
+        return v.astype(np.uint8)
+    return v if v.dtype.kind in "iu" else v.astype(np.float64)
+
+
 def write_parquet(path: Path, time: np.ndarray, columns: dict[str, np.ndarray], info: list[Column],
                   case: str) -> Path:
     """`<case>.parquet`: one table, column `time` then the result columns, units in the field metadata."""
@@ -141,10 +150,10 @@ def write_parquet(path: Path, time: np.ndarray, columns: dict[str, np.ndarray], 
     for c in info:
         meta = {"unit": c.unit or "", "description": c.description, "variable": c.variable,
                 "causality": c.causality, "component": c.component or ""}
-        fields.append(pa.field(c.name, pa.float64(), metadata=meta))
+        fields.append(pa.field(c.name, pa.from_numpy_dtype(_typed(columns[c.name]).dtype), metadata=meta))
     schema = pa.schema(fields, metadata={"case": case, "written_by": "pvi-cosim"})
     table = pa.Table.from_arrays([pa.array(np.asarray(time, dtype=np.float64)),
-                                  *(pa.array(np.asarray(v, dtype=np.float64)) for v in columns.values())],
+                                  *(pa.array(_typed(v)) for v in columns.values())],
                                  schema=schema)
     return _atomic(Path(path), lambda fh: pq.write_table(table, fh))
 
@@ -156,7 +165,7 @@ def write_mf4(path: Path, cases: list[tuple[str, np.ndarray, dict[str, np.ndarra
     mdf = MDF(version="4.10")
     for case, time, columns, info in cases:
         t = np.asarray(time, dtype=np.float64)
-        signals = [Signal(np.asarray(v, dtype=np.float64), t, unit=c.unit or "", name=c.name, comment=c.comment())
+        signals = [Signal(_typed(v), t, unit=c.unit or "", name=c.name, comment=c.comment())
                    for c, v in zip(info, columns.values(), strict=True)]
         mdf.append(signals, acq_name=case, comment=f"pvi-cosim case {case}")
     try:
@@ -199,3 +208,24 @@ class ResultFiles:
             self._mf4 = [c for c in self._mf4 if c[0] != case] + [(case, time, columns, info)]
             paths.append(write_mf4(self.out_dir / f"{self.scenario}.mf4", self._mf4))
         return paths
+
+
+def write_files(out: Path, formats: Iterable[str], case: str, time: np.ndarray, columns: dict[str, np.ndarray],
+                info: list[Column]) -> list[Path]:
+    """One result in each of `formats`, named `out` with the format's suffix (`pvi-cosim simulate`)."""
+    from pvi_cosim.core.results import RunResult
+    from pvi_cosim.io.atomic import write_csv
+
+    out = Path(out)
+    paths = []
+    for fmt in formats:
+        path = out.with_suffix(f".{fmt}")
+        if fmt == "csv":
+            paths.append(write_csv(path, RunResult(time=time, columns=columns)))
+        elif fmt == "mat":
+            paths.append(write_mat(path, time, columns, info))
+        elif fmt == "mf4":
+            paths.append(write_mf4(path, [(case, time, columns, info)]))
+        else:
+            paths.append(write_parquet(path, time, columns, info, case))
+    return paths

@@ -92,13 +92,9 @@ def _connector(parent: ET.Element, name: str, kind: str, type_: str, unit: str |
         t.set("unit", unit)
 
 
-def _scenario_yaml(scenario: Scenario, fmu_names: dict[str, str], csv_names: dict[str, str],
-                   source: str | None = None) -> str:
-    """The scenario as YAML, with FMU and CSV paths pointing into the archive (and a signal
-    `source` component last in the Gauss-Seidel order: it must feed step k with signal[k])."""
+def _scenario_yaml(scenario: Scenario, fmu_names: dict[str, str], csv_names: dict[str, str]) -> str:
+    """The scenario as YAML, with FMU and CSV paths pointing into the archive."""
     doc = scenario.model.model_dump(by_alias=True, exclude_none=True, mode="json")
-    if source is not None and doc["experiment"].get("order"):
-        doc["experiment"]["order"].append(source)
     for name, comp in doc["components"].items():
         if name in fmu_names:
             comp["fmu"] = fmu_names[name]
@@ -204,8 +200,10 @@ def build_ssd(scenario: Scenario, case: str, system: System, fmu_names: dict[str
     info_el = ET.SubElement(ann, f"{{{PVI_NS}}}Scenario", case=case, stepSize=repr(exp.step),
                             algorithm=exp.algorithm)
     if exp.order:
-        info_el.set("order", " ".join([*exp.order, *([source] if source else [])]))
-    info_el.text = _scenario_yaml(scenario, fmu_names, csv_names, source)
+        info_el.set("order", " ".join(exp.order))
+    if source is not None:
+        info_el.set("signalSource", source)  # `pvi-cosim run` sets it aside (ssp_import)
+    info_el.text = _scenario_yaml(scenario, fmu_names, csv_names)
     return root
 
 

@@ -304,9 +304,29 @@ def _check_components(ssd: _Ssd, root: Path) -> None:
                                f"{var.causality} (SSP 1.0: kind and causality must match)")
 
 
+def _set_aside_signal_source(ssd: _Ssd, attrs: dict[str, Any]) -> None:
+    """Our self-contained archives (`export-ssp --self-contained`) carry the disturbances twice: as
+    a signal-source component for other tools and in the annotation's scenario. Our own run takes
+    the scenario's: the component is set aside and its connections become the signal inputs, as in
+    a plain archive, so the run equals the scenario's own (signals applied at the start time and
+    recorded as columns)."""
+    name = attrs.get("signalSource")
+    if not name or name not in ssd.components:
+        return
+    del ssd.components[name]
+    kept = []
+    for se, sc, ee, ec in ssd.connections:
+        if se == name:
+            ssd.inputs.setdefault(sc, []).append(f"{ee}.{ec}")
+        else:
+            kept.append((se, sc, ee, ec))
+    ssd.connections = kept
+
+
 def _scenario(ssd: _Ssd, root: Path, overrides: list[str], scenario_file: Path | None) -> Scenario:
     _check_components(ssd, root)
     attrs, annotated = ssd.annotation()
+    _set_aside_signal_source(ssd, attrs)
     params = ssd.parameters()
     run: dict[str, Any] = {k: annotated[k] for k in RUN_SECTIONS if k in annotated}
     experiment = dict(run.get("experiment") or {})

@@ -50,7 +50,7 @@ def fmpy_run(ssp: Path) -> dict[str, np.ndarray]:
     return {name: res[name][:2000] for name in COMPARED}
 
 
-def libcosim_run(ssp: Path, tmp: Path) -> dict[str, np.ndarray]:
+def libcosim_run(ssp: Path, tmp: Path, steps: int = 2000) -> dict[str, np.ndarray]:
     """libcosim on the unpacked archive; samples of steps 1..N (the observer drops step 0)."""
     pytest.importorskip("libcosimpy")
     from libcosimpy.CosimEnums import CosimVariableType
@@ -63,7 +63,7 @@ def libcosim_run(ssp: Path, tmp: Path) -> dict[str, np.ndarray]:
         z.extractall(tmp)
     execution = CosimExecution.from_ssp_file(str(tmp), step_size=1_000_000)
     index = {s.name.decode(): s.index for s in execution.slave_infos()}
-    observer = CosimObserver.create_time_series(buffer_size=2100)
+    observer = CosimObserver.create_time_series(buffer_size=steps + 100)
     execution.add_observer(observer)
     refs = {}
     for name in COMPARED:
@@ -71,11 +71,11 @@ def libcosim_run(ssp: Path, tmp: Path) -> dict[str, np.ndarray]:
         vr = next(v.reference for v in execution.slave_variables(index[comp]) if v.name.decode() == var)
         refs[name] = (index[comp], vr)
         assert observer.start_time_series(index[comp], vr, CosimVariableType.REAL)
-    assert execution.step(2000)
+    assert execution.step(steps)
     out = {}
     for name, (idx, vr) in refs.items():
-        _, steps, values = observer.time_series_real_samples(idx, vr, 1, 2000)
-        assert list(steps) == list(range(1, 2001))
+        _, got, values = observer.time_series_real_samples(idx, vr, 1, steps)
+        assert list(got) == list(range(1, steps + 1))
         out[name] = np.asarray(values)
     return out
 
@@ -137,9 +137,21 @@ def test_other_tools_reproduce_our_jacobi_run(archives: dict[str, tuple[Scenario
     assert change > 1e-3, change
 
 
+def test_libcosim_reproduces_a_run_on_base_motion(tmp_path: Path) -> None:
+    """Seismic, where the base starts at -2.2 um: libcosim hands the source's initial output to the
+    plant during initialization, as our master applies the inputs at t_0 before
+    exitInitializationMode, so the two agree from the first step (measured 2.5e-14 of max |a_p|)."""
+    scenario = Scenario.load(ROOT / "scenarios" / "seismic.yaml", ["experiment.stop=2", "experiment.algorithm=jacobi"])
+    ssp = export_ssp(scenario, "tdc", tmp_path / "seismic.ssp", self_contained=True)
+    ours, theirs = our_jacobi(scenario, "tdc"), libcosim_run(ssp, tmp_path / "x")
+    for name in COMPARED:
+        assert_same(ours[name][1:], theirs[name], f"libcosim seismic {name}")
+
+
 def test_our_run_of_the_archive_equals_the_scenario_run(tmp_path: Path) -> None:
-    """`pvi-cosim run` of a self-contained archive of the seismic scenario, in its sampled loop (the
-    source last in the order), gives the scenario's own CSV to the last digit."""
+    """`pvi-cosim run` of a self-contained archive of the seismic scenario (its sampled loop) sets
+    the source component aside and takes the annotation's disturbances: the scenario's own CSV to the
+    last digit, signal columns included."""
     scenario = Scenario.load(ROOT / "scenarios" / "seismic.yaml", ["experiment.stop=1"])
     ssp = export_ssp(scenario, "tdc", tmp_path / "seismic.ssp", self_contained=True)
     from pvi_cosim.io.ssp_import import load_ssp
