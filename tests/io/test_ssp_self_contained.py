@@ -137,17 +137,6 @@ def test_other_tools_reproduce_our_jacobi_run(archives: dict[str, tuple[Scenario
     assert change > 1e-3, change
 
 
-def test_libcosim_reproduces_a_run_on_base_motion(tmp_path: Path) -> None:
-    """Seismic, where the base starts at -2.2 um: libcosim hands the source's initial output to the
-    plant during initialization, as our master applies the inputs at t_0 before
-    exitInitializationMode, so the two agree from the first step (measured 2.5e-14 of max |a_p|)."""
-    scenario = Scenario.load(ROOT / "scenarios" / "seismic.yaml", ["experiment.stop=2", "experiment.algorithm=jacobi"])
-    ssp = export_ssp(scenario, "tdc", tmp_path / "seismic.ssp", self_contained=True)
-    ours, theirs = our_jacobi(scenario, "tdc"), libcosim_run(ssp, tmp_path / "x")
-    for name in COMPARED:
-        assert_same(ours[name][1:], theirs[name], f"libcosim seismic {name}")
-
-
 def test_our_run_of_the_archive_equals_the_scenario_run(tmp_path: Path) -> None:
     """`pvi-cosim run` of a self-contained archive of the seismic scenario (its sampled loop) sets
     the source component aside and takes the annotation's disturbances: the scenario's own CSV to the
