@@ -80,12 +80,14 @@ def hold_for(source: TableSource, column: str, target: Variable) -> bool:
 
 
 def table_signals(sources: Mapping[str, object], routes: Mapping[str, list[tuple[str, Variable]]],
-                  grid: np.ndarray, where: str) -> dict[str, np.ndarray]:
+                  grid: np.ndarray, where: str,
+                  units: Mapping[str, Mapping[str, si_units.SiUnit]] | None = None) -> dict[str, np.ndarray]:
     """The samples on `grid` of each routed table signal `d.column`.
 
     `routes` maps a signal name to the (key, variable) pairs it drives; the first decides how it is
     sampled, every one must accept its values (a value that does not fit is refused naming file,
-    row and column). Names that are not `<table disturbance>.<column>` are left alone.
+    row and column) and, when the column's header gives a unit, its unit (`units`: the driven FMU's
+    UnitDefinitions by key). Names that are not `<table disturbance>.<column>` are left alone.
     """
     out: dict[str, np.ndarray] = {}
     used: dict[str, set[str]] = {}
@@ -114,9 +116,10 @@ def table_signals(sources: Mapping[str, object], routes: Mapping[str, list[tuple
                 check_fits(table, column, var.type, key)
             except BadInput as exc:
                 raise BadInput(f"{where}: inputs.{name}: {exc}") from None
-            match = si_units.compare(table.units.get(column), var.unit)
-            if not match.ok:
-                raise BadInput(f"{where}: inputs.{name}: {source.path}: column {column!r} is recorded in "
-                               f"'{table.units[column]}', {key} is in '{var.unit}' ({match.detail})")
+            unit = table.units.get(column)
+            match = si_units.compare(unit, var.unit, None, (units or {}).get(key))
+            if match.kind in ("factor", "offset", "mismatch"):
+                raise BadInput(f"{where}: inputs.{name}: column {column!r} of {source.path} is in {unit}, {key} in "
+                               f"{var.unit} ({match.detail}); write the column in {var.unit}")
         out[name] = table.sample(column, grid, hold=hold_for(source, column, targets[0][1]))
     return out

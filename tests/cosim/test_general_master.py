@@ -299,3 +299,61 @@ def test_typed_loop_gives_the_kernels_bytes_on_the_hammer(tmp_path):
         runs[name] = (tmp_path / name / "tdc.csv").read_bytes()
     assert runs["kernel"] == runs["typed"]
     assert float(runs["kernel"].splitlines()[-1].split(b",")[1]) != 0.0  # the blow at 1 s has moved the payload
+
+
+def test_jacobi_hold_column_and_limits_in_the_typed_loop(c_fmus, tmp_path):
+    from pvi_cosim.app.runner import run_scenario
+    from pvi_cosim.scenario.schema import Scenario
+
+    table = _csv(tmp_path, "time,force,ramp\n0,0,0\n1,10,10\n", "d.csv")
+    path = _scenario(tmp_path, c_fmus, GOOD[:2],
+                     disturbances={"d": {"kind": "table", "path": str(table), "columns": {"force": "hold"}}},
+                     inputs={"d.force": "f2.real_in", "d.ramp": "f2.len_in"})
+    sc = Scenario.load(path, ["experiment.algorithm=jacobi"])
+    run = run_scenario(sc, tmp_path / "jac", progress=False, plots=False)
+    r = run.cases[0].result
+    assert r.ok, r.message
+    # Jacobi: every FMU steps on the outputs of t_k, so each link in c2 -> f3 -> f2 adds a step of delay.
+    assert r.columns["c2.count"].tolist() == list(range(11))
+    assert r.columns["f3.i32_out"].tolist() == [0, *range(10)]
+    assert r.columns["f2.int_out"].tolist() == [0, 0, *range(9)]
+    # `columns: {force: hold}` holds the first sample until t = 1; the other column stays linear.
+    assert r.columns["f2.real_out"].tolist() == [0.0] * 11
+    assert r.columns["f2.len_out"][5] == pytest.approx(4.0, abs=1e-14)  # ramp at 0.4 s, shown at 0.5 s
+    path = _scenario(tmp_path, c_fmus, GOOD[:2], disturbances={"d": {"kind": "table", "path": str(table)}},
+                     inputs={"d.ramp": "f2.len_in"}, limits={"f2.len_out": [-1.5, 1.5]})
+    bad = run_scenario(Scenario.load(path), tmp_path / "lim", progress=False, plots=False).cases[0].result
+    assert bad.status == "unstable"
+    assert bad.message.startswith("unstable run: f2.len_out = 2 is out of range [-1.5, 1.5] at t = 0.3 s")
+
+
+def test_a_table_columns_unit_must_agree_with_its_input(c_fmus, tmp_path, capsys):
+    table = _csv(tmp_path, "time,x [mm]\n0,0\n1,1\n", "d.csv")
+    path = _scenario(tmp_path, c_fmus, [], disturbances={"d": {"kind": "table", "path": str(table)}},
+                     inputs={"d.x": "f2.len_in"})
+    assert main(["run", str(path), "--out", str(tmp_path / "out"), "--quiet"]) == 2
+    assert "inputs.d.x: column 'x' of " in (err := capsys.readouterr().err)
+    assert "d.csv is in mm, f2.len_in in m (1 mm = 0.001 m); write the column in m" in err
+
+
+def test_run_fmu_log_switches_every_fmus_logging_on(c_fmus, tmp_path, capsys):
+    import json
+
+    comps = {"f2": {"fmu": str(c_fmus["Feedthrough2"]), "parameters": {"fail_at": 0.3}}}
+    path = _scenario(tmp_path, c_fmus, [], components=comps, experiment={"stop": 1.0, "step": 0.1},
+                     record={"variables": ["f2.real_out"]})
+    for flag, expected in (([], "FMU logging is off"),
+                           (["--fmu-log"], "[ok] stepped to t=0.3 | [error] step from t=0.3 failed")):
+        out = tmp_path / f"out{len(flag)}"
+        assert main(["run", str(path), "--out", str(out), "--quiet", "--no-plots", *flag]) == 1
+        message = json.loads((out / "metrics.json").read_text())["cases"]["default"]["message"]
+        assert expected in message, message
+    capsys.readouterr()
+
+
+def test_a_value_beyond_float32_ends_the_run_cleanly(c_fmus):
+    s = System([Component("f", c_fmus["Feedthrough3"], {})], [], {"u": [VarRef("f", "f32_in")]})
+    r = simulate(s, stop=0.3, step=0.1, signals={"u": np.array([0.0, 1e39, 0.0, 0.0])}, record=["f.f32_out"])
+    # 1e39 becomes +inf in the Float32 input, so the output is non-finite: unstable, with the rows kept.
+    assert r.status == "unstable" and r.message == "unstable run: f.f32_out is non-finite at t = 0.2 s"
+    assert len(r.time) == 3

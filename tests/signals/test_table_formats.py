@@ -70,7 +70,7 @@ def test_a_column_in_another_unit_is_refused(c_fmus, tmp_path: Path, capsys: pyt
     assert main(["simulate", str(c_fmus["Feedthrough2"]), "--input-file", str(path), "-o",
                  str(tmp_path / "out.csv"), "--quiet"]) == 2
     [line] = capsys.readouterr().err.strip().splitlines()
-    assert f"{path}: column 'len_in' is recorded in 'mm'" in line and "is in 'm'" in line
+    assert f"column 'len_in' of {path} is in mm, --input-file column len_in in m (1 mm = 0.001 m)" in line
     assert not (tmp_path / "out.csv").exists()
 
 
