@@ -141,8 +141,8 @@ def _open_mdf(path: Path, columns: Sequence[str] | None) -> Any:
         sys.unraisablehook = hook
     if why is not None:
         raise BadInput(f"{path}: not a readable MDF file ({why}; truncated or not MDF?)")
-    # Read data blocks in 1 MiB pieces, keeping only the wanted channels of each: the memory
-    # needed stays ~11 MB whatever the file's size (measured; docs/scenarios.md).
+    # Read data blocks in 1 MiB pieces, keeping only the wanted channels of each: the memory is
+    # bounded by the fragment, not the file (measured 10.7 MB for 33 MB, 12.8 MB for 66 MB; docs/signals.md).
     mdf.configure(read_fragment_size=2**20)
     return mdf
 

@@ -42,6 +42,12 @@ class TableSource:
         """The checked table with every column, read once."""
         return self.table_of(None)
 
+    def names(self) -> list[str] | None:
+        """The file's columns from its metadata (MF4, Parquet; read once), else None (read whole)."""
+        if not hasattr(self, "_names"):
+            self._names = available_columns(Path(self.path))
+        return self._names
+
     def table_of(self, columns: Sequence[str] | None) -> Table:
         """The checked table with `columns` only (None: all), read once per set: an MF4 or Parquet
         file of a rig run holds many channels, and only those the scenario routes are read."""
@@ -56,7 +62,7 @@ def check_table(source: TableSource, key: str) -> None:
     try:
         # MF4 and Parquet: the channel list from the metadata now, the routed channels' samples
         # (checked as every table is) when the signals are made, still before any FMU runs.
-        names = available_columns(Path(source.path))
+        names = source.names()
         if names is None:
             names = list(source.table.columns)
     except BadInput as exc:
@@ -100,7 +106,7 @@ def table_signals(sources: Mapping[str, object], routes: Mapping[str, list[tuple
         source = sources.get(dist)
         if not sep or not isinstance(source, TableSource):
             continue
-        have = available_columns(Path(source.path))
+        have = source.names()
         if have is not None and column not in have:
             raise BadInput(f"{where}: inputs.{name}: {source.path} has no column {column!r} "
                            f"(columns: {', '.join(have)})")
