@@ -18,8 +18,8 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "PviSignalSource_vars.h" /* generated: MODEL_NAME, MODEL_GUID, value references */
 #include "fmi2Functions.h"
-#include VARS_HEADER
 
 #define N_SIGNALS 4 /* R_F_d .. R_a_base, value references 0..3 */
 #define STATE_MAGIC 0x50564953u /* "PVIS" */
@@ -118,14 +118,15 @@ static int parse_table(Instance *c, const char *path, char *text) {
             char *end;
             v[k] = strtod(p, &end);
             if (end == p || !isfinite(v[k]) || (k < N_SIGNALS && *end != ',')) {
-                log_msg(c, fmi2Error, "%s: row %zu: expected %d finite numbers separated by commas", path, n + 2,
-                        1 + N_SIGNALS);
+                log_msg(c, fmi2Error, "%s: row %lu: expected %d finite numbers separated by commas", path,
+                        (unsigned long)(n + 2), 1 + N_SIGNALS);
                 return -1;
             }
             p = end + (k < N_SIGNALS);
         }
         if (n > 0 && v[0] < c->time[n - 1]) {
-            log_msg(c, fmi2Error, "%s: row %zu: time %.17g before the previous row's", path, n + 2, v[0]);
+            log_msg(c, fmi2Error, "%s: row %lu: time %.17g before the previous row's", path, (unsigned long)(n + 2),
+                    v[0]);
             return -1;
         }
         c->time[n] = v[0];

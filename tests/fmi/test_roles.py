@@ -24,7 +24,8 @@ needs_cc = pytest.mark.skipif(native.compiler() is None, reason="no C compiler f
 def _doc_tables() -> dict[str, list[tuple[str, ...]]]:
     text = (ROOT / "docs" / "interfaces.md").read_text()
     tables: dict[str, list[tuple[str, ...]]] = {}
-    for role, heading in (("plant", "## Plant role"), ("controller", "## Controller role")):
+    for role, heading in (("plant", "## Plant role"), ("controller", "## Controller role"),
+                          ("levelling", "## Levelling role")):
         section = text[text.index(heading):]
         rows = [line for line in section.splitlines()[1:] if line.startswith("| `")]
         # the table is the first run of rows after the heading
@@ -52,7 +53,7 @@ def test_required_minimum() -> None:
 @pytest.mark.parametrize("name", ["hammer", "seismic", "combined"])
 def test_shipped_scenarios_declare_roles(name: str) -> None:
     s = Scenario.load(SCENARIOS / f"{name}.yaml")
-    assert {c.role for c in s.model.components.values()} == {"plant", "controller"}
+    assert {c.role for c in s.model.components.values()} == {"plant", "controller", "levelling"}
 
 
 def _error(path: Path, overrides: list[str]) -> str:

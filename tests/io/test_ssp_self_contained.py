@@ -27,8 +27,13 @@ pytestmark = pytest.mark.skipif(native.compiler() is None, reason="no C compiler
 
 ROOT = Path(__file__).resolve().parents[2]
 HAMMER = ROOT / "scenarios" / "hammer.yaml"
+#: fmpy's SSP master starts every connector at 0.0 and reads no output after initialization, so it
+#: agrees with our run only where every signal and output is 0 at t_0: the rig without its sensor
+#: noise (as tests/io/test_ssp.py runs it).
+NOISE_OFF = ["components.plant.parameters.sensor_noise_psd=0", "components.plant.parameters.adc_noise_rms=0",
+             "components.levelling.parameters.noise_rms=0"]
 #: 2 s with the blow at 1 s; Jacobi, the algorithm both other masters use.
-SHORT_JACOBI = ["experiment.stop=2", "experiment.algorithm=jacobi"]
+SHORT_JACOBI = ["experiment.stop=2", "experiment.algorithm=jacobi", *NOISE_OFF]
 COMPARED = ["plant.a_p", "plant.x_p", "controller.V_valve"]
 
 
@@ -83,7 +88,7 @@ def libcosim_run(ssp: Path, tmp: Path, steps: int = 2000) -> dict[str, np.ndarra
 def assert_same(ours: np.ndarray, theirs: np.ndarray, name: str) -> None:
     scale = float(np.max(np.abs(ours)))
     assert scale > 0, f"{name} never moved: the comparison would prove nothing"
-    # Measured: fmpy 0 (bit-identical), libcosim 2.4e-15 of max |a_p|; 1e-9 is the issue's bound.
+    # Measured: fmpy 0 (bit-identical), libcosim 1.1e-13 of the peak; 1e-9 is the issue's bound.
     np.testing.assert_allclose(theirs, ours, rtol=0, atol=1e-9 * scale, err_msg=name)
 
 
@@ -109,7 +114,8 @@ def test_archive_has_no_system_inputs(archives: dict[str, tuple[Scenario, Path]]
     system = root.find("ssd:System", NS)
     assert system.find("ssd:Connectors", NS) is None
     names = [c.get("name") for c in system.find("ssd:Elements", NS)]
-    assert names == ["plant", "controller", "signals"]
+    scenario, _ = archives["paper"]
+    assert names == [*scenario.model.components, "signals"]
     assert head == "time,F_d,x_base,v_base,a_base"
     ends = {(c.get("startElement"), c.get("startConnector"), c.get("endElement"), c.get("endConnector"))
             for c in system.find("ssd:Connections", NS)}
@@ -132,9 +138,20 @@ def test_other_tools_reproduce_our_jacobi_run(archives: dict[str, tuple[Scenario
             assert_same(ours[name][1:], theirs[name], f"{tool} {label} {name}")
         results[label] = theirs["plant.a_p"]
     # The Mbar_p binding reached the controller in that tool: doubling it moves the payload signal by
-    # 0.5 % of its peak (measured), six orders above the 1e-9 that each run matched ours with.
+    # 0.46 % of its peak (measured), six orders above the 1e-9 that each run matched ours with.
     change = np.max(np.abs(results["doubled"] - results["paper"])) / np.max(np.abs(results["paper"]))
     assert change > 1e-3, change
+
+
+def test_libcosim_reproduces_a_run_on_base_motion(tmp_path: Path) -> None:
+    """Seismic, where the base starts at -2.2 um: libcosim hands the source's initial output to the
+    plant during initialization, as our master applies the inputs at t_0 before
+    exitInitializationMode, so the two agree from the first step (measured 4.2e-13 of the peak)."""
+    scenario = Scenario.load(ROOT / "scenarios" / "seismic.yaml", ["experiment.stop=2", "experiment.algorithm=jacobi"])
+    ssp = export_ssp(scenario, "tdc", tmp_path / "seismic.ssp", self_contained=True)
+    ours, theirs = our_jacobi(scenario, "tdc"), libcosim_run(ssp, tmp_path / "x")
+    for name in COMPARED:
+        assert_same(ours[name][1:], theirs[name], f"libcosim seismic {name}")
 
 
 def test_our_run_of_the_archive_equals_the_scenario_run(tmp_path: Path) -> None:
