@@ -24,8 +24,17 @@ typedef struct {
     /* coefficients derived from the parameters (configure) */
     double m, Ap, Vt, P0, RT, n, kd, cd, Fc, sigma, tau, K, vlim, sens, noise, range, lsb, Bp, Cq, m_gas0;
     double max_substep;
-    int bits, nonlinear, hyst, method;
+    int bits, nonlinear, hyst, method, orifice;
     double code_max, code_min;
+    /* sensor chain: total sensor noise rms, converter noise, gain, high-pass and mode (rad/s) */
+    double adc_noise, gain, hp_w, mode_w, mode_z;
+    /* orifice valve: supply, exhaust, critical ratio, normalisation */
+    double Ps, Pe, b_crit, g0;
+    /* the chain's filter states (PlantModel.chain) and its coefficients for the last step size */
+    int have_chain;
+    double chain[4];
+    int have_coef;
+    double coef_h, mode_c[5], hp_c[2];
     /* dynamic states: deviations from static equilibrium */
     double x, v, p, q, dm, Fh;
     /* rows of exp(M h) for the five dynamic states, for the last step size h */
@@ -213,8 +222,10 @@ static void expm(double a[NA][NA], double out[NA][NA]) {
 /* pvi_plant_model.validate, in the same order, with the native names; writes a message, returns 0 if bad. */
 static int validate(const State *s, char *msg, size_t size) {
     static const int positive[] = {R_mass, R_A_eff, R_V_0, R_p_0, R_R_air, R_T_air, R_kappa, R_tau_valve,
-                                   R_dt_max, R_adc_range};
-    static const int nonneg[] = {R_k_membrane, R_c_membrane, R_F_hyst, R_k_hyst, R_u_valve_max, R_acc_noise_rms};
+                                   R_dt_max, R_adc_range, R_f_noise_bw, R_gain_cond, R_p_supply, R_p_exhaust,
+                                   R_b_crit, R_zeta_table_mode};
+    static const int nonneg[] = {R_k_membrane, R_c_membrane, R_F_hyst, R_k_hyst, R_u_valve_max, R_acc_noise_rms,
+                                 R_acc_noise_density, R_f_hp_sensor, R_adc_noise_V, R_f_table_mode};
     static const int finite[] = {R_K_valve, R_acc_sens, R_z_payload_0};
     size_t used = 0;
     msg[0] = '\0';
@@ -239,16 +250,36 @@ static int validate(const State *s, char *msg, size_t size) {
     }
     if (s->i[I_adc_bits] < 0 || s->i[I_adc_bits] > 32)
         PROBLEM("adc_bits=%d must be in 0..32 (0 = no quantization)", s->i[I_adc_bits]);
+    int law = s->i[I_valve_law];
+    if (law != 0 && law != 1)
+        PROBLEM("valve_law=%d must be 0 (flow-control, q = K V) or 1 (orifice)", law);
+    if (used == 0 && !(0.0 < s->r[R_b_crit] && s->r[R_b_crit] < 1.0))
+        PROBLEM("b_crit=%.17g must be in (0, 1)", s->r[R_b_crit]);
+    if (used == 0 && law == 1 && !(s->r[R_p_exhaust] < s->r[R_p_0] && s->r[R_p_0] < s->r[R_p_supply]))
+        PROBLEM("the orifice valve needs p_exhaust < p_0 < p_supply");
     int solver = s->i[I_solver];
     if (solver != AUTO && solver != RK4 && solver != EXACT)
         PROBLEM("solver=%d must be 0 (auto), 1 (RK4) or 2 (exact)", solver);
-    else if (solver == EXACT && (s->b[B_polytropic_chamber] || s->r[R_F_hyst] != 0))
-        PROBLEM("solver=2 (exact discretization) needs a linear model: set polytropic_chamber=false and "
-                "F_hyst=0, or use solver=0 (auto) / 1 (RK4)");
+    else if (solver == EXACT && (s->b[B_polytropic_chamber] || s->r[R_F_hyst] != 0 || law))
+        PROBLEM("solver=2 (exact discretization) needs a linear model: set polytropic_chamber=false, "
+                "F_hyst=0 and valve_law=0, or use solver=0 (auto) / 1 (RK4)");
     if (used == 0 && s->b[B_polytropic_chamber] && s->r[R_V_0] + s->r[R_A_eff] * s->r[R_z_payload_0] <= 0)
         PROBLEM("z_payload_0 collapses the chamber volume (V_0 + A_eff*z_payload_0 <= 0)");
 #undef PROBLEM
     return used == 0;
+}
+
+/* PlantModel.orifice_psi: P_up phi(P_down / P_up), choked below b_crit, elliptic above, 0 without a drop. */
+static double orifice_psi(const State *s, double p_up, double p_down) {
+    if (p_up <= p_down) return 0.0;
+    double r = p_down / p_up, b = s->b_crit;
+    return r <= b ? p_up : p_up * sqrt(1.0 - pow((r - b) / (1.0 - b), 2.0));
+}
+
+/* PlantModel.orifice_flow: the steady valve mass flow at command Vc and chamber pressure P. */
+static double orifice_flow(const State *s, double Vc, double P) {
+    if (Vc >= 0.0) return s->K * Vc * orifice_psi(s, s->Ps, P) / s->g0;
+    return -s->K * -Vc * orifice_psi(s, P, s->Pe) / s->g0;
 }
 
 static void configure(State *s) {
@@ -268,16 +299,30 @@ static void configure(State *s) {
     s->K = r[R_K_valve];
     s->vlim = r[R_u_valve_max];
     s->sens = r[R_acc_sens];
-    s->noise = r[R_acc_noise_rms];
+    /* the PSD over the bandwidth plus the plain rms: independent, so the variances add (Python's x ** 2 is pow) */
+    s->noise = sqrt(pow(r[R_acc_noise_rms], 2.0) + r[R_acc_noise_density] * r[R_f_noise_bw]);
+    s->adc_noise = r[R_adc_noise_V];
+    s->gain = r[R_gain_cond];
+    s->hp_w = 2.0 * PI * r[R_f_hp_sensor];
+    s->mode_w = 2.0 * PI * r[R_f_table_mode];
+    s->mode_z = r[R_zeta_table_mode];
+    s->orifice = s->i[I_valve_law] == 1;
     s->bits = s->i[I_adc_bits];
     s->range = r[R_adc_range];
     s->max_substep = r[R_dt_max];
+    if (s->orifice) {
+        s->Ps = r[R_p_supply];
+        s->Pe = r[R_p_exhaust];
+        s->b_crit = r[R_b_crit];
+        /* the mean of the filling and venting gains at p_0 is K_valve, as PlantModel.configure */
+        s->g0 = 0.5 * (orifice_psi(s, s->Ps, s->P0) + orifice_psi(s, s->P0, s->Pe));
+    }
     s->hyst = s->Fc > 0.0;
     s->Bp = s->n * s->Ap * s->P0 / s->Vt;
     s->Cq = s->n * s->RT / s->Vt;
     s->m_gas0 = s->P0 * s->Vt / s->RT;
     s->method = s->i[I_solver];
-    if (s->method == AUTO) s->method = (s->nonlinear || s->hyst) ? RK4 : EXACT;
+    if (s->method == AUTO) s->method = (s->nonlinear || s->hyst || s->orifice) ? RK4 : EXACT;
     if (s->bits > 0) {
         s->lsb = 2.0 * s->range / ldexp(1.0, s->bits);
         s->code_max = ldexp(1.0, s->bits - 1) - 1.0;
@@ -286,21 +331,71 @@ static void configure(State *s) {
         s->lsb = 0.0;
     }
     s->have_phi = 0;
+    s->have_coef = 0;
     s->dirty = 0;
 }
 
-static void outputs(State *s, double x_b, double v_b, double F_d) {
-    double F_dia = -s->kd * (s->x - x_b) - s->cd * (s->v - v_b) + s->Fh;
-    double a = (s->Ap * s->p + F_d + F_dia) / s->m;
-    s->r[R_F_membrane] = F_dia;
-    s->r[R_acc_payload] = a;
-    s->r[R_vel_payload] = s->v;
-    s->r[R_z_payload] = s->x;
-    s->r[R_p_chamber] = s->P0 + s->p;
-    s->r[R_mdot_in] = s->q;
-    s->r[R_m_air] = s->m_gas0 + s->dm;
-    double y = s->sens * a;
-    if (s->noise > 0.0) y += gauss(s, 0.0, s->noise);
+/* PlantModel._chain_coefficients: the table-top mode (Tustin prewarped at its frequency) and the IEPE
+ * high-pass (Tustin) for step h; kept for the last step size. */
+static void chain_coefficients(State *s, double h) {
+    if (s->have_coef && s->coef_h == h) return;
+    double w = s->mode_w, z = s->mode_z;
+    if (w > 0.0) {
+        double K = w / tan(0.5 * w * h);
+        double a0 = K * K + 2.0 * z * w * K + w * w;
+        s->mode_c[0] = (2.0 * z * w * K + w * w) / a0;
+        s->mode_c[1] = 2.0 * w * w / a0;
+        s->mode_c[2] = (w * w - 2.0 * z * w * K) / a0;
+        s->mode_c[3] = (2.0 * w * w - 2.0 * K * K) / a0;
+        s->mode_c[4] = (K * K - 2.0 * z * w * K + w * w) / a0;
+    }
+    double cc = 2.0 / h;
+    if (s->hp_w > 0.0) {
+        s->hp_c[0] = cc / (cc + s->hp_w);
+        s->hp_c[1] = (cc - s->hp_w) / (cc + s->hp_w);
+    }
+    s->coef_h = h;
+    s->have_coef = 1;
+}
+
+/* PlantModel._sensor: table-top mode, sensitivity, sensor noise, IEPE high-pass, conditioning gain,
+ * converter noise, clipping and quantization, referred back to the sensor's output. The noise draws
+ * come in the Python order (sensor, then converter), so the generator's sequence is the same. */
+static double sensor(State *s, double a, double h) {
+    double u;
+    if (h > 0.0 && s->have_chain) {
+        double *st = s->chain;
+        chain_coefficients(s, h);
+        if (s->mode_w > 0.0) {
+            const double *c = s->mode_c;
+            double y = c[0] * a + st[0];
+            st[0] = c[1] * a - c[3] * y + st[1];
+            st[1] = c[2] * a - c[4] * y;
+            a = y;
+        }
+        u = s->sens * a;
+        if (s->noise > 0.0) u += gauss(s, 0.0, s->noise);
+        if (s->hp_w > 0.0) {
+            double y = s->hp_c[0] * (u - st[2]) + s->hp_c[1] * st[3];
+            st[2] = u, st[3] = y;
+            u = y;
+        }
+    } else {
+        /* first output (reset): the filters start in steady state with this input */
+        u = s->sens * a;
+        if (s->noise > 0.0) u += gauss(s, 0.0, s->noise);
+        s->have_chain = 1;
+        s->chain[0] = s->chain[1] = 0.0;
+        s->chain[2] = s->chain[3] = u;
+        if (s->mode_w > 0.0) {
+            /* direct form II transposed at rest with input a (DC gain 1); Python takes the 1 ms coefficients */
+            chain_coefficients(s, 1e-3);
+            s->chain[0] = (1.0 - s->mode_c[0]) * a;
+            s->chain[1] = (s->mode_c[2] - s->mode_c[4]) * a;
+        }
+    }
+    double y = s->gain * u;
+    if (s->adc_noise > 0.0) y += gauss(s, 0.0, s->adc_noise);
     double rng = s->range;
     if (s->lsb != 0.0) {
         /* nearbyint rounds half to even, as Python's round() */
@@ -313,7 +408,21 @@ static void outputs(State *s, double x_b, double v_b, double F_d) {
     } else if (y < -rng) {
         y = -rng;
     }
-    s->r[R_acc_meas_V] = y;
+    return y / s->gain;
+}
+
+static void outputs(State *s, double x_b, double v_b, double F_d, double h) {
+    double F_dia = -s->kd * (s->x - x_b) - s->cd * (s->v - v_b) + s->Fh;
+    double a = (s->Ap * s->p + F_d + F_dia) / s->m;
+    s->r[R_F_membrane] = F_dia;
+    s->r[R_z_rel] = s->x - x_b;
+    s->r[R_acc_payload] = a;
+    s->r[R_vel_payload] = s->v;
+    s->r[R_z_payload] = s->x;
+    s->r[R_p_chamber] = s->P0 + s->p;
+    s->r[R_mdot_in] = s->q;
+    s->r[R_m_air] = s->m_gas0 + s->dm;
+    s->r[R_acc_meas_V] = sensor(s, a, h);
 }
 
 /* PlantModel.reset: returns 0 (message in msg) if the polytropic chamber starts collapsed. */
@@ -335,7 +444,8 @@ static int reset(State *s, char *msg, size_t size) {
     s->q = 0.0;
     s->dm = 0.0;
     s->Fh = 0.0;
-    outputs(s, x_b, s->r[R_dz_base], s->r[R_F_dist]);
+    s->have_chain = 0; /* set from the first output */
+    outputs(s, x_b, s->r[R_dz_base], s->r[R_F_dist], 0.0);
     return 1;
 }
 
@@ -376,7 +486,7 @@ static void step_exact(State *s, double h, double Vc, double F_d, double x_b, do
 
 /* The inputs of one RK4 step: held valve command and force, base on a parabola from s = 0. */
 typedef struct {
-    double Kq, itau, F_d, x_b0, v_b0, a_b;
+    double Kq, itau, F_d, x_b0, v_b0, a_b, Vc;
 } Drive;
 
 /* The `deriv` closure of PlantModel._step_rk4, same expressions in the same order. Returns 0 and
@@ -401,7 +511,7 @@ static int deriv(const State *s, const Drive *d, const double y[5], double t_sub
     }
     out[0] = a;
     out[1] = dp;
-    out[2] = (d->Kq - q) * d->itau;
+    out[2] = ((s->orifice ? orifice_flow(s, d->Vc, s->P0 + p) : d->Kq) - q) * d->itau;
     out[3] = s->hyst ? s->sigma * (-vr - fabs(vr) * Fh / s->Fc) : 0.0;
     return 1;
 }
@@ -413,6 +523,7 @@ static int step_rk4(State *s, double h, double Vc, const Drive *base, char *msg,
     double dt = h / (double)nsub;
     Drive d = *base;
     d.Kq = s->K * Vc;
+    d.Vc = Vc;
     d.itau = 1.0 / s->tau;
     double x = s->x, v = s->v, p = s->p, q = s->q, dm = s->dm, Fh = s->Fh;
     double half = 0.5 * dt;
@@ -490,7 +601,7 @@ static int model_do_step(Instance *c, double t, double h) {
         if (s->method == EXACT) {
             step_exact(s, h, Vc, F_d, x_b, v_b, a_b);
         } else {
-            Drive d = {0.0, 0.0, F_d, x_b, v_b, a_b};
+            Drive d = {0.0, 0.0, F_d, x_b, v_b, a_b, Vc};
             if (!step_rk4(s, h, Vc, &d, msg, sizeof msg)) return fail(c, "", msg);
         }
         if (!isfinite(s->x + s->v + s->p + s->q + s->dm + s->Fh)) {
@@ -502,6 +613,6 @@ static int model_do_step(Instance *c, double t, double h) {
         log_msg(c, ST_ERROR, "negative step size h=%g", h);
         return ST_ERROR;
     }
-    outputs(s, x_b + (v_b + 0.5 * a_b * h) * h, v_b + a_b * h, F_d);
+    outputs(s, x_b + (v_b + 0.5 * a_b * h) * h, v_b + a_b * h, F_d, h);
     return ST_OK;
 }

@@ -74,7 +74,7 @@ static void sample(State *s, double acc_volts, double L) {
     double u = Mbar * (-2.0 * zeta * w_n * a - w_n * w_n * v);
     double vp, v_valve;
     if (s->b[B_enabled]) {
-        vp = hhat + u;
+        vp = hhat + u + r[R_u_level_V]; /* the levelling command, added so the TDE does not cancel it */
         double rr = s->b[B_valve_inversion] ? r[R_tau_valve] / L : 0.0;
         double vc = vp + rr * (vp - vp_prev);
         double lim = r[R_u_max];

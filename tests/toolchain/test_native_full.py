@@ -36,8 +36,15 @@ NATIVE_NAME = {
     "x_p0": "z_payload_0", "V_valve": "u_valve_V", "x_base": "z_base", "v_base": "dz_base", "a_base": "ddz_base",
     "F_d": "F_dist", "acc_sensor": "acc_meas_V", "a_p": "acc_payload", "v_p": "vel_payload", "x_p": "z_payload",
     "P_chamber": "p_chamber", "mdot": "mdot_in", "F_diaphragm": "F_membrane", "m_gas": "m_air",
+    "sensor_noise_psd": "acc_noise_density", "noise_bandwidth": "f_noise_bw", "sensor_hp_hz": "f_hp_sensor",
+    "conditioning_gain": "gain_cond", "adc_noise_rms": "adc_noise_V", "mode_hz": "f_table_mode",
+    "mode_zeta": "zeta_table_mode", "valve_model": "valve_law", "supply_pressure": "p_supply",
+    "exhaust_pressure": "p_exhaust", "critical_ratio": "b_crit", "x_rel": "z_rel",
 }
-OUTPUTS = ["acc_sensor", "a_p", "v_p", "x_p", "P_chamber", "mdot", "F_diaphragm", "m_gas"]
+OUTPUTS = ["acc_sensor", "a_p", "v_p", "x_p", "x_rel", "P_chamber", "mdot", "F_diaphragm", "m_gas"]
+#: hammer.yaml's sensor chain (the realistic rig, docs/calibration.md)
+RIG = {"sensor_noise_psd": 1.0e-14, "sensor_hp_hz": 0.0159, "conditioning_gain": 1.0, "adc_noise_rms": 0.000534,
+       "adc_bits": 16, "noise_seed": 1}
 
 # Table 2 of the paper, as in tests/test_plant.py.
 A, VT, P0, R, T, N, M = 2.518e-3, 2.978e-4, 3.51e5, 286.9, 288.1, 1.4, 87.0
@@ -65,7 +72,8 @@ def sim(fmus: dict[str, Path], kind: str, stop: float, h: float = 1e-3, start: d
     r = simulate_fmu(str(fmus[kind]), stop_time=stop, step_size=h, output_interval=h, input=signal,
                      start_values={rename(k): v for k, v in (start or {}).items()},
                      output=[rename(n) for n in OUTPUTS])
-    r.dtype.names = ("time", *OUTPUTS)
+    # fmpy orders the fields by value reference, not as asked: rename them by name
+    r.dtype.names = tuple({rename(n): n for n in OUTPUTS}.get(f, f) for f in r.dtype.names)
     return r
 
 
@@ -88,6 +96,11 @@ def _valve_and_blow() -> dict:
     {"hyst_force": 3.0, "hyst_stiffness": 2e5},
     {"integrator": 1, "sensor_noise_rms": 0.01, "noise_seed": 3},
     {"integrator": 2, "adc_bits": 0},
+    RIG,
+    {**RIG, "sensor_noise_rms": 0.003, "noise_bandwidth": 2000.0, "conditioning_gain": 40.0, "mode_hz": 45.0,
+     "mode_zeta": 0.05, "sensor_hp_hz": 2.0},
+    {**RIG, "valve_model": 1, "nonlinear_chamber": True, "hyst_force": 5.0},
+    {"valve_model": 1, "supply_pressure": 4.0e5, "critical_ratio": 0.3, "exhaust_pressure": 3.0e5},
 ])
 def test_native_plant_equals_python_plant(fmus: dict[str, Path], start: dict) -> None:
     """Every output of the native plant is PviPlant's: same parameters, same inputs (valve, blow, base)."""
