@@ -9,6 +9,13 @@ components:
     fmu: PviPlant            # built-in; or a path to any FMI 2.0 co-simulation .fmu
     role: plant              # checked against docs/interfaces.md before the run
     parameters:
+      # The realistic rig, as hammer.yaml (docs/calibration.md "Sensor chain").
+      sensor_noise_psd: 1.0e-14  # V2/Hz: 1e-7 V/sqrt(Hz) = 0.01 ug/sqrt(Hz) at 10 V/g
+      sensor_hp_hz: 0.0159           # Hz: IEPE discharge time constant 10 s
+      conditioning_gain: 1.0
+      adc_noise_rms: 0.000534         # V at the converter (1.75 LSB; fit 5.336e-4)
+      adc_bits: 16
+      noise_seed: 1
       nonlinear_chamber: true   # P (V/V_t)^n with V = V_t + A_p (x_p - x_b) (docs/plant.md)
       hyst_force: 5.0           # N: Dahl saturation force of the diaphragm
       hyst_stiffness: 1.0e5     # N/m: Dahl initial stiffness (the default, written out)
@@ -22,9 +29,19 @@ components:
                              # (docs/findings.md); case tdc_literal runs 22 Hz as printed
       a_leak: 0.1            # Hz, eq. (26)
 
+  levelling:                 # height levelling, as hammer.yaml (docs/levelling.md); the pythonfmu FMU
+    fmu: LevellingController
+    role: levelling
+    parameters:              # gains per case below (pvi-cosim design-levelling, crossover 0.05 Hz)
+      v_limit: 1.0          # V, authority of the levelling command
+      noise_rms: 1.0e-6        # m, displacement sensor noise
+      noise_seed: 1
+
 connections:
   - {from: plant.acc_sensor, to: controller.acc_sensor}
   - {from: controller.V_valve, to: plant.V_valve}
+  - {from: plant.x_rel, to: levelling.x_meas}
+  - {from: levelling.V_level, to: controller.V_level}
 
 disturbances:
   blow:
@@ -44,12 +61,12 @@ experiment:
   stop: 8.0
   step: 0.001                # L = 1 ms, the controller's sampling period
   algorithm: sampled         # controller samples at t_k, plant advances holding its output
-  order: [controller, plant]
+  order: [levelling, controller, plant]   # levelling samples the height first, as hammer.yaml
 
 record:
   interval: 0.001
   variables: [plant.a_p, plant.v_p, plant.x_p, plant.acc_sensor, plant.P_chamber, plant.mdot,
-              controller.V_valve, controller.Vc_prime, controller.Hhat, controller.u]
+              controller.V_valve, controller.Vc_prime, controller.Hhat, controller.u, levelling.V_level]
 
 limits:
   plant.P_chamber: [0.0, 2.0e6]   # Pa: a chamber below vacuum or far above supply means the loop diverged
@@ -63,7 +80,9 @@ cases:
     description: controller off, the pneumatic spring alone
     components:
       controller: {parameters: {enabled: false}}
+      levelling: {parameters: {enabled: false}}   # valve closed: the gas mass holds the height
   tdc:
     description: TDC with the paper's gains (Mbar' = 0.04, zeta = 1, omega_n = 22 rad/s, L = 1 ms, a = 0.1 Hz)
     components:
       controller: {parameters: {enabled: true}}
+      levelling: {parameters: {kp: 1.24, ki: 0.02997, kd: 9.109, f_filter: 0.15}}   # as hammer.yaml's tdc
