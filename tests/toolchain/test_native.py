@@ -1,7 +1,8 @@
 """The native C FMUs (fmus/native, pvi_cosim/toolchain/native.py) against the Python ones.
 
 The hammer scenarios with a native plant, a native controller or both must reproduce the all-Python
-run (payload acceleration within 1e-6 relative rms, the same 2 % settling time to the millisecond);
+run of hammer.yaml on the realistic rig (sensor chain and levelling on): payload acceleration, sensor signal,
+displacement, valve and levelling commands within 1e-9 relative rms, the same 2 % settling time to the ms;
 the plant's noise generator must reproduce Python's random.gauss; both FMUs must pass fmpy's
 validation and support FMU state get/set and serialization.
 """
@@ -28,7 +29,6 @@ from fmpy.validation import validate_fmu
 
 from pvi_cosim.app.runner import run_scenario
 from pvi_cosim.core.errors import BadInput, SimulationError
-from pvi_cosim.design import rig
 from pvi_cosim.fmi.fmu import FmuInfo, FmuInstance
 from pvi_cosim.scenario.schema import Scenario
 from pvi_cosim.toolchain import native
@@ -71,33 +71,51 @@ def test_unknown_native_name() -> None:
 
 
 def _relative_rms(a: np.ndarray, b: np.ndarray) -> float:
-    return float(np.sqrt(np.mean((a - b) ** 2)) / np.sqrt(np.mean(a**2)))
+    """rms(a - b) / rms(a); the plain rms of the difference where a is all zeros (the passive valve)."""
+    scale = np.sqrt(np.mean(a**2))
+    diff = np.sqrt(np.mean((a - b) ** 2))
+    return float(diff / scale) if scale > 0 else float(diff)
+
+
+#: The columns compared, under hammer.yaml's names and the native scenarios' (plant, controller).
+COLUMNS = {"plant.a_p": "plant.acc_payload", "plant.acc_sensor": "plant.acc_meas_V", "plant.x_p": "plant.z_payload",
+           "controller.V_valve": "controller.u_valve_V", "levelling.V_level": "levelling.V_level"}
 
 
 @pytest.fixture(scope="module")
-def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, dict[str, tuple[np.ndarray, float | None]]]:
-    """Each hammer scenario, 5.5 s (the passive case settles 3.2 s after the blow at 1 s): payload acceleration
-    and settling time."""
-    out: dict[str, dict[str, tuple[np.ndarray, float | None]]] = {}
+def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, dict[str, tuple[dict, float | None]]]:
+    """Each hammer scenario on the realistic rig (sensor chain, levelling), 5.5 s (the passive case settles
+    3.2 s after the blow at 1 s): the compared columns and the settling time."""
+    out: dict[str, dict[str, tuple[dict, float | None]]] = {}
     for name in ("hammer", "hammer_native_plant", "hammer_native_controller", "hammer_native"):
-        # The native C plant has the idealised sensor only (no noise PSD, gain, converter noise or
-        # levelling input): compare with hammer.yaml on the idealised rig.
-        extra = rig.idealised_overrides("hammer") if name == "hammer" else []
-        scenario = Scenario.load(SCENARIOS / f"{name}.yaml", ["experiment.stop=5.5", *extra])
-        run = run_scenario(scenario, tmp_path_factory.mktemp(name), progress=False, plots=False)
+        scenario = Scenario.load(SCENARIOS / f"{name}.yaml", ["experiment.stop=5.5"])
+        run = run_scenario(scenario, tmp_path_factory.mktemp(name), progress=False, plots=False,
+                           cases=["passive", "tdc"])
         assert run.status == "ok"
-        signal = scenario.model.analysis.payload_acceleration
-        out[name] = {c.name: (c.result.columns[signal], c.metrics.get("settling_time_2pct_s")) for c in run.cases}
+        out[name] = {}
+        for c in run.cases:
+            cols = c.result.columns
+            picked = {py: np.asarray(cols[py] if py in cols else cols[nat]) for py, nat in COLUMNS.items()}
+            out[name][c.name] = (picked, c.metrics.get("settling_time_2pct_s"))
     return out
 
 
 @pytest.mark.parametrize("name", ["hammer_native_plant", "hammer_native_controller", "hammer_native"])
 @pytest.mark.parametrize("case", ["passive", "tdc"])
 def test_native_scenarios_agree_with_python(runs, name: str, case: str) -> None:  # noqa: ANN001
-    a_ref, settle_ref = runs["hammer"][case]
-    a, settle = runs[name][case]
-    assert a.shape == a_ref.shape and np.max(np.abs(a_ref)) > 1.0  # the blow did happen
-    assert _relative_rms(a_ref, a) <= 1e-6
+    ref, settle_ref = runs["hammer"][case]
+    cols, settle = runs[name][case]
+    assert np.max(np.abs(ref["plant.a_p"])) > 1.0  # the blow did happen
+    if case == "tdc":
+        assert np.ptp(ref["levelling.V_level"]) > 1e-3  # the levelling loop acts on the controller
+    # the sensor chain is on: the converter noise (0.53 mV rms, 1.75 LSB) is in the signal before the blow
+    before = slice(100, 900)
+    assert np.std(ref["plant.acc_sensor"][before]) > 3e-4
+    for col, values in ref.items():
+        assert cols[col].shape == values.shape, col
+        # the same arithmetic in C and Python and the same noise sequence (measured: bit-identical); 1e-9 is
+        # the issue's bound, room for a libm log/sin/cos differing in the last bit of a noise draw
+        assert _relative_rms(values, cols[col]) <= 1e-9, (col, _relative_rms(values, cols[col]))
     if settle_ref is None:
         assert settle is None
     else:

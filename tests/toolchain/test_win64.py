@@ -3,7 +3,7 @@
 tests/c_host/loop_host.c is compiled twice, with gcc (dlopen) and with x86_64-w64-mingw32-gcc
 (LoadLibraryA/GetProcAddress). Both run the closed-loop hammer case (NativeTdc + NativePviPlant,
 a -200 N blow at 1 s, 2500 steps of 1 ms; the linear plant of hammer_native.yaml and the full one of
-hammer_native_full.yaml) on the same FMUs, FMI 2.0 and FMI 3.0, the linux64 one natively and the
+hammer_native_full.yaml, both with the sensor chain's noise on) on the same FMUs, FMI 2.0 and FMI 3.0, the linux64 one natively and the
 win64 one under wine; numbers cross as IEEE-754 bit patterns. The outputs must agree
 to 1e-12 relative (measured: bit-identical, docs/fmu-hosts.md). The linux64 run must also be our
 master's run of scenarios/hammer_native.yaml (the same loop), so the host runs the real case.
@@ -79,6 +79,9 @@ def hosts(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
 
 
 FULL = {"F_hyst": 5.0, "k_hyst": 1e5}  # hammer_native_full.yaml's plant, with polytropic_chamber on
+# hammer_native.yaml's sensor chain (noise PSD, IEPE high-pass, converter noise; x1 gain and 16 bits are the
+# defaults). The host sets no Integer, so the noise seed stays 0; its master run below sets 0 too.
+RIG = {"acc_noise_density": 1.0e-14, "f_hp_sensor": 0.0159, "adc_noise_V": 0.000534}
 
 
 def _args(fmi: int, dirs: dict[str, Path], to_path, full: bool = False) -> list[str]:  # noqa: ANN001
@@ -90,6 +93,8 @@ def _args(fmi: int, dirs: dict[str, Path], to_path, full: bool = False) -> list[
             to_path(dirs["NativeTdc"]), "NativeTdc", token(ctrl), str(STEPS), _bits(H)]
     for name, value in TDC.items():
         args += ["-C", f"{cv[name]}={_bits(value)}"]
+    for name, value in RIG.items():
+        args += ["-P", f"{pv[name]}={_bits(value)}"]
     if full:
         args += ["-B", f"{pv['polytropic_chamber']}=1"]
         for name, value in FULL.items():
@@ -143,8 +148,10 @@ def test_win64_dlls_under_wine_equal_linux64(runs, fmi: int, full: bool) -> None
     lin, win = runs["linux", fmi, full], runs["win", fmi, full]
     assert lin.shape == (STEPS + 1, len(OUTPUTS) + 1)
     assert np.max(np.abs(lin[:, 1])) > 1.0  # the blow happened (payload acceleration in m/s2)
+    assert np.std(lin[100:900, 4]) > 3e-4  # the sensor noise is on before the blow (0.53 mV converter noise)
     # Same C code, -ffp-contract=off; this path uses +-*/, fabs, ceil and the host's cos (the blow),
-    # plus pow(1, n) = 1 for the polytropic start: the bound is the issue's; measured 0 (bit-identical)
+    # pow(1, n) = 1 for the polytropic start, and the C runtime's log, sqrt, sin, cos and pow(x, 2) for the
+    # sensor noise (glibc against wine's msvcrt): the bound is the issue's; measured 0 (bit-identical)
     np.testing.assert_allclose(win, lin, rtol=1e-12, atol=1e-300)
 
 
@@ -156,7 +163,10 @@ def test_fmi3_twins_give_the_fmi2_numbers(runs, full: bool) -> None:  # noqa: AN
 
 def test_loop_host_runs_the_hammer_scenario(runs, tmp_path: Path) -> None:  # noqa: ANN001
     """The C host's loop is our master's `sampled` loop: hammer_native.yaml's tdc case, same numbers."""
-    scenario = Scenario.load(SCENARIOS / "hammer_native.yaml", [f"experiment.stop={STEPS * H}"])
+    # the host has no levelling FMU (the pythonfmu one): switched off here, its input stays 0 in the host
+    scenario = Scenario.load(SCENARIOS / "hammer_native.yaml", [
+        f"experiment.stop={STEPS * H}", "components.plant.parameters.noise_seed=0",
+        "components.levelling.parameters.enabled=false"])
     run = run_scenario(scenario, tmp_path, cases=["tdc"], progress=False, plots=False)
     master = np.asarray(run.cases[0].result.columns["plant.acc_payload"])
     host = runs["linux", 2, False][:, 1]
