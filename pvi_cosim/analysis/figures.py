@@ -28,7 +28,8 @@ def _transmissibility(d: CaseData) -> dict[str, Any]:
         f, T = analysis.transmissibility(base, payload, d.fs, resolution=cfg.resolution, averages=cfg.averages)
     except ValueError as exc:
         return {"transmissibility_note": str(exc)}
-    return {k: finite_or_none(v) for k, v in analysis.transmissibility_metrics(f, T).items()}
+    figures = analysis.transmissibility_metrics(f, T, peak_f_max=cfg.peak_f_max)
+    return {k: finite_or_none(v) for k, v in figures.items()}
 
 
 def _tde_applies(d: CaseData) -> bool:

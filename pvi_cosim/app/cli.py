@@ -47,6 +47,11 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
     if args.step_timeout is not None and not (0 < args.step_timeout <= 86400):
         raise BadInput(f"--step-timeout: {args.step_timeout:g} is not a number of seconds in (0, 86400]")
+    formats = None
+    if args.format is not None:
+        from pvi_cosim.io.result_formats import parse_formats
+
+        formats = parse_formats(args.format)
     if Path(args.scenario).suffix.lower() == ".ssp":
         from pvi_cosim.io.ssp_import import load_ssp
 
@@ -54,7 +59,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
             out_dir = Path(args.out) if args.out else Path("results") / scenario.name
             run = run_scenario(scenario, out_dir, cases=args.case or None, progress=not args.quiet,
                                plots=not args.no_plots, step_timeout=args.step_timeout, engine=args.engine,
-                               fmu_log=args.fmu_log)
+                               formats=formats, fmu_log=args.fmu_log)
     else:
         if args.scenario_file:
             raise BadInput("--scenario: only for an SSP archive (run SCENARIO.ssp --scenario FILE.yaml)")
@@ -62,7 +67,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         out_dir = Path(args.out) if args.out else Path("results") / scenario.name
         run = run_scenario(scenario, out_dir, cases=args.case or None, progress=not args.quiet,
                            plots=not args.no_plots, step_timeout=args.step_timeout, engine=args.engine,
-                           fmu_log=args.fmu_log)
+                               formats=formats, fmu_log=args.fmu_log)
     print_summary(run)
     status = run.status
     bad = next((c for c in run.cases if c.result.status == "interrupted" or not c.as_expected), None)
@@ -93,7 +98,8 @@ def _cmd_export_ssp(args: argparse.Namespace) -> int:
     from pvi_cosim.scenario.schema import Scenario
 
     scenario = Scenario.load(Path(args.scenario), args.set)
-    print(export_ssp(scenario, _export_case(scenario, args.case), Path(args.output)))
+    print(export_ssp(scenario, _export_case(scenario, args.case), Path(args.output),
+                     self_contained=args.self_contained))
     return EXIT_OK
 
 
@@ -194,6 +200,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "overrides experiment.step_timeout")
     p.add_argument("--engine", choices=engines.names(), default="ours",
                    help="master: ours (default) or OSP libcosim (Jacobi only; docs/master.md)")
+    p.add_argument("--format", metavar="LIST", help="result files, any of csv,mat,mf4,parquet "
+                   "(default: the scenario's record.formats, else csv; docs/scenarios.md)")
     p.add_argument("--fmu-log", action="store_true",
                    help="switch every FMU's logging on (default: the scenario's fmu_logging, else off)")
     p.set_defaults(func=_cmd_run)
@@ -211,6 +219,10 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--case", metavar="NAME", help="the case to export (needed when there are several)")
         p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a scenario value")
         p.add_argument("-o", "--output", default=default, metavar="FILE", help=f"output file (default: {default})")
+        if name == "export-ssp":
+            p.add_argument("--self-contained", action="store_true",
+                           help="put the disturbance signals into the archive as a signal-source FMU: "
+                                "no system inputs, any SSP tool runs the experiment (docs/ssp.md)")
         p.set_defaults(func=func)
 
     for name, (module, text) in PASSTHROUGH.items():

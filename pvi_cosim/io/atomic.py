@@ -36,17 +36,18 @@ def _read_umask() -> int:
 _UMASK = _read_umask()  # read once: os.umask can only be read by setting it, which races with threads
 
 
-def atomic_write(path: Path, write: Callable[[Any], None]) -> Path:
+def atomic_write(path: Path, write: Callable[[Any], None], *, binary: bool = False) -> Path:
     """Write through a unique temporary file in the same folder, fsync it, then rename it over
     `path`: a reader (or a crash, Ctrl-C or power loss) never sees a half-written file under the
-    final name, and two runs writing the same folder do not share a temporary file."""
+    final name, and two runs writing the same folder do not share a temporary file. `write` gets a
+    text file handle, or with `binary` a binary one (the MAT, MF4 and Parquet writers)."""
     try:
         fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".partial")
     except OSError as exc:
         raise OutputError(f"{path}: cannot write results ({exc.strerror or exc})") from None
     try:
         os.fchmod(fd, 0o666 & ~_UMASK)  # mkstemp makes 0600 files; results are ordinary files
-        with os.fdopen(fd, "w", newline="") as fh:
+        with os.fdopen(fd, "wb") if binary else os.fdopen(fd, "w", newline="") as fh:
             write(fh)
             fh.flush()
             os.fsync(fh.fileno())

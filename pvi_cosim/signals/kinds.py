@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from pvi_cosim.core.errors import BadInput
-from pvi_cosim.signals import sources, table_kind
+from pvi_cosim.signals import record, sources, table_kind
 
 FORCE = "force"  # the kind's sources add up to the `force` signal
 BASE_MOTION = "base_motion"  # ... to the base displacement, velocity and acceleration
@@ -87,4 +87,5 @@ register(Kind("hammer", sources.Hammer, FORCE, onset=_hammer_onset))
 register(Kind("band_limited", sources.BandLimitedRandom, BASE_MOTION))
 register(Kind("jumping", sources.Jumping, BASE_MOTION))
 register(Kind("csv", sources.CsvRecord, BASE_MOTION, path_keys=("path",), check=_check_csv_record))
+register(Kind("record", record.Record, BASE_MOTION, path_keys=("path",), check=_check_csv_record))
 register(Kind("table", table_kind.TableSource, TABLE, path_keys=("path",), check=table_kind.check_table))

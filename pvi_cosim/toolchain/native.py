@@ -26,6 +26,7 @@ from pvi_cosim.toolchain.native_md import build_description_fmi3, model_descript
 from pvi_cosim.toolchain.native_models import (
     NATIVE,
     PLANT,
+    SIGNAL_SOURCE,
     TDC,
     NativeModel,
     Var,
@@ -48,6 +49,8 @@ LINUX_FLAGS = ["-fPIC", "-fvisibility=default"]
 WIN64_FLAGS = ["-static-libgcc"]
 WIN64_CC = "x86_64-w64-mingw32-gcc"
 FMI_VERSIONS = (2, 3)
+#: What this module builds: the native FMUs and the signal source of self-contained SSPs.
+_MODELS: dict[str, NativeModel] = {**NATIVE, SIGNAL_SOURCE.name: SIGNAL_SOURCE}
 
 #: Binary folder per FMI version: (linux64, win64).
 PLATFORMS = {2: ("linux64", "win64"), 3: ("x86_64-linux", "x86_64-windows")}
@@ -71,7 +74,7 @@ def fmi_headers() -> Path:
 
 def source_files(name: str, fmi: int = 2) -> list[Path]:
     """The hand-written C sources of native FMU `name` (the generated header comes on top)."""
-    model = NATIVE[name]
+    model = _MODELS[name]
     return [NATIVE_SOURCES / model.source, NATIVE_SOURCES / f"fmi{fmi}_common.h"]
 
 
@@ -80,7 +83,7 @@ def source_hash(name: str, fmi: int = 2) -> str:
     win = cross_compiler()
     digest.update(f"{_RECIPE}:fmi{fmi}:{' '.join(CFLAGS + LINUX_FLAGS + WIN64_FLAGS)}:{sys.platform}:"
                   f"win64={win is not None}".encode())
-    digest.update(header(NATIVE[name], fmi).encode())
+    digest.update(header(_MODELS[name], fmi).encode())
     for path in source_files(name, fmi):
         if not path.is_file():
             raise BadInput(f"{path}: C source of native FMU {name!r} is missing")
@@ -103,7 +106,7 @@ def default_out_dir(fmi: int) -> Path:
 
 def build_native_fmu(name: str, out_dir: Path | None = None, *, force: bool = False, fmi: int = 2) -> Path:
     """Compile native FMU `name` into `<out_dir>/<name>.fmu` unless an up-to-date one is there."""
-    if name not in NATIVE:
+    if name not in _MODELS:
         raise BadInput(f"unknown native FMU {name!r}; native FMUs are {', '.join(sorted(NATIVE))}")
     _check_fmi(fmi)
     if not sys.platform.startswith("linux"):
@@ -113,7 +116,7 @@ def build_native_fmu(name: str, out_dir: Path | None = None, *, force: bool = Fa
                             "(Debian: apt-get install gcc-mingw-w64-x86-64, or set CC_WIN64)")
     wanted = source_hash(name, fmi)
     out = out_dir if out_dir is not None else default_out_dir(fmi)
-    return cached_build(name, wanted, lambda target: _build(NATIVE[name], target, wanted, fmi), out, force=force)
+    return cached_build(name, wanted, lambda target: _build(_MODELS[name], target, wanted, fmi), out, force=force)
 
 
 def stage_sources(model: NativeModel, folder: Path, guid: str, fmi: int) -> list[Path]:
