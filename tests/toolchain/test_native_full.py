@@ -166,6 +166,21 @@ def test_exact_solver_refuses_the_nonlinear_model(fmus: dict[str, Path]) -> None
             inst.initialize(0.0, None, {"polytropic_chamber": True, "z_payload_0": -1.0})
 
 
+@pytest.mark.parametrize("start, message", [
+    ({"valve_law": 2}, r"valve_law=2 must be 0 \(flow-control, q = K V\) or 1 \(orifice\)"),
+    ({"valve_law": 1, "p_supply": 3.0e5}, r"the orifice valve needs p_exhaust < p_0 < p_supply"),
+    ({"b_crit": 1.0}, r"b_crit=1 must be in \(0, 1\)"),
+    ({"gain_cond": 0.0}, r"gain_cond=0 must be > 0"),
+    ({"adc_noise_V": -1e-3}, r"adc_noise_V=-0.001 must be >= 0"),
+    ({"solver": 2, "valve_law": 1}, r"solver=2 \(exact discretization\) needs a linear model"),
+])
+def test_new_parameters_are_checked(fmus: dict[str, Path], start: dict, message: str) -> None:
+    """The checks PviPlant makes of the sensor chain and the orifice valve, with the native names."""
+    with FmuInstance(FmuInfo(fmus["native"]), "bad") as inst:
+        with pytest.raises(SimulationError, match=message):
+            inst.initialize(0.0, None, start)
+
+
 def test_chamber_collapse_is_an_error_not_a_crash(fmus: dict[str, Path]) -> None:
     with FmuInstance(FmuInfo(fmus["native"]), "crush") as inst:
         inst.initialize(0.0, None, {"polytropic_chamber": True, "k_membrane": 0.0})

@@ -3,8 +3,8 @@
 tests/c_host/loop_host.c is compiled twice, with gcc (dlopen) and with x86_64-w64-mingw32-gcc
 (LoadLibraryA/GetProcAddress). Both run the closed-loop hammer case (NativeTdc + NativePviPlant,
 a -200 N blow at 1 s, 2500 steps of 1 ms; the linear plant of hammer_native.yaml and the full one of
-hammer_native_full.yaml, both with the sensor chain's noise on) on the same FMUs, FMI 2.0 and FMI 3.0, the linux64 one natively and the
-win64 one under wine; numbers cross as IEEE-754 bit patterns. The outputs must agree
+hammer_native_full.yaml, both with the sensor chain's noise on) on the same FMUs, FMI 2.0 and FMI 3.0,
+the linux64 one natively and the win64 one under wine; numbers cross as IEEE-754 bit patterns. The outputs must agree
 to 1e-12 relative (measured: bit-identical, docs/fmu-hosts.md). The linux64 run must also be our
 master's run of scenarios/hammer_native.yaml (the same loop), so the host runs the real case.
 """
