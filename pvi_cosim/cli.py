@@ -27,6 +27,7 @@ def _cmd_build(args: argparse.Namespace) -> int:
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
+    from . import interrupts
     from .runner import run_scenario
     from .scenario import Scenario
     from .summary import print_summary
@@ -50,7 +51,11 @@ def _cmd_run(args: argparse.Namespace) -> int:
     print_summary(run)
     status = run.status
     bad = next((c for c in run.cases if c.result.status == "interrupted" or not c.as_expected), None)
-    if bad is not None:
+    if bad is None and run.interrupted:
+        done = ", ".join(c.name for c in run.cases) or "none"
+        print(f"pvi-cosim: interrupted{interrupts.flag().by}: {scenario.where}: between cases "
+              f"(complete: {done}; results in {out_dir})", file=sys.stderr)
+    elif bad is not None:
         # One line on stderr as for every other error (the summary on stdout has the details too).
         label = "interrupted" if status == "interrupted" else "error"
         what = bad.result.message if not bad.result.ok else (
@@ -217,16 +222,32 @@ def main(argv: list[str] | None = None) -> int:
         args = argparse.Namespace(func=_passthrough(PASSTHROUGH[argv[0]][0]), rest=argv[1:])
     else:
         args = parser.parse_args(argv)
-    try:
-        return args.func(args)
-    except PviCosimError as exc:
-        print(f"pvi-cosim: error: {exc}", file=sys.stderr)
-        return exc.exit_code
-    except KeyboardInterrupt:
-        print("pvi-cosim: interrupted", file=sys.stderr)
-        return EXIT_INTERRUPTED
-    except BrokenPipeError:
-        return EXIT_OK
+    import numpy as np
+
+    from . import interrupts
+
+    # The whole command under one SIGINT/SIGTERM handler (pvi_cosim.interrupts); numpy's
+    # floating-point warnings off: every result that matters is checked for finiteness and
+    # refused with its key, and a RuntimeWarning before that line only confuses it.
+    with interrupts.installed() as flag, np.errstate(all="ignore"):
+        try:
+            rc = args.func(args)
+        except PviCosimError as exc:
+            if flag.set:  # e.g. a write the signal cut short; the interruption is what happened
+                print(f"pvi-cosim: interrupted{flag.by} ({exc})", file=sys.stderr)
+                return EXIT_INTERRUPTED
+            print(f"pvi-cosim: error: {exc}", file=sys.stderr)
+            return exc.exit_code
+        except KeyboardInterrupt:
+            print(f"pvi-cosim: interrupted{flag.by}", file=sys.stderr)
+            return EXIT_INTERRUPTED
+        except BrokenPipeError:
+            return EXIT_OK
+        if flag.set and rc != EXIT_INTERRUPTED:
+            # A signal held back until the work was done (never swallowed): report it all the same.
+            print(f"pvi-cosim: interrupted{flag.by} (the command had finished its work)", file=sys.stderr)
+            return EXIT_INTERRUPTED
+        return rc
 
 
 if __name__ == "__main__":

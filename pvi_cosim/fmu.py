@@ -11,9 +11,11 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import io
 import math
 import shutil
 import tempfile
+import zipfile
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -30,6 +32,7 @@ from fmpy.fmi2 import (
 )
 from fmpy.model_description import ModelDescription, read_model_description
 
+from . import archive
 from .errors import BadInput, SimulationError
 
 _STATUS = ["ok", "warning", "discard", "error", "fatal", "pending"]
@@ -61,8 +64,14 @@ class FmuInfo:
         self.path = Path(path)
         if not self.path.is_file():
             raise BadInput(f"{self.path}: FMU file not found")
+        with archive.open_archive(self.path, "FMU") as zf:
+            xml = archive.read_member(zf, "modelDescription.xml", str(self.path))
+            archive.verify(zf, str(self.path))  # CRCs and real sizes: refused now, not at instantiation
+        staged = io.BytesIO()  # fmpy reads the XML from a zip: hand it one holding only the checked bytes
+        with zipfile.ZipFile(staged, "w") as one:
+            one.writestr("modelDescription.xml", xml)
         try:
-            md: ModelDescription = read_model_description(str(self.path), validate=False)
+            md: ModelDescription = read_model_description(staged, validate=False)
         except Exception as exc:  # fmpy raises bare Exceptions for malformed archives
             raise BadInput(f"{self.path}: not a readable FMU ({exc})") from None
         if md.fmiVersion != "2.0":
@@ -135,7 +144,7 @@ class FmuInstance:
         self.name = instance_name
         self.log: deque[str] = deque(maxlen=log_size)
         self.time = 0.0
-        self._unzipdir: str | None = tempfile.mkdtemp(prefix=f"pvi-{instance_name}-")
+        self._unzipdir: str | None = tempfile.mkdtemp(prefix="pvi-fmu-")
         self._fmu: FMU2Slave | None = None
         self._instantiated = False
         self._initialized = False
@@ -145,7 +154,7 @@ class FmuInstance:
         #: True while a doStep call is in progress (read by the master's step watchdog).
         self.in_step = False
         try:
-            fmpy.extract(str(info.path), self._unzipdir)
+            archive.extract(info.path, Path(self._unzipdir), "FMU")
             md = info.model_description
             self._fmu = FMU2Slave(guid=md.guid, unzipDirectory=self._unzipdir,
                                   modelIdentifier=md.coSimulation.modelIdentifier,

@@ -29,11 +29,13 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from . import interrupts
 from .checks import check_system, load_infos
 from .errors import BadInput, PviCosimError, SimulationError
 from .fmu import _WARNING, FmuInstance, RealPort
+from .interrupts import SigintFlag
 from .system import System, VarRef
-from .watchdog import SigintFlag, StepWatchdog, deferred_sigint
+from .watchdog import StepWatchdog
 
 ALGORITHMS = ("sampled", "jacobi")
 
@@ -292,13 +294,19 @@ def simulate(
         phase = _Phase()
         if step_timeout is not None:  # armed first: fmi2Instantiate runs the FMU's own code too
             stack.enter_context(_watchdog(step_timeout, on_timeout, phase, inst, order, start, step))
+        # A signal only sets the flag (checked between steps), except a second one inside FMU calls.
+        sigint = stack.enter_context(interrupts.region("defer"))
         try:
-            for comp in system.components:
-                phase.what, phase.component = "fmi2Instantiate", comp.name
-                inst[comp.name] = stack.enter_context(
-                    FmuInstance(infos[comp.name], comp.name, logging_on=logging_on))
+            with interrupts.region("breakable"):
+                for comp in system.components:
+                    phase.what, phase.component = "fmi2Instantiate", comp.name
+                    inst[comp.name] = stack.enter_context(
+                        FmuInstance(infos[comp.name], comp.name, logging_on=logging_on))
         except SimulationError as exc:
             result_stub.status, result_stub.message, result_stub.error = "failed", str(exc), exc
+            return result_stub
+        except KeyboardInterrupt:
+            result_stub.status, result_stub.message = "interrupted", f"interrupted{sigint.by} while instantiating"
             return result_stub
 
         # Ports: per component, the inputs we write and the outputs we read every step.
@@ -342,7 +350,6 @@ def simulate(
             guards.append(RangeGuard([(str(r), *slot(out_port, r), lo, hi)
                                       for r, (lo, hi) in limit_refs.items()]))
         phase.recorder = recorder
-        sigint = stack.enter_context(deferred_sigint())
         # After the recorder and the guards (which the loop runs inline), in this order.
         extra_observers: list[Observer] = [*observers, _InterruptCheck(sigint)]
         if phase.watchdog is not None:
@@ -353,22 +360,23 @@ def simulate(
         progress_at = [0]  # steps completed when the loop raised (failure, instability, Ctrl-C)
         bar = _progress_bar(progress, n_steps)
         try:
-            params = {c.name: c.parameters for c in system.components}
-            for c in order:
-                phase.what, phase.component = "initialization", c
-                inst[c].initialize(start, stop, params[c])
-            phase.what, phase.component = "stepping", None
-            for c in order:
-                inst[c].get_real(out_port[c])
-            recorder.record(0)
-            from . import kernel as _kernel
+            with interrupts.region("breakable"):
+                params = {c.name: c.parameters for c in system.components}
+                for c in order:
+                    phase.what, phase.component = "initialization", c
+                    inst[c].initialize(start, stop, params[c])
+                phase.what, phase.component = "stepping", None
+                for c in order:
+                    inst[c].get_real(out_port[c])
+                recorder.record(0)
+                from . import kernel as _kernel
 
-            if step_kernel is not None and _kernel.usable(inst):
-                done = _kernel.run(step_kernel, algorithm, order, inst, in_port, out_port, copies, feeds, recorder,
-                                   guards, sigint, phase.watchdog, phase, bar, start, step, n_steps, progress_at)
-            else:
-                done = _run_loop(algorithm, order, inst, in_port, out_port, copies, feeds, recorder, guards,
-                                 extra_observers, bar, start, step, n_steps, progress_at)
+                if step_kernel is not None and _kernel.usable(inst):
+                    done = _kernel.run(step_kernel, algorithm, order, inst, in_port, out_port, copies, feeds, recorder,
+                                       guards, sigint, phase.watchdog, phase, bar, start, step, n_steps, progress_at)
+                else:
+                    done = _run_loop(algorithm, order, inst, in_port, out_port, copies, feeds, recorder, guards,
+                                     extra_observers, bar, start, step, n_steps, progress_at)
         except Unstable as exc:
             done = progress_at[0]
             status, message, error, failed_at = "unstable", str(exc), exc, exc.time
@@ -377,13 +385,11 @@ def simulate(
             status, message, error, failed_at = "failed", str(exc), exc, exc.time
             if sigint.set:
                 # A second Ctrl-C raised inside an FMU's own Python code comes back as an FMI error.
-                by = "" if sigint.name == "Ctrl-C" else f" by {sigint.name}"
-                status, message = "interrupted", f"interrupted{by} at t = {start + done * step:.6g} s ({exc})"
+                status, message = "interrupted", f"interrupted{sigint.by} at t = {start + done * step:.6g} s ({exc})"
         except KeyboardInterrupt:
             done = progress_at[0]
             failed_at = start + done * step
-            by = "" if sigint.name == "Ctrl-C" else f" by {sigint.name}"
-            status, message = "interrupted", f"interrupted{by} at t = {failed_at:.6g} s"
+            status, message = "interrupted", f"interrupted{sigint.by} at t = {failed_at:.6g} s"
         finally:
             if bar is not None:
                 bar(-1, n_steps)

@@ -7,9 +7,7 @@ atomically: a failed or interrupted case still leaves its rows (and the cases be
 
 from __future__ import annotations
 
-import contextlib
 import json
-import os
 import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -18,10 +16,11 @@ from typing import Any
 
 import numpy as np
 
-from . import disturbances, saturation
+from . import disturbances, interrupts, saturation
+from .atomic import atomic_write, check_target, write_text
 from .checks import check_system, fmu_info, load_infos
 from .engines import ENGINES, simulate_with
-from .errors import BadInput, OutputError
+from .errors import BadInput
 from .master import RunResult, step_count
 from .metrics import case_metrics
 from .scenario import Scenario
@@ -46,6 +45,8 @@ class ScenarioRun:
     scenario: str
     out_dir: Path
     cases: list[CaseRun] = field(default_factory=list)
+    #: a signal ended the run (during a case, or between cases: then every written case is whole)
+    interrupted: bool = False
 
     @property
     def status(self) -> str:
@@ -55,7 +56,7 @@ class ScenarioRun:
         for c in self.cases:
             if c.result.status == "interrupted" or not c.as_expected:
                 return "unexpected" if c.result.ok else c.result.status
-        return "ok"
+        return "interrupted" if self.interrupted else "ok"
 
     def metrics_doc(self) -> dict[str, Any]:
         return {"scenario": self.scenario, "cases": {c.name: c.metrics for c in self.cases}}
@@ -131,7 +132,7 @@ def run_scenario(scenario: Scenario, out_dir: Path, *, cases: list[str] | None =
     m = scenario.model
     sources = disturbances.build_sources(m.disturbances, scenario.where, scenario.path.parent)
     sigs = case_signals(scenario, sources)
-    check_output_dir(out_dir)
+    check_output_dir(out_dir, [f"{case}.csv" for case in systems])
     run = ScenarioRun(scenario.name, out_dir)
     timeout = step_timeout if step_timeout is not None else m.experiment.step_timeout
 
@@ -144,20 +145,30 @@ def run_scenario(scenario: Scenario, out_dir: Path, *, cases: list[str] | None =
         write_json(out_dir / "metrics.json", run.metrics_doc())
         return cr
 
-    for case, system in systems.items():
-        def timed_out(partial: RunResult, case: str = case, system: System = system) -> None:
-            # Runs on the watchdog thread just before the process exits: keep it to writing files.
-            finish(case, partial, result_metrics(scenario, system, sources, partial))
+    # From a case's first step to its last file a signal only sets the flag (pvi_cosim.interrupts):
+    # the case's files are always written whole, and the flag is checked before the next case.
+    try:
+        with interrupts.region("defer") as flag:
+            for case, system in systems.items():
+                if flag.set:
+                    break
 
-        result, metrics = run_case(scenario, system, sources, sigs, progress=progress,
-                                   record=scenario.record_variables(case), step_timeout=timeout,
-                                   on_timeout=timed_out, engine=engine)
-        cr = finish(case, result, metrics)
-        if on_case:
-            on_case(cr)
-        if result.status == "interrupted":
-            break
-    if plots and run.cases:
+                def timed_out(partial: RunResult, case: str = case, system: System = system) -> None:
+                    # Runs on the watchdog thread just before the process exits: keep it to writing files.
+                    finish(case, partial, result_metrics(scenario, system, sources, partial))
+
+                result, metrics = run_case(scenario, system, sources, sigs, progress=progress,
+                                           record=scenario.record_variables(case), step_timeout=timeout,
+                                           on_timeout=timed_out, engine=engine)
+                interrupts.checkpoint("case-end")
+                cr = finish(case, result, metrics)
+                interrupts.checkpoint("case-written")
+                if on_case:
+                    on_case(cr)
+            run.interrupted = flag.set
+    except KeyboardInterrupt:
+        run.interrupted = True  # the held-back signal, delivered as the region ended
+    if plots and run.cases and not run.interrupted:
         from .plots import scenario_figures
 
         scenario_figures(run, scenario, out_dir)
@@ -222,47 +233,17 @@ def _completion(result: RunResult, full_rows: int) -> dict[str, Any]:
     return out
 
 
-def check_output_dir(out_dir: Path) -> None:
-    """Create `out_dir` and prove it writable before any case runs (not after minutes of work)."""
+def check_output_dir(out_dir: Path, files: list[str] = ()) -> None:
+    """Create `out_dir` and prove it writable before any case runs (not after minutes of work);
+    refuse result names there that are not regular files (a FIFO, a device, a folder)."""
     try:
         out_dir.mkdir(parents=True, exist_ok=True)
         with tempfile.TemporaryFile(dir=out_dir):
             pass
     except OSError as exc:
         raise BadInput(f"--out {out_dir}: cannot write results there ({exc.strerror or exc})") from None
-
-
-def _read_umask() -> int:
-    mask = os.umask(0o022)
-    os.umask(mask)
-    return mask
-
-
-_UMASK = _read_umask()  # read once: os.umask can only be read by setting it, which races with threads
-
-
-def _atomic_write(path: Path, write: Callable[[Any], None]) -> Path:
-    """Write through a unique temporary file in the same folder, fsync it, then rename it over
-    `path`: a reader (or a crash, Ctrl-C or power loss) never sees a half-written file under the
-    final name, and two runs writing the same folder do not share a temporary file."""
-    try:
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".partial")
-    except OSError as exc:
-        raise OutputError(f"{path}: cannot write results ({exc.strerror or exc})") from None
-    try:
-        os.fchmod(fd, 0o666 & ~_UMASK)  # mkstemp makes 0600 files; results are ordinary files
-        with os.fdopen(fd, "w", newline="") as fh:
-            write(fh)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException as exc:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        if isinstance(exc, OSError):
-            raise OutputError(f"{path}: cannot write results ({exc.strerror or exc})") from None
-        raise
-    return path
+    for name in [*files, "metrics.json"]:
+        check_target(out_dir / name)
 
 
 def write_csv(path: Path, result: RunResult) -> Path:
@@ -270,13 +251,13 @@ def write_csv(path: Path, result: RunResult) -> Path:
     names = ["time", *result.columns]
     data = np.column_stack([result.time, *result.columns.values()]) if len(result.time) else \
         np.zeros((0, len(names)))
-    return _atomic_write(path, lambda fh: np.savetxt(fh, data, delimiter=",", header=",".join(names),
-                                                     comments="", fmt="%.17g"))
+    return atomic_write(path, lambda fh: np.savetxt(fh, data, delimiter=",", header=",".join(names),
+                                                    comments="", fmt="%.17g"))
 
 
 def write_json(path: Path, doc: dict[str, Any]) -> Path:
     text = json.dumps(doc, indent=2, allow_nan=False) + "\n"
-    return _atomic_write(path, lambda fh: fh.write(text))
+    return write_text(path, text)
 
 
 def read_csv(path: Path) -> dict[str, np.ndarray]:

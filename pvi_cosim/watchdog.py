@@ -14,21 +14,19 @@ docs/master.md).
 
 **Ctrl-C.** Python raises KeyboardInterrupt wherever the main thread happens to be, which in a
 co-simulation is usually inside an FMU's own Python code (pythonfmu), where it turns into an FMI
-error status and the run would be reported as a failed FMU. `deferred_sigint` makes the first Ctrl-C
-set a flag the master checks between steps, so the run ends cleanly as "interrupted" after the step
-in progress; a second Ctrl-C raises KeyboardInterrupt at once (for an FMU that never returns).
+error status and the run would be reported as a failed FMU. `pvi_cosim.interrupts` makes the first
+Ctrl-C set a flag the master checks between steps, so the run ends cleanly as "interrupted" after the
+step in progress; a second Ctrl-C raises KeyboardInterrupt at once (for an FMU that never returns).
 """
 
 from __future__ import annotations
 
-import contextlib
 import ctypes
 import os
-import signal
 import sys
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 
 from .errors import EXIT_SIMULATION_FAILED
 
@@ -112,45 +110,3 @@ class StepWatchdog:
             print(f"pvi-cosim: error: {message}", file=sys.stderr, flush=True)
         finally:
             os._exit(EXIT_SIMULATION_FAILED)
-
-
-class SigintFlag:
-    """Set by the first Ctrl-C (or SIGTERM) while `deferred_sigint` is active."""
-
-    def __init__(self) -> None:
-        self.set = False
-        self.name = "Ctrl-C"
-        #: the same flag as a C int, which the master's C kernel reads after every step
-        self.raw = ctypes.c_int32(0)
-
-
-@contextlib.contextmanager
-def deferred_sigint() -> Iterator[SigintFlag]:
-    """First SIGINT or SIGTERM sets the flag; the next one raises KeyboardInterrupt.
-
-    SIGTERM (`kill`, `timeout`, a batch scheduler) is treated like Ctrl-C, so it too leaves the
-    partial results and no extracted FMU folders behind. A signal whose handler someone else has
-    installed (a test runner, an embedding application) is left alone, and outside the main thread
-    (where handlers cannot be installed) the flag is never set and signals act as usual."""
-    flag = SigintFlag()
-    if threading.current_thread() is not threading.main_thread():
-        yield flag
-        return
-
-    def handler(signum: int, frame: object) -> None:
-        if flag.set:
-            raise KeyboardInterrupt
-        flag.set = True
-        flag.raw.value = 1
-        flag.name = "Ctrl-C" if signum == signal.SIGINT else signal.Signals(signum).name
-
-    defaults = {signal.SIGINT: signal.default_int_handler, signal.SIGTERM: signal.SIG_DFL}
-    previous = {sig: signal.getsignal(sig) for sig in defaults}
-    mine = [sig for sig, default in defaults.items() if previous[sig] is default]
-    for sig in mine:
-        signal.signal(sig, handler)
-    try:
-        yield flag
-    finally:
-        for sig in mine:
-            signal.signal(sig, previous[sig])
