@@ -120,3 +120,9 @@ def _no_fault(fh: IO[Any]) -> None:
 #: Test hook: called after the data is written and flushed, before fsync and rename (a test makes
 #: it raise OSError(ENOSPC) to simulate a full disk).
 _fault_hook: Callable[[IO[Any]], None] = _no_fault
+
+
+def save_figure(fig: Any, path: Path | str, dpi: int = 110) -> Path:
+    """A matplotlib figure as a PNG (or the format of `path`'s suffix), written atomically."""
+    fmt = Path(path).suffix.lstrip(".").lower() or "png"
+    return atomic_write(path, lambda fh: fig.savefig(fh, format=fmt, dpi=dpi), binary=True)

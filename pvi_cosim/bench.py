@@ -31,6 +31,7 @@ from typing import Any
 
 import numpy as np
 
+from .atomic import write_text
 from .build import REPO_ROOT
 from .errors import SimulationError
 
@@ -603,7 +604,7 @@ def run_bench(*, quick: bool = False, stop: float | None = None, json_path: Path
     log(f"load average at the end: {doc['load_average_end']:.2f} (other processes share these cores)")
     if json_path is not None:
         json_path.parent.mkdir(parents=True, exist_ok=True)
-        json_path.write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n")
+        write_text(json_path, json.dumps(doc, indent=2, allow_nan=False) + "\n")
         log(f"wrote {json_path}")
     return doc
 

@@ -124,7 +124,8 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     sweep = Sweep.load(Path(args.sweep))
     out_dir = Path(args.out) if args.out else Path("results") / "sweeps" / sweep.name
     run = run_sweep(sweep, out_dir, scheduler=args.scheduler, workers=args.workers, progress=not args.quiet,
-                    keep_series=args.keep_series, plots=not args.no_plots)
+                    keep_series=args.keep_series, plots=not args.no_plots, connect_timeout=args.connect_timeout,
+                    dashboard=args.dashboard)
     counts = ", ".join(f"{k} {v}" for k, v in sorted(run.counts().items()))
     print(f"sweep {run.sweep}: {len(run.rows)} points ({run.ran} run now, {run.skipped} already done): {counts}")
     for path in run.files:
@@ -198,6 +199,10 @@ def build_parser() -> argparse.ArgumentParser:
                        epilog=EPILOG)
     p.add_argument("sweep", metavar="SWEEP", help="sweep YAML file")
     p.add_argument("--scheduler", metavar="ADDRESS", help="use a running dask cluster (default: a local one)")
+    p.add_argument("--connect-timeout", type=float, default=30.0, metavar="SECONDS",
+                   help="give up connecting to --scheduler after this long (default: 30)")
+    p.add_argument("--dashboard", action="store_true",
+                   help="start the local cluster's dask dashboard on 127.0.0.1 (off by default)")
     p.add_argument("--workers", type=int, metavar="N", help="local worker processes (default: one per core)")
     p.add_argument("--out", metavar="DIR", help="output folder (default: results/sweeps/<sweep name>)")
     p.add_argument("--keep-series", action="store_true", help="also write each run's time series CSV")

@@ -21,7 +21,6 @@ connections must be typed Float64 (the runtime rejects the model-description typ
 
 from __future__ import annotations
 
-import shutil
 import tempfile
 import uuid
 from pathlib import Path
@@ -40,6 +39,7 @@ from fmpy.model_description import (
     read_model_description,
 )
 
+from .atomic import check_target, copy_file
 from .checks import fmu_info
 from .errors import BadInput
 from .fmu import FmuInstance
@@ -171,19 +171,16 @@ def export_container_fmu(scenario: Scenario, case: str, out: Path) -> Path:
     from fmpy.container_fmu.cli import create_container_fmu
 
     out = Path(out)
+    check_target(out)  # before any work: a folder or a device there is refused at once
     if case not in scenario.model.cases:
         raise BadInput(f"{scenario.where}: no case {case!r} (cases: {', '.join(scenario.cases)})")
     config = container_configuration(scenario, case)
-    out.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="pvi-container-") as tmp:
         work = Path(tmp) / "unzipped"
         work.mkdir()
         staged = Path(tmp) / "closed_loop.fmu"
-        create_container_fmu(config, work, staged)
-        partial = out.with_name(f".{out.name}.partial")
-        shutil.copyfile(staged, partial)
-        partial.replace(out)
-    return out
+        create_container_fmu(config, work, staged)  # fmpy writes by name: into our private folder
+        return copy_file(staged, out)
 
 
 def zoh_input(t: np.ndarray, signals: dict[str, np.ndarray]) -> np.ndarray:

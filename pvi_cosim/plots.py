@@ -12,6 +12,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from . import analysis, disturbances  # noqa: E402
+from .atomic import save_figure
 
 if TYPE_CHECKING:
     from .runner import ScenarioRun
@@ -68,7 +69,7 @@ def response_figure(run: ScenarioRun, scenario: Scenario, path: Path) -> Path:
         ax2.grid(alpha=0.3)
         ax2.legend(loc="upper right", fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path)
     plt.close(fig)
     return path
 
@@ -96,6 +97,6 @@ def transmissibility_figure(run: ScenarioRun, scenario: Scenario, path: Path) ->
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path)
     plt.close(fig)
     return path

@@ -26,6 +26,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from . import analysis, disturbances, signals, stability  # noqa: E402
+from .atomic import save_figure, write_text
 from .errors import EXIT_INTERRUPTED, EXIT_OK, EXIT_SIMULATION_FAILED, BadInput  # noqa: E402
 from .plots import CASE_STYLE  # noqa: E402
 from .runner import CaseRun, param_value, run_scenario, write_json  # noqa: E402
@@ -169,7 +170,7 @@ def _cases(rep: Report, scen: str) -> list[str]:
 
 def _save(fig: Any, path: Path) -> Path:
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path)
     plt.close(fig)
     return path
 
@@ -587,8 +588,8 @@ def write_documents(rep: Report) -> tuple[Path, Path]:
     blocks = _blocks(rep)
     md = rep.out / "report.md"
     page = rep.out / "report.html"
-    md.write_text(render_markdown(blocks), encoding="utf-8")
-    page.write_text(render_html(blocks), encoding="utf-8")
+    write_text(md, render_markdown(blocks))
+    write_text(page, render_html(blocks))
     return md, page
 
 

@@ -132,7 +132,7 @@ def run_scenario(scenario: Scenario, out_dir: Path, *, cases: list[str] | None =
     m = scenario.model
     sources = disturbances.build_sources(m.disturbances, scenario.where, scenario.path.parent)
     sigs = case_signals(scenario, sources)
-    check_output_dir(out_dir, [f"{case}.csv" for case in systems])
+    check_output_dir(out_dir, [*(f"{case}.csv" for case in systems), "metrics.json"])
     run = ScenarioRun(scenario.name, out_dir)
     timeout = step_timeout if step_timeout is not None else m.experiment.step_timeout
 
@@ -242,7 +242,7 @@ def check_output_dir(out_dir: Path, files: list[str] = ()) -> None:
             pass
     except OSError as exc:
         raise BadInput(f"--out {out_dir}: cannot write results there ({exc.strerror or exc})") from None
-    for name in [*files, "metrics.json"]:
+    for name in files:
         check_target(out_dir / name)
 
 

@@ -15,11 +15,21 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import yaml
-from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import (
+    AfterValidator,
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Field,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
 
 from .build import BUILTIN, builtin_path
 from .errors import BadInput
 from .fmu import FmuInfo
+from .limits import MAX_DEPTH, name_problem, number_problem, whole_steps
 from .native import NATIVE, native_path
 from .roles import check_role
 from .system import Component, Connection, System, VarRef
@@ -27,17 +37,15 @@ from .system import Component, Connection, System, VarRef
 #: External signal names a scenario can route to FMU inputs (see disturbances.py).
 SIGNALS = ("force", "base_displacement", "base_velocity", "base_acceleration")
 
-MAX_FILE_BYTES = 5_000_000
+#: A scenario is a few kB (the largest shipped one is 4 kB); data belongs in CSV records.
+MAX_FILE_BYTES = 1_000_000
 #: Nodes a scenario may hold once every YAML alias is expanded: anchors let a 1 kB file stand for
 #: 10^9 nodes ("billion laughs"), which any code walking the document would then visit.
 MAX_EXPANDED_NODES = 1_000_000
-#: Deepest nesting accepted (a scenario needs 6); deeper documents would exhaust Python's recursion
-#: limit in the code that copies and validates them.
-MAX_DEPTH = 64
-#: Largest magnitude of any number in a scenario. Nothing in a PVI scenario comes near it (the
-#: largest shipped value is the chamber-pressure limit, 2e6 Pa); beyond it a value is a typo or a
-#: unit slip, and it could overflow inside an FMU instead of failing here with its key.
-MAX_MAGNITUDE = 1e15
+#: Values a scenario file may write out (no aliases): counted from the text before it is parsed, so
+#: a large file of plain numbers is refused at once and for what it is.
+MAX_VALUES = 100_000
+
 
 def _not_bool(value: Any) -> Any:
     # YAML 1.1 reads yes/no/on/off as booleans, and pydantic would take True as 1.0: refuse it.
@@ -45,6 +53,9 @@ def _not_bool(value: Any) -> Any:
         raise ValueError(f"expected a number, got the boolean {value}")
     return value
 
+
+#: Most communication steps one run may take.
+MAX_STEPS = 50_000_000
 
 Finite = Annotated[float, BeforeValidator(_not_bool), Field(allow_inf_nan=False)]
 Count = Annotated[int, BeforeValidator(_not_bool)]
@@ -122,9 +133,10 @@ class ExperimentModel(_Strict):
     def _span(self) -> ExperimentModel:
         if self.stop <= self.start:
             raise ValueError(f"stop ({self.stop:g}) must be after start ({self.start:g})")
-        n = round((self.stop - self.start) / self.step)
-        if n > 50_000_000:
-            raise ValueError(f"{n} steps is more than the 50 million a run may take")
+        n = whole_steps(self.stop - self.start, self.step, MAX_STEPS)
+        if n is None or n > MAX_STEPS:
+            raise ValueError(f"{(self.stop - self.start) / self.step:.3g} steps is more than the 50 million a run "
+                             "may take")
         if n < 1 or abs(n * self.step - (self.stop - self.start)) > 1e-9 * max(1.0, self.stop - self.start):
             raise ValueError(f"step {self.step:g} s does not divide [{self.start:g}, {self.stop:g}] into whole steps")
         return self
@@ -169,8 +181,24 @@ class CaseModel(_Strict):
     _v_record = field_validator("record")(lambda cls, v: None if v is None else [_check_ref(x) for x in v])
 
 
+def _check_name(value: str) -> str:
+    problem = name_problem(value)
+    if problem:
+        raise ValueError(problem)
+    return value
+
+
+def _check_names(mapping: dict[str, Any]) -> dict[str, Any]:
+    for key in mapping:
+        _check_name(key)
+    return mapping
+
+
+PathName = Annotated[str, AfterValidator(_check_name)]
+
+
 class ScenarioModel(_Strict):
-    name: str = Field(min_length=1, pattern=r"^[A-Za-z0-9_.-]+$")
+    name: PathName
     description: str | None = None
     components: dict[str, ComponentModel] = Field(min_length=1)
     connections: list[ConnectionModel] = Field(default_factory=list)
@@ -195,9 +223,12 @@ class ScenarioModel(_Strict):
             raise ValueError("at least one case is needed")
         return cases
 
+    _v_names = field_validator("components")(lambda cls, v: _check_names(v))
+
     @field_validator("disturbances")
     @classmethod
     def _kinds(cls, d: dict[str, dict[str, Any]]) -> dict[str, dict[str, Any]]:
+        _check_names(d)  # a CSV record's name becomes part of a file name in an exported SSP
         for name, spec in d.items():
             if not isinstance(spec, dict) or "kind" not in spec:
                 raise ValueError(f"{name}: each disturbance needs a 'kind'")
@@ -228,6 +259,13 @@ def _construct_mapping(loader: _UniqueKeyLoader, node: yaml.MappingNode, deep: b
 
 
 _UniqueKeyLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
+# YAML 1.1 (PyYAML) reads `1e5`, `1.0e308` and `.5e3` as strings (its floats need a dot and a signed
+# exponent), which would slip past the number rule and reach an FMU as text: read every YAML 1.2
+# float spelling as a float. Integers keep their own resolver, which is tried first.
+_UniqueKeyLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:\.[0-9]+|[0-9][0-9_]*(?:\.[0-9_]*)?)(?:[eE][-+]?[0-9]+)?$"),
+    list("-+.0123456789"))
 
 
 class RefusedYaml(yaml.YAMLError):
@@ -280,6 +318,12 @@ def _check_expansion(root: yaml.Node, limit: int = MAX_EXPANDED_NODES) -> None:
 
 
 def _parse(text: str) -> Any:
+    # An upper bound of the values the text holds, counted before PyYAML (about 25 us per value)
+    # sees it: every value is followed by a separator or a line end.
+    rough = text.count(",") + text.count("\n")
+    if rough > MAX_VALUES:
+        raise RefusedYaml("", f"holds about {rough} values, more than the {MAX_VALUES} a scenario may; put "
+                          "data in a CSV record (disturbance kind csv)", yaml.Mark("", 0, 0, 0, None, None))
     loader = _UniqueKeyLoader(text)
     try:
         node = loader.get_single_node()
@@ -291,32 +335,41 @@ def _parse(text: str) -> Any:
         loader.dispose()
 
 
+def parse_yaml_text(text: str, where: str) -> Any:
+    """Parse YAML text under every limit (values, aliases, depth, duplicate keys, YAML 1.2 floats);
+    BadInput starting with `where` for every way it can fail."""
+    if len(text) > MAX_FILE_BYTES:
+        raise BadInput(f"{where}: {len(text)} characters is larger than a scenario may be ({MAX_FILE_BYTES})")
+    try:
+        return _parse(text)
+    except RefusedYaml as exc:
+        mark = exc.problem_mark
+        raise BadInput(f"{where}: {exc} (line {mark.line + 1}, column {mark.column + 1})") from None
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        at = f" (line {mark.line + 1}, column {mark.column + 1})" if mark else ""
+        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        raise BadInput(f"{where}: invalid YAML{at}: {problem}") from None
+    except RecursionError:
+        raise BadInput(f"{where}: YAML nests deeper than {MAX_DEPTH} levels") from None
+
+
 def load_yaml(path: Path) -> dict[str, Any]:
     """Read a YAML mapping; BadInput naming the file for every way it can be unreadable."""
     if not path.exists():
         raise BadInput(f"{path}: scenario file not found")
     if not path.is_file():
         raise BadInput(f"{path}: is not a file")
-    raw = path.read_bytes()
-    if len(raw) > MAX_FILE_BYTES:
-        raise BadInput(f"{path}: {len(raw)} bytes is larger than a scenario may be ({MAX_FILE_BYTES})")
+    size = path.stat().st_size
+    if size > MAX_FILE_BYTES:
+        raise BadInput(f"{path}: {size} bytes is larger than a scenario may be ({MAX_FILE_BYTES})")
+    raw = path.read_bytes()[:MAX_FILE_BYTES + 1]
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as exc:
         line = raw[:exc.start].count(b"\n") + 1
         raise BadInput(f"{path}: not UTF-8 text (line {line}, byte {exc.start}); save the file as UTF-8") from None
-    try:
-        doc = _parse(text)
-    except RefusedYaml as exc:
-        mark = exc.problem_mark
-        raise BadInput(f"{path}: {exc} (line {mark.line + 1}, column {mark.column + 1})") from None
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f" (line {mark.line + 1}, column {mark.column + 1})" if mark else ""
-        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
-        raise BadInput(f"{path}: invalid YAML{where}: {problem}") from None
-    except RecursionError:
-        raise BadInput(f"{path}: YAML nests too deeply") from None
+    doc = parse_yaml_text(text, str(path))
     if doc is None:
         raise BadInput(f"{path}: the file is empty; a scenario needs at least name, components and experiment")
     if not isinstance(doc, dict):
@@ -332,12 +385,10 @@ def check_numbers(node: Any, where: str, path: str = "") -> None:
     elif isinstance(node, list | tuple):
         for i, v in enumerate(node):
             check_numbers(v, where, f"{path}[{i}]")
-    elif isinstance(node, int | float) and not isinstance(node, bool):
-        key = path or "top level"
-        if isinstance(node, float) and not math.isfinite(node):
-            raise BadInput(f"{where}: {key}: must be a finite number, got {node}")
-        if abs(node) > MAX_MAGNITUDE:
-            raise BadInput(f"{where}: {key}: {node:.6g} is beyond +-{MAX_MAGNITUDE:g}; check the value and its unit")
+    else:
+        problem = number_problem(node)
+        if problem:
+            raise BadInput(f"{where}: {path or 'top level'}: {problem}")
 
 
 def apply_overrides(doc: dict[str, Any], overrides: list[str], where: str) -> dict[str, Any]:
@@ -347,14 +398,19 @@ def apply_overrides(doc: dict[str, Any], overrides: list[str], where: str) -> di
         key, sep, text = item.partition("=")
         if not sep or not key:
             raise BadInput(f"--set {item!r}: expected key.path=value")
+        parts = key.split(".")
+        if len(parts) > MAX_DEPTH:
+            raise BadInput(f"{where}: --set {key[:40]}...: a key path {len(parts)} levels deep; a scenario "
+                           f"nests at most {MAX_DEPTH}")
         try:
             value = _parse(text) if text.strip() else ""
         except RefusedYaml as exc:  # expansion, recursion or depth: refuse, do not guess
             inner = exc.key if exc.key.startswith("[") or not exc.key else f".{exc.key}"
             raise BadInput(f"{where}: --set {key}{inner}: {exc.problem}") from None
-        except (yaml.YAMLError, RecursionError):
+        except RecursionError:
+            raise BadInput(f"{where}: --set {key}: the value nests deeper than {MAX_DEPTH} levels") from None
+        except yaml.YAMLError:
             value = text
-        parts = key.split(".")
         node: Any = doc
         for i, part in enumerate(parts):
             last = i == len(parts) - 1

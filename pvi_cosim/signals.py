@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import csv
 import math
+import os
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -30,6 +31,8 @@ import numpy as np
 from scipy import fft as sp_fft
 from scipy import interpolate
 from scipy import signal as sp_signal
+
+from .limits import MAX_CSV_BYTES, MAX_CSV_FIELD, parse_number
 
 __all__ = [
     "VC_CURVES",
@@ -480,20 +483,34 @@ class CsvRecord:
 
     def read(self) -> tuple[np.ndarray, np.ndarray]:
         """Time [s] and scaled acceleration [m/s2] columns of the file."""
+        size = os.stat(self.path).st_size
+        if size > MAX_CSV_BYTES:
+            raise ValueError(f"{self.path}: {size} bytes, more than a CSV record may be ({MAX_CSV_BYTES})")
         with open(self.path, newline="") as fh:
             reader = csv.reader(fh)
-            header = [h.strip() for h in next(reader)]
-            rows = [r for r in reader if r and any(c.strip() for c in r)]
+            try:
+                header = [h.strip() for h in next(reader)]
+                rows = [r for r in reader if r and any(c.strip() for c in r)]
+            except csv.Error:
+                # Never quote the file: its content is not ours to echo (it may not even be a record).
+                raise ValueError(f"{self.path}: line {reader.line_num}: not a CSV row (a field longer than "
+                                 f"{MAX_CSV_FIELD} characters, or a stray quote)") from None
 
         def index(col: str | int) -> int:
             if isinstance(col, int):
                 return col
             if col not in header:
-                raise ValueError(f"{self.path}: no column {col!r}; columns are {header}")
+                raise ValueError(f"{self.path}: no column {col!r:.40} among the header's {len(header)} columns")
             return header.index(col)
 
         it, ia = index(self.time_column), index(self.accel_column)
-        data = np.array([[float(r[it]), float(r[ia])] for r in rows])
+        data = np.empty((len(rows), 2))
+        for i, r in enumerate(rows):
+            for j, col in enumerate((it, ia)):
+                try:
+                    data[i, j] = parse_number(r[col])
+                except ValueError as exc:
+                    raise ValueError(f"{self.path}: data row {i + 1}, column {col}: {exc}") from None
         if data.shape[0] < 4:
             raise ValueError(f"{self.path}: need at least 4 samples")
         time, acc = data[:, 0], data[:, 1] * self.scale

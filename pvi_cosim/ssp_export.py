@@ -16,15 +16,14 @@ The SSD is validated against the SSP 1.0 schema fmpy bundles before the archive 
 
 from __future__ import annotations
 
-import os
-import tempfile
 import zipfile
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 from xml.etree import ElementTree as ET
 
 import yaml
 
+from .atomic import atomic_write, check_target
 from .checks import fmu_info
 from .errors import BadInput
 from .fmu import FmuInfo
@@ -229,6 +228,7 @@ def validate_ssd(xml: bytes, where: str, member: str = "SystemStructure.ssd",
 def export_ssp(scenario: Scenario, case: str, out: Path) -> Path:
     """Write `case` of `scenario` as an SSP archive at `out`; returns `out`."""
     out = Path(out)
+    check_target(out)  # before any work: a folder or a device there is refused at once
     if case not in scenario.model.cases:
         raise BadInput(f"{scenario.where}: no case {case!r} (cases: {', '.join(scenario.cases)})")
     system = prepare(scenario, [case])[case]
@@ -252,19 +252,14 @@ def export_ssp(scenario: Scenario, case: str, out: Path) -> Path:
     ET.indent(root)
     xml = ET.tostring(root, encoding="UTF-8", xml_declaration=True)
     validate_ssd(xml, str(out))
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", dir=out.parent)
-    os.close(fd)
-    try:
-        with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zf:
+
+    def pack(fh: IO[bytes]) -> None:
+        with zipfile.ZipFile(fh, "w", zipfile.ZIP_DEFLATED) as zf:
             zf.writestr("SystemStructure.ssd", xml)
             for arc, path in files.items():
                 zf.write(path, arc)
-        os.replace(tmp, out)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return out
+
+    return atomic_write(out, pack, binary=True)
 
 
 def fmpy_parameter_set(ssp: Path) -> Any:

@@ -19,21 +19,28 @@ comes from the SSD.
 from __future__ import annotations
 
 import contextlib
-import re
 import shutil
 import tempfile
-import zipfile
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 from xml.etree import ElementTree as ET
 
-import yaml
 from pydantic import ValidationError
 
+from . import archive
 from .checks import fmu_info
 from .errors import BadInput
-from .scenario import Scenario, ScenarioModel, apply_overrides, format_validation, load_yaml
+from .limits import name_problem, number_problem, parse_number
+from .scenario import (
+    Scenario,
+    ScenarioModel,
+    apply_overrides,
+    check_numbers,
+    format_validation,
+    load_yaml,
+    parse_yaml_text,
+)
 from .ssp_export import ANNOTATION_TYPE, NS, PVI_NS, SIGNAL_CONNECTORS, _typed, validate_ssd
 
 #: System input connector name -> scenario signal.
@@ -41,7 +48,6 @@ CONNECTOR_SIGNALS = {**{v: k for k, v in SIGNAL_CONNECTORS.items()}, **{k: k for
 FMU_TYPE = "application/x-fmu-sharedlibrary"
 #: Sections a scenario file (or our annotation) contributes to an SSP run.
 RUN_SECTIONS = ("name", "description", "disturbances", "experiment", "record", "limits", "analysis")
-MAX_UNPACKED_BYTES = 2_000_000_000
 
 
 def _q(prefix: str, tag: str) -> str:
@@ -125,6 +131,8 @@ class _Ssd:
         if "." in name:
             raise BadInput(f"{key}: component names with a '.' are not supported (pvi-cosim names variables "
                            "component.variable)")
+        if name_problem(name):
+            raise BadInput(f"{key}: {name_problem(name)}")
         connectors = {c.get("name"): c.get("kind")
                       for c in el.findall(f"{_q('ssd', 'Connectors')}/{_q('ssd', 'Connector')}")}
         self.components[name] = {"source": source, "connectors": connectors}
@@ -180,8 +188,8 @@ class _Ssd:
             if source is not None:
                 if source not in self.names:
                     raise BadInput(f"{key}: source {source!r} is not a parameter file in the archive")
-                with zipfile.ZipFile(self.path) as zf:
-                    data = zf.read(source)
+                with archive.open_archive(self.path, "SSP") as zf:
+                    data = archive.read_member(zf, source, str(self.path))
                 validate_ssd(data, str(self.path), source, "SystemStructureParameterValues.xsd")
                 sets = [ET.fromstring(data)]
                 key = f"{key} {source}"
@@ -208,12 +216,18 @@ class _Ssd:
             kind = child.tag.rpartition("}")[2]
             if kind in ("Real", "Integer", "Boolean", "String"):
                 text = child.get("value")
+                if kind == "Real":
+                    return _number(text, f"{key}: Real value")
                 try:
                     if kind == "Boolean" and text.strip().lower() not in ("true", "false", "1", "0"):
                         raise ValueError(text)
-                    return _typed(kind, text)
-                except (TypeError, ValueError):
-                    raise BadInput(f"{key}: {text!r} is not a valid {kind}") from None
+                    value = _typed(kind, text)
+                except (TypeError, ValueError, AttributeError):
+                    raise BadInput(f"{key}: {text!r:.40} is not a valid {kind}") from None
+                problem = number_problem(value)
+                if problem:
+                    raise BadInput(f"{key}: {problem}")
+                return value
             if kind in ("Enumeration", "Binary"):
                 raise BadInput(f"{key}: {kind} parameter values are not supported")
         raise BadInput(f"{key}: no value")
@@ -228,10 +242,7 @@ class _Ssd:
             el = a.find(f"{{{PVI_NS}}}Scenario")
             if el is None:
                 raise BadInput(f"{self.where}: Annotation {ANNOTATION_TYPE}: no pvi:Scenario element")
-            try:
-                doc = yaml.safe_load(el.text or "") or {}
-            except yaml.YAMLError as exc:
-                raise BadInput(f"{self.where}: Annotation {ANNOTATION_TYPE}: invalid scenario YAML ({exc})") from None
+            doc = parse_yaml_text(el.text or "", f"{self.where}: Annotation {ANNOTATION_TYPE}") or {}
             if not isinstance(doc, dict):
                 raise BadInput(f"{self.where}: Annotation {ANNOTATION_TYPE}: the scenario is not a mapping")
             return dict(el.attrib), doc
@@ -243,15 +254,16 @@ class _Ssd:
         if de is not None:
             for attr, key in (("startTime", "start"), ("stopTime", "stop")):
                 if de.get(attr) is not None:
-                    out[key] = float(de.get(attr))
+                    out[key] = _number(de.get(attr), f"{self.where}: DefaultExperiment {attr}")
         return out
 
 
-def _safe_extract(zf: zipfile.ZipFile, dest: Path, where: str) -> None:
-    total = sum(i.file_size for i in zf.infolist())
-    if total > MAX_UNPACKED_BYTES:
-        raise BadInput(f"{where}: unpacks to {total} bytes, more than {MAX_UNPACKED_BYTES}")
-    zf.extractall(dest)  # zipfile drops absolute parts and '..' from member names
+def _number(text: str | None, key: str) -> float:
+    """`text` under the number rule (pvi_cosim.limits), or BadInput naming `key` (not quoting text)."""
+    try:
+        return parse_number(text)
+    except ValueError as exc:
+        raise BadInput(f"{key}: {exc}") from None
 
 
 @contextlib.contextmanager
@@ -265,21 +277,30 @@ def load_ssp(path: Path | str, overrides: list[str] | None = None,
     path = Path(path)
     if not path.is_file():
         raise BadInput(f"{path}: SSP file not found")
-    try:
-        zf = zipfile.ZipFile(path)
-    except (zipfile.BadZipFile, OSError) as exc:
-        raise BadInput(f"{path}: not an SSP archive (a zip file): {exc}") from None
     tmp = Path(tempfile.mkdtemp(prefix="pvi-ssp-"))
     try:
-        with zf:
+        with archive.open_archive(path, "SSP") as zf:
             names = set(zf.namelist())
             if "SystemStructure.ssd" not in names:
                 raise BadInput(f"{path}: no SystemStructure.ssd in the archive")
-            ssd = _Ssd(path, zf.read("SystemStructure.ssd"), names)
-            _safe_extract(zf, tmp, str(path))
+            ssd = _Ssd(path, archive.read_member(zf, "SystemStructure.ssd", str(path)), names)
+        archive.extract(path, tmp, "SSP")
         yield _scenario(ssd, tmp, overrides or [], Path(scenario_file) if scenario_file else None)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _inside(root: Path, value: object, key: str) -> Path:
+    """The file `value` names relative to the unpacked archive `root`; BadInput, without opening
+    anything, for an absolute path or one that leaves the archive (also through `..` or a link)."""
+    text = str(value)
+    p = Path(text)
+    if p.is_absolute() or "\\" in text or "\0" in text:
+        raise BadInput(f"{key}: {text!r:.80} is not a path inside the archive; an SSP may only name its own files")
+    resolved = (root / p).resolve()
+    if not resolved.is_relative_to(root.resolve()):
+        raise BadInput(f"{key}: {text!r:.80} leaves the archive; an SSP may only name its own files")
+    return resolved
 
 
 _KIND_CAUSALITY = {"input": "input", "output": "output", "parameter": "parameter",
@@ -312,22 +333,27 @@ def _scenario(ssd: _Ssd, root: Path, overrides: list[str], scenario_file: Path |
     experiment = dict(run.get("experiment") or {})
     experiment.update(ssd.default_experiment())
     if "stepSize" in attrs:
-        experiment["step"] = float(attrs["stepSize"])
-    base_dir = root
+        experiment["step"] = _number(attrs["stepSize"], f"{ssd.where}: Annotation {ANNOTATION_TYPE}: stepSize")
+    for name, spec in (run.get("disturbances") or {}).items():
+        # Files the archive's own scenario names are the archive's files, never the machine's.
+        if isinstance(spec, dict) and "path" in spec:
+            spec["path"] = str(_inside(root, spec["path"], f"{ssd.where}: Annotation {ANNOTATION_TYPE}: "
+                                                           f"disturbances.{name}.path"))
     if scenario_file is not None:
         doc = load_yaml(scenario_file)
         run.update({k: doc[k] for k in RUN_SECTIONS if k in doc and k not in ("name", "description")})
         experiment.update(doc.get("experiment") or {})
-        base_dir = scenario_file.parent
-    for spec in run.get("disturbances", {}).values():
-        if isinstance(spec, dict) and spec.get("kind") == "csv" and "path" in spec:
-            p = Path(str(spec["path"]))
-            spec["path"] = str(p if p.is_absolute() else base_dir / p)
+        for spec in (doc.get("disturbances") or {}).values():
+            if isinstance(spec, dict) and spec.get("kind") == "csv" and "path" in spec:
+                p = Path(str(spec["path"]))  # the user's own file: relative to it, as for a YAML run
+                spec["path"] = str(p if p.is_absolute() else scenario_file.parent / p)
     if "step" not in experiment:
         # SSP 1.0 has no step size: take the smallest the FMUs suggest in their DefaultExperiment.
         defaults = [fmu_info(root / c["source"]).model_description.defaultExperiment
                     for c in ssd.components.values()]
-        sizes = [float(d.stepSize) for d in defaults if d is not None and d.stepSize is not None]
+        sizes = [_number(d.stepSize, f"{ssd.path}: {c['source']}: DefaultExperiment stepSize")
+                 for d, c in zip(defaults, ssd.components.values(), strict=True)
+                 if d is not None and d.stepSize is not None]
         if sizes:
             experiment["step"] = min(sizes)
     run["experiment"] = experiment
@@ -340,7 +366,7 @@ def _scenario(ssd: _Ssd, root: Path, overrides: list[str], scenario_file: Path |
     # A case of our own scenario may record its own variables (e.g. a PID without TDE diagnostics).
     own = ((annotated.get("cases") or {}).get(case) or {}).get("record") if scenario_file is None else None
     doc = {
-        "name": run.pop("name", ssd.sys_name if re.fullmatch(r"[A-Za-z0-9_.-]+", ssd.sys_name) else "ssp"),
+        "name": run.pop("name", "ssp" if name_problem(ssd.sys_name) else ssd.sys_name),
         **run,
         "components": components,
         "connections": [{"from": f"{se}.{sc}", "to": f"{ee}.{ec}"} for se, sc, ee, ec in ssd.connections],
@@ -348,6 +374,7 @@ def _scenario(ssd: _Ssd, root: Path, overrides: list[str], scenario_file: Path |
         "cases": {case: {} if own is None else {"record": own}},
     }
     doc = apply_overrides(doc, overrides, str(ssd.path))
+    check_numbers(doc, str(ssd.path))
     try:
         model = ScenarioModel.model_validate(doc)
     except ValidationError as exc:

@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 from scipy.linalg import expm
 
+from .atomic import save_figure
 from .loops import plant_module, tdc_module
 
 _plant_mod = plant_module()
@@ -582,6 +583,6 @@ def nyquist_figure(
     fig.suptitle(f"Nyquist of g(jω), eq. (34): ζ = {zeta:g}, f_n = {f_n:g} Hz, L = {L * 1e3:g} ms, B = {B:.1f} 1/s²")
     fig.tight_layout()
     path = Path(path)
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path)
     plt.close(fig)
     return path

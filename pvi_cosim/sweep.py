@@ -28,7 +28,9 @@ from typing import Any
 
 import numpy as np
 
+from .atomic import atomic_write, write_text
 from .errors import BadInput, PviCosimError
+from .runner import check_output_dir
 from .sweepfile import Point, Sweep
 
 #: Statuses of a point that a rerun keeps; "error" (a worker died, an unexpected exception) reruns.
@@ -152,12 +154,7 @@ class PointStore:
         return out
 
     def write(self, doc: dict[str, Any]) -> Path:
-        self.folder.mkdir(parents=True, exist_ok=True)
-        path = self.path(doc["key"])
-        tmp = path.with_name(f".{path.name}.partial")
-        tmp.write_text(json.dumps(doc, indent=1, allow_nan=False, default=_plain) + "\n")
-        os.replace(tmp, path)
-        return path
+        return write_text(self.path(doc["key"]), json.dumps(doc, indent=1, allow_nan=False, default=_plain) + "\n")
 
 
 def _plain(value: Any) -> Any:
@@ -195,7 +192,8 @@ class SweepRun:
 
 
 @contextlib.contextmanager
-def dask_client(scheduler: str | None = None, workers: int | None = None) -> Iterator[Any]:
+def dask_client(scheduler: str | None = None, workers: int | None = None, *, connect_timeout: float = 30.0,
+                dashboard: bool = False) -> Iterator[Any]:
     """A dask Client: on the cluster at `scheduler`, else on a LocalCluster of `workers` processes
     (default: one per core) with one thread each. pythonfmu FMUs embed Python in the host process,
     so every worker process gets its own FMU instances; threads would share one interpreter."""
@@ -204,10 +202,7 @@ def dask_client(scheduler: str | None = None, workers: int | None = None) -> Ite
     if scheduler is not None:
         if workers is not None:
             raise BadInput("--workers: sizes the local cluster; an existing cluster (--scheduler) has its own")
-        try:
-            client = Client(scheduler, timeout="10s")
-        except (OSError, TimeoutError, ValueError) as exc:
-            raise BadInput(f"--scheduler {scheduler}: cannot connect ({exc})") from None
+        client = _connect(Client, scheduler, connect_timeout)
         with client:
             yield client
         return
@@ -220,7 +215,9 @@ def dask_client(scheduler: str | None = None, workers: int | None = None) -> Ite
     main = threading.current_thread() is threading.main_thread()
     previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
     try:
-        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
+        # Loopback only: the scheduler and workers take pickled tasks from anyone who reaches them.
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
+                               dashboard_address="127.0.0.1:0" if dashboard else None,
                                silence_logs=logging.ERROR)
     finally:
         if main:
@@ -229,15 +226,45 @@ def dask_client(scheduler: str | None = None, workers: int | None = None) -> Ite
         yield client
 
 
+def _connect(client_cls: Any, scheduler: str, timeout: float) -> Any:
+    """A Client of the cluster at `scheduler`, or BadInput within about `timeout` seconds: dask's own
+    timeout covers the TCP connect but not a peer that accepts and never answers its handshake, so
+    the connection is made on a thread that is given up on when the time is over."""
+    if not (math.isfinite(timeout) and 0 < timeout <= 3600):
+        raise BadInput(f"--connect-timeout: {timeout:g} is not a number of seconds in (0, 3600]")
+    box: dict[str, Any] = {}
+
+    def connect() -> None:
+        try:
+            box["client"] = client_cls(scheduler, timeout=f"{timeout}s", set_as_default=False)
+        except BaseException as exc:  # noqa: BLE001 - handed to the main thread
+            box["error"] = exc
+
+    # A daemon thread: one stuck in a handshake must not keep the process from exiting.
+    worker = threading.Thread(target=connect, name="pvi-connect", daemon=True)
+    worker.start()
+    worker.join(timeout + 1.0)
+    if "client" in box:
+        return box["client"]
+    exc = box.get("error")
+    if exc is None or isinstance(exc, TimeoutError):
+        raise BadInput(f"--scheduler {scheduler}: no answer from a dask scheduler within {timeout:g} s "
+                       "(--connect-timeout); check the address and that the scheduler is running")
+    if isinstance(exc, OSError | ValueError):
+        raise BadInput(f"--scheduler {scheduler}: cannot connect ({' '.join(str(exc).split()) or type(exc).__name__})")
+    raise exc
+
+
 def run_sweep(sweep: Sweep, out_dir: Path, *, scheduler: str | None = None, workers: int | None = None,
               progress: bool = True, keep_series: bool = False, plots: bool = True,
-              client: Any = None) -> SweepRun:
+              client: Any = None, connect_timeout: float = 30.0, dashboard: bool = False) -> SweepRun:
     """Run every point of `sweep` not yet stored in `out_dir`, then write the table and figures.
 
     `client`: an existing dask Client to use (else one is made by `dask_client`). Writes
     `out_dir/points/<key>.json` per point, `sweep.parquet`, `sweep.csv`, the figures, and with
     keep_series `series/<key>.csv`. Ctrl-C stops submitting, keeps what finished and returns with
-    interrupted = True.
+    interrupted = True. `connect_timeout` [s] bounds connecting to `scheduler`; `dashboard` starts
+    the local cluster's dashboard (on 127.0.0.1; off by default).
     """
     t0 = time.perf_counter()
     if scheduler is not None and workers is not None:
@@ -246,7 +273,7 @@ def run_sweep(sweep: Sweep, out_dir: Path, *, scheduler: str | None = None, work
         raise BadInput(f"--workers: must be at least 1, got {workers}")
     points = sweep.points()
     sweep.check_points(points)  # also builds the FMUs here, once, before any worker needs them
-    out_dir.mkdir(parents=True, exist_ok=True)
+    check_output_dir(out_dir, ["sweep.parquet", "sweep.csv"])
     store = PointStore(out_dir / "points")
     series_dir = out_dir / "series"
     done = store.load({p.key for p in points})
@@ -269,7 +296,7 @@ def run_sweep(sweep: Sweep, out_dir: Path, *, scheduler: str | None = None, work
                                            skipped, len(todo) + skipped)
         else:
             n = None if scheduler is not None else min(workers or (os.cpu_count() or 1), len(todo))
-            with dask_client(scheduler, n) as c:
+            with dask_client(scheduler, n, connect_timeout=connect_timeout, dashboard=dashboard) as c:
                 interrupted, ran = _run_points(c, sweep, todo, store, done, series_dir, keep_series, progress,
                                                skipped, len(todo) + skipped)
     rows = [table_row(sweep, p, done.get(p.key)) for p in points]
@@ -388,11 +415,7 @@ def write_table(rows: list[dict[str, Any]], sweep: Sweep, out_dir: Path) -> list
     table = pa.table({n: _arrow_column([r.get(n) for r in rows]) for n in names})
     out = []
     for name, write in (("sweep.parquet", pq.write_table), ("sweep.csv", pacsv.write_csv)):
-        path = out_dir / name
-        tmp = out_dir / f".{name}.partial"
-        write(table, tmp)
-        os.replace(tmp, path)
-        out.append(path)
+        out.append(atomic_write(out_dir / name, lambda fh, write=write: write(table, fh), binary=True))
     return out
 
 

@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 
+from .atomic import save_figure
 from .sweepfile import Sweep
 
 #: Numeric columns that are bookkeeping, not results.
@@ -177,7 +178,7 @@ def stability_map(sweep: Sweep, rows: list[dict[str, Any]], path: Path, xkey: st
     axes[0].legend(fontsize=7, loc="best")
     axes[1].legend(fontsize=7, loc="best")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path)
     plt.close(fig)
     return path
 
@@ -242,7 +243,7 @@ def robustness_histograms(sweep: Sweep, rows: list[dict[str, Any]], path: Path) 
     varied = ", ".join(mc.vary) if mc else ""
     fig.suptitle(f"{sweep.name}: Monte Carlo (seed {mc.seed if mc else '-'}) over {varied}", fontsize=9)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path)
     plt.close(fig)
     return path
 
@@ -287,6 +288,6 @@ def robustness_scatter(sweep: Sweep, rows: list[dict[str, Any]], path: Path) -> 
     fig.suptitle(f"{sweep.name}: {metric} against each drawn parameter ({len(done)} runs; "
                  f"runs without a value at the lowest one)", fontsize=9)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path)
     plt.close(fig)
     return path

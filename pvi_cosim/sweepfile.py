@@ -23,7 +23,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from .errors import BadInput
-from .scenario import Scenario, ScenarioModel, format_validation, load_yaml
+from .scenario import PathName, Scenario, ScenarioModel, format_validation, load_yaml
 from .system import System
 
 Finite = Annotated[float, Field(allow_inf_nan=False)]
@@ -185,7 +185,7 @@ class PlotsModel(_Strict):
 
 
 class SweepModel(_Strict):
-    name: str = Field(min_length=1, pattern=r"^[A-Za-z0-9_.-]+$")
+    name: PathName
     description: str | None = None
     scenario: str = Field(min_length=1, description="base scenario, relative to the sweep file")
     case: str = Field(min_length=1)

@@ -35,6 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from . import analysis, calibrate, pid_tuning, stability
+from .atomic import write_text
 from .loops import make_law, run_loop
 
 TARGETS = {
@@ -135,7 +136,7 @@ def main(argv: Sequence[str] | None = None) -> int:
               f"{c.settling_time_2pct_s:7.4g} {lo:10.1f} {hi:10.1f} {c.score:6.3f}{' *' if c.qualifies else ''}")
     print(f"{len(rows)} points in {time.perf_counter() - t0:.0f} s; * qualifies")
     if args.json:
-        Path(args.json).write_text(json.dumps([asdict(c) for c in rows], indent=1))
+        write_text(Path(args.json), json.dumps([asdict(c) for c in rows], indent=1))
     if best is None:
         print("no grid point qualifies")
         return 1
