@@ -79,8 +79,10 @@ def _copy(zf: zipfile.ZipFile, info: zipfile.ZipInfo, out: io.RawIOBase | io.Buf
     return n
 
 
-def read_member(zf: zipfile.ZipFile, name: str, where: str, cap: int = MAX_XML_BYTES) -> bytes:
-    """The bytes of member `name`, refused when its declared or real size is above `cap`."""
+def read_member(zf: zipfile.ZipFile, name: str, where: str, cap: int | None = None) -> bytes:
+    """The bytes of member `name`, refused when its declared or real size is above `cap` (default
+    MAX_XML_BYTES: the members we read into memory are XML)."""
+    cap = MAX_XML_BYTES if cap is None else cap
     try:
         info = zf.getinfo(name)
     except KeyError:

@@ -70,3 +70,27 @@ def whole_steps(span: float, step: float, limit: int) -> int | None:
     if not math.isfinite(ratio) or ratio > limit + 1:
         return None
     return round(ratio)
+
+
+#: Largest memory a run's record may need (docs/reliability.md). The record is preallocated, rows x
+#: columns doubles, and the CSV writer stacks one more copy; a ground-motion signal is an array over
+#: the whole grid, three of them, with about as much again of FFT work while they are made.
+MAX_RUN_BYTES = 4 << 30
+
+
+def run_bytes(n_steps: int, stride: int, n_columns: int, ground_motion: bool) -> int:
+    """Bytes a run of `n_steps` recording `n_columns` columns every `stride` steps will allocate."""
+    rows = n_steps // stride + 1
+    record = 2 * rows * (n_columns + 1) * 8
+    signals = 6 * (n_steps + 1) * 8 if ground_motion else 0
+    return record + signals
+
+
+def run_memory_problem(n_steps: int, stride: int, n_columns: int, ground_motion: bool) -> str | None:
+    """Why a run would not fit in MAX_RUN_BYTES (with what to change), or None."""
+    need = run_bytes(n_steps, stride, n_columns, ground_motion)
+    if need <= MAX_RUN_BYTES:
+        return None
+    return (f"the run would need about {need / 2**30:.1f} GiB for {n_steps // stride + 1} recorded rows of "
+            f"{n_columns} columns, more than the {MAX_RUN_BYTES / 2**30:.0f} GiB a run may use; record less: a "
+            "coarser record.interval or fewer record.variables (or a shorter experiment)")

@@ -34,6 +34,7 @@ from .checks import check_system, load_infos
 from .errors import BadInput, PviCosimError, SimulationError
 from .fmu import _WARNING, FmuInstance, RealPort
 from .interrupts import SigintFlag
+from .limits import run_memory_problem
 from .system import System, VarRef
 from .watchdog import StepWatchdog
 
@@ -261,6 +262,9 @@ def simulate(
         stride = round(output_interval / step)
         if stride < 1 or abs(stride * step - output_interval) > 1e-9 * output_interval:
             raise BadInput(f"record.interval: {output_interval:g} s is not a whole multiple of the step {step:g} s")
+    problem = run_memory_problem(n_steps, stride, len(record) + len(signals or {}), False)
+    if problem:
+        raise BadInput(f"record: {problem}")
     signals = dict(signals or {})
     for name in system.inputs:
         if name not in signals:

@@ -21,9 +21,10 @@ from .atomic import atomic_write, check_target, write_text
 from .checks import check_system, fmu_info, load_infos
 from .engines import ENGINES, simulate_with
 from .errors import BadInput
+from .limits import run_memory_problem
 from .master import RunResult, step_count
 from .metrics import case_metrics
-from .scenario import Scenario
+from .scenario import SIGNALS, Scenario
 from .system import System, VarRef
 
 
@@ -80,8 +81,21 @@ def prepare(scenario: Scenario, cases: list[str] | None = None) -> dict[str, Sys
                 infos[r.component].variable(r.variable)
             except BadInput as exc:
                 raise BadInput(f"{scenario.where}: {key}: {r.component}: {exc}") from None
+        _check_memory(scenario, case)
         systems[case] = system
     return systems
+
+
+def _check_memory(scenario: Scenario, case: str) -> None:
+    """Refuse, before any signal or record is allocated, a case whose record would not fit."""
+    m = scenario.model
+    exp = m.experiment
+    n_steps = step_count(exp.start, exp.stop, exp.step)
+    stride = max(1, round((m.record.interval or exp.step) / exp.step))
+    columns = len(scenario.record_variables(case)) + len(SIGNALS)
+    problem = run_memory_problem(n_steps, stride, columns, disturbances.has_base_motion(m.disturbances))
+    if problem:
+        raise BadInput(f"{scenario.where}: record: {problem}")
 
 
 def signal_grid(scenario: Scenario) -> np.ndarray:

@@ -28,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from .. import interrupts
 from ..checks import check_system, load_infos
 from ..errors import BadInput, SimulationError
 from ..fmu import coerce
@@ -230,9 +231,12 @@ def simulate_libcosim(
     bar_every = max(1, n_steps // 200)
     unstable: tuple[int, VarRef, float] | None = None
     unstable_at: int | None = None
+    flag = interrupts.flag()
     try:
         first_read = True
         while k < n_steps:
+            if flag.set:  # a signal held back by the runner's region (pvi_cosim.interrupts)
+                raise KeyboardInterrupt
             m = min(_CHUNK, n_steps - k)
             for i in range(k, k + m):
                 for slave_idx, vrs, n_in, buf, table in feed_plan:
