@@ -77,6 +77,7 @@ def atomic_write(path: Path | str, write: Callable[[IO[Any]], object], *, binary
             os.fchmod(fd, 0o666 & ~_UMASK)  # mkstemp makes 0600 files; results are ordinary files
             with os.fdopen(fd, "wb" if binary else "w", **({} if binary else {"newline": ""})) as fh:
                 write(fh)
+                interrupts.checkpoint("write")
                 fh.flush()
                 _fault_hook(fh)
                 os.fsync(fh.fileno())

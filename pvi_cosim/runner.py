@@ -142,6 +142,7 @@ def run_scenario(scenario: Scenario, out_dir: Path, *, cases: list[str] | None =
         raise BadInput(f"--engine: {engine!r} is not one of {', '.join(ENGINES)}")
     if engine != "ours" and (step_timeout is not None or scenario.model.experiment.step_timeout is not None):
         raise BadInput(f"{scenario.where}: step timeout: only our master has a step watchdog, not --engine {engine}")
+    interrupts.checkpoint("setup")
     systems = prepare(scenario, cases)
     m = scenario.model
     sources = disturbances.build_sources(m.disturbances, scenario.where, scenario.path.parent)

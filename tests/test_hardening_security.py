@@ -288,10 +288,10 @@ def test_fifo_in_out_is_refused_before_the_run(tmp_path, capsys):
 
 
 def test_local_cluster_binds_loopback_without_dashboard():
-    from pvi_cosim.sweep import dask_client
-
     import urllib.error
     import urllib.request
+
+    from pvi_cosim.sweep import dask_client
 
     with dask_client(None, 1) as client:
         info = client.scheduler_info()
