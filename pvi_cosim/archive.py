@@ -41,7 +41,8 @@ def open_archive(path: Path, what: str = "archive") -> Iterator[zipfile.ZipFile]
     try:
         zf = zipfile.ZipFile(path)
     except (zipfile.BadZipFile, OSError, ValueError) as exc:
-        raise BadInput(f"{path}: not a readable {what} (a zip file): {exc}") from None
+        label = {"FMU": "an FMU", "SSP": "an SSP", "archive": "a zip"}.get(what, f"a {what}")
+        raise BadInput(f"{path}: not {label} archive (a zip file): {exc}") from None
     with zf:
         infos = zf.infolist()
         if len(infos) > MAX_ARCHIVE_MEMBERS:
