@@ -95,13 +95,20 @@ def _uninstall() -> None:
 
 
 @contextlib.contextmanager
-def installed() -> Iterator[SigintFlag]:
-    """Handle SIGINT and SIGTERM as described above for the duration (the CLI: a whole command)."""
+def installed(final: bool = False) -> Iterator[SigintFlag]:
+    """Handle SIGINT and SIGTERM as described above for the duration (the CLI: a whole command).
+
+    `final`: the process ends after this (the console script): ignore both signals from then on
+    instead of restoring the defaults, which would kill it with 130/143 after it chose its exit code."""
     mine = _install()
     try:
         yield _state.flag
     finally:
-        if mine:
+        if mine and final:
+            for sig in _SIGNALS:
+                signal.signal(sig, signal.SIG_IGN)
+            _state.installed = None
+        elif mine:
             _uninstall()
 
 
