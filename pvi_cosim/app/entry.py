@@ -19,13 +19,15 @@ def run() -> None:
     try:
         with interrupts.installed(final=True) as flag:
             try:
+                interrupts.checkpoint("imports")
                 from pvi_cosim.app.cli import main
 
                 rc = main()
+                interrupts.checkpoint("exit")
             except KeyboardInterrupt:  # during the imports, before main's own handling
                 if rc is None:
                     print(f"pvi-cosim: interrupted{flag.by}", file=sys.stderr)
-                rc = EXIT_INTERRUPTED
+                    rc = EXIT_INTERRUPTED
     except KeyboardInterrupt:  # in the last bytecodes, before the handlers were set to ignore
         rc = EXIT_INTERRUPTED if rc is None else rc
     sys.exit(rc)

@@ -406,3 +406,16 @@ def test_write_region_holds_a_signal_until_the_file_is_whole(tmp_path, monkeypat
         atomic.write_text(tmp_path / "a.txt", "whole\n")
     assert (tmp_path / "a.txt").read_text() == "whole\n"
     assert [p.name for p in tmp_path.iterdir()] == ["a.txt"]
+
+
+@pytest.mark.parametrize("hook, rc, line", [
+    ("imports:SIGTERM", 130, "pvi-cosim: interrupted by SIGTERM"),  # before numpy, fmpy, dask are imported
+    ("imports:SIGINT:2", 130, "pvi-cosim: interrupted"),
+    ("exit:SIGTERM:2", 0, None),  # after the exit code is chosen: ignored, not a kill with 143
+])
+def test_signal_before_and_after_the_command(tmp_path, hook, rc, line):
+    env = {**os.environ, "PVI_COSIM_TEST_SIGNAL": hook}
+    p = subprocess.run([sys.executable, "-m", "pvi_cosim", "build"], cwd=ROOT, env=env, capture_output=True,
+                       text=True, timeout=120)
+    assert p.returncode == rc, p.stderr
+    assert p.stderr.strip() == (line or "")
