@@ -354,6 +354,12 @@ def test_scheduler_that_never_answers_times_out(tmp_path, capsys):
 # -- signals at chosen points -----------------------------------------------------------------------
 
 
+def _default_signals() -> None:
+    # A test run started in the background by a shell without job control inherits an ignored
+    # SIGINT, which the child would keep (Python installs its handler only over the default).
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def signalled_run(tmp_path: Path, hook: str, *cases: str) -> tuple[subprocess.CompletedProcess, Path]:
     out = tmp_path / "out"
     private = tmp_path / "tmp"
@@ -361,7 +367,8 @@ def signalled_run(tmp_path: Path, hook: str, *cases: str) -> tuple[subprocess.Co
     env = {**os.environ, "PVI_COSIM_TEST_SIGNAL": hook, "TMPDIR": str(private)}
     args = [a for c in cases for a in ("--case", c)]
     p = subprocess.run([sys.executable, "-m", "pvi_cosim", "run", str(write_scenario(tmp_path)), "--out", str(out),
-                        "--quiet", *args], cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
+                        "--quiet", *args], cwd=ROOT, env=env, capture_output=True, text=True, timeout=300,
+                       preexec_fn=_default_signals)
     assert not list(private.iterdir()), "temporary folders left"
     assert not list(out.glob(".*")) if out.exists() else True, "temporary files left"
     lines = p.stderr.strip().splitlines()
@@ -416,6 +423,6 @@ def test_write_region_holds_a_signal_until_the_file_is_whole(tmp_path, monkeypat
 def test_signal_before_and_after_the_command(tmp_path, hook, rc, line):
     env = {**os.environ, "PVI_COSIM_TEST_SIGNAL": hook}
     p = subprocess.run([sys.executable, "-m", "pvi_cosim", "build"], cwd=ROOT, env=env, capture_output=True,
-                       text=True, timeout=120)
+                       text=True, timeout=120, preexec_fn=_default_signals)
     assert p.returncode == rc, p.stderr
     assert p.stderr.strip() == (line or "")
