@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import errno
 import os
+import shutil
 import stat
 import tempfile
 from collections.abc import Callable
@@ -105,7 +106,6 @@ def write_bytes(path: Path | str, data: bytes) -> Path:
 
 def copy_file(src: Path, path: Path | str) -> Path:
     """Copy the file `src` to `path` atomically (a staged FMU or archive to its final place)."""
-    import shutil
 
     def copy(fh: IO[bytes]) -> None:
         with open(src, "rb") as s:
