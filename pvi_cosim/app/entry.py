@@ -8,6 +8,7 @@ and one line on stderr, never with a traceback or a bare 130/143 from the defaul
 
 from __future__ import annotations
 
+import os
 import sys
 
 from pvi_cosim.core import interrupts
@@ -30,4 +31,14 @@ def run() -> None:
                     rc = EXIT_INTERRUPTED
     except KeyboardInterrupt:  # in the last bytecodes, before the handlers were set to ignore
         rc = EXIT_INTERRUPTED if rc is None else rc
+    if rc == EXIT_INTERRUPTED:
+        # CPython remembers a KeyboardInterrupt that once left C-level code run by an import (even
+        # one we caught) and would end the process by killing itself with SIGINT (exit -2) instead
+        # of 130. Everything is cleaned up by now (context managers): leave with our own code.
+        for stream in (sys.stdout, sys.stderr):
+            try:
+                stream.flush()
+            except (OSError, ValueError):
+                pass
+        os._exit(rc)
     sys.exit(rc)
