@@ -18,13 +18,7 @@ Names are imported on first use, so `import pvi_cosim` stays cheap.
 from __future__ import annotations
 
 import importlib
-from importlib.metadata import PackageNotFoundError, version
 from typing import TYPE_CHECKING, Any
-
-try:
-    __version__ = version("pvi-cosim")
-except PackageNotFoundError:  # a source tree that was never installed
-    __version__ = "0+unknown"
 
 _EXPORTS = {
     "Scenario": "pvi_cosim.scenario.schema",
@@ -53,7 +47,21 @@ if TYPE_CHECKING:
     from pvi_cosim.scenario.schema import Scenario
 
 
+def _version() -> str:
+    # Looked up on first use: importlib.metadata costs about 0.1 s, which every `pvi-cosim` process
+    # would otherwise spend before it can handle a Ctrl-C (pvi_cosim.app.entry).
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("pvi-cosim")
+    except PackageNotFoundError:  # a source tree that was never installed
+        return "0+unknown"
+
+
 def __getattr__(name: str) -> Any:
+    if name == "__version__":
+        globals()[name] = value = _version()
+        return value
     module = _EXPORTS.get(name)
     if module is None:
         raise AttributeError(f"module 'pvi_cosim' has no attribute {name!r}")
