@@ -42,6 +42,7 @@ from pvi_cosim.scenario.schema import (
     load_yaml,
     parse_yaml_text,
 )
+from pvi_cosim.signals import kinds
 
 #: System input connector name -> scenario signal.
 CONNECTOR_SIGNALS = {**{v: k for k, v in SIGNAL_CONNECTORS.items()}, **{k: k for k in SIGNAL_CONNECTORS}}
@@ -290,6 +291,16 @@ def load_ssp(path: Path | str, overrides: list[str] | None = None,
         shutil.rmtree(tmp, ignore_errors=True)
 
 
+def _file_keys(spec: object) -> list[str]:
+    """The keys of a disturbance spec that name files (the kind registry's `path_keys`; for a kind
+    that is not registered, which is refused later, every key any kind uses for a file)."""
+    if not isinstance(spec, dict):
+        return []
+    kind = kinds.get(spec.get("kind")) if isinstance(spec.get("kind"), str) else None
+    keys = kind.path_keys if kind is not None else {k for n in kinds.names() for k in kinds.get(n).path_keys}
+    return [k for k in keys if k in spec]
+
+
 def _inside(root: Path, value: object, key: str) -> Path:
     """The file `value` names relative to the unpacked archive `root`; BadInput, without opening
     anything, for an absolute path or one that leaves the archive (also through `..` or a link)."""
@@ -336,17 +347,17 @@ def _scenario(ssd: _Ssd, root: Path, overrides: list[str], scenario_file: Path |
         experiment["step"] = _number(attrs["stepSize"], f"{ssd.where}: Annotation {ANNOTATION_TYPE}: stepSize")
     for name, spec in (run.get("disturbances") or {}).items():
         # Files the archive's own scenario names are the archive's files, never the machine's.
-        if isinstance(spec, dict) and "path" in spec:
-            spec["path"] = str(_inside(root, spec["path"], f"{ssd.where}: Annotation {ANNOTATION_TYPE}: "
-                                                           f"disturbances.{name}.path"))
+        for key in _file_keys(spec):
+            spec[key] = str(_inside(root, spec[key], f"{ssd.where}: Annotation {ANNOTATION_TYPE}: "
+                                                     f"disturbances.{name}.{key}"))
     if scenario_file is not None:
         doc = load_yaml(scenario_file)
         run.update({k: doc[k] for k in RUN_SECTIONS if k in doc and k not in ("name", "description")})
         experiment.update(doc.get("experiment") or {})
         for spec in (doc.get("disturbances") or {}).values():
-            if isinstance(spec, dict) and spec.get("kind") == "csv" and "path" in spec:
-                p = Path(str(spec["path"]))  # the user's own file: relative to it, as for a YAML run
-                spec["path"] = str(p if p.is_absolute() else scenario_file.parent / p)
+            for key in _file_keys(spec):
+                p = Path(str(spec[key]))  # the user's own file: relative to it, as for a YAML run
+                spec[key] = str(p if p.is_absolute() else scenario_file.parent / p)
     if "step" not in experiment:
         # SSP 1.0 has no step size: take the smallest the FMUs suggest in their DefaultExperiment.
         defaults = [fmu_info(root / c["source"]).model_description.defaultExperiment
