@@ -152,6 +152,6 @@ def variables_figure(run: ScenarioRun, scenario: Scenario, path: Path) -> Path:
     axes[-1][0].set_xlabel("time [s]")
     axes[0][0].set_title(f"{scenario.name}: recorded variables")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path)
     plt.close(fig)
     return path

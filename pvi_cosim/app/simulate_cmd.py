@@ -23,7 +23,7 @@ from pvi_cosim.core.timegrid import TimeGrid
 from pvi_cosim.cosim.master import simulate
 from pvi_cosim.fmi.checks import fmu_info
 from pvi_cosim.fmi.fmu import FmuInfo
-from pvi_cosim.io.atomic import write_csv
+from pvi_cosim.io.atomic import check_target, write_csv
 from pvi_cosim.signals.table_kind import TableSource, table_signals
 
 
@@ -120,10 +120,11 @@ def run(args: argparse.Namespace) -> int:
     logging: Any = False
     if args.fmu_log:
         logging = True if args.fmu_log == "on" else [c.strip() for c in args.fmu_log.split(",") if c.strip()]
+    out = Path(args.output) if args.output else Path(f"{path.stem}_out.csv")
+    check_target(out)  # a folder, FIFO or device there: refused before the run
     result = simulate(system, start=start, stop=stop, step=step, signals=signals,
                       record=[f"{comp}.{n}" for n in record], output_interval=interval,
                       tolerance=args.tolerance, fmu_logging={comp: logging}, progress=not args.quiet)
-    out = Path(args.output) if args.output else Path(f"{path.stem}_out.csv")
     own = RunResult(time=result.time, columns={n: result.columns[f"{comp}.{n}"] for n in record})
     write_csv(out, own)
     if result.status == "interrupted":

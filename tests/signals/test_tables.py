@@ -68,8 +68,9 @@ def test_mat_vectors_and_matrix(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize(("text", "message"), [
     ("time,y\n0,1\n2,1\n1,1\n", "t.csv: row 4, column 'time': time goes back (2 -> 1)"),
-    ("time,y\n0,1\n1,nan\n", "t.csv: row 3, column 'y': nan is not a finite number"),
-    ("time,y\n0,1\n1,abc\n", "t.csv: row 3, column 'y': 'abc' is not a number"),
+    ("time,y\n0,1\n1,nan\n", "t.csv: row 3, column 'y': must be a finite number, got nan"),
+    ("time,y\n0,1\n1,1e300\n", "t.csv: row 3, column 'y': 1e+300 is beyond +-1e+15"),  # the one number rule
+    ("time,y\n0,1\n1,abc\n", "t.csv: row 3, column 'y': not a number"),  # the cell is not quoted
     ("time,y\n0,1\n1,1\n1,2\n1,3\n", "t.csv: row 5, column 'time': time 1 appears three times"),
     ("time,y\n0,1,2\n", "t.csv: row 2: 3 values, the header has 2"),
     ("", "t.csv: empty table"),
