@@ -200,8 +200,9 @@ def read_csv(path: Path, columns: Sequence[str] | None = None) -> Table:
     try:
         header_row, *data = list(reader)
     except csv.Error:  # never quote the file: its content is not ours to echo
-        raise BadInput(f"{path}: row {lines[min(max(reader.line_num, 1), len(lines)) - 1][0]}: not a CSV row (a field longer than "
-                       f"{MAX_CSV_FIELD} characters, or a stray quote)") from None
+        row = lines[min(max(reader.line_num, 1), len(lines)) - 1][0]
+        raise BadInput(f"{path}: row {row}: not a CSV row (a field longer than {MAX_CSV_FIELD} characters, "
+                       "or a stray quote)") from None
     numbers = [n for n, _ in lines]
     names, units = [], {}
     for cell in header_row:
