@@ -65,15 +65,16 @@ def rewrite_ssp(src: Path, dst: Path, edit_ssd=None, extra: dict[str, bytes] | N
 # -- 1. files named by an SSP resolve inside the archive ----------------------------------------
 
 
+@pytest.mark.parametrize("kind", ["csv", "table"])
 @pytest.mark.parametrize("where", ["absolute", "dotdot"])
-def test_ssp_scenario_cannot_read_files_outside_the_archive(tmp_path, exported_ssp, capsys, where):
-    secret = tmp_path / "secret.txt"
+def test_ssp_scenario_cannot_read_files_outside_the_archive(tmp_path, exported_ssp, capsys, where, kind):
+    secret = tmp_path / ("secret.txt" if kind == "csv" else "secret.csv")
     secret.write_text("TOP-SECRET-LINE,1\n2,3\n")
     target = str(secret) if where == "absolute" else "../" * 12 + str(secret).lstrip("/")
 
     def add_csv(ssd: str) -> str:
         # The embedded scenario gains a csv disturbance naming a file outside the archive.
-        spec = f"  rec: {{kind: csv, path: '{target}'}}\n"
+        spec = f"  rec: {{kind: {kind}, path: '{target}'}}\n"
         return ssd.replace("disturbances:\n", "disturbances:\n" + spec, 1)
 
     evil = rewrite_ssp(exported_ssp, tmp_path / "evil.ssp", add_csv)
