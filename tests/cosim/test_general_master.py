@@ -178,7 +178,7 @@ def test_connections_of_the_same_quantity_in_other_spellings_are_accepted(c_fmus
 
 @pytest.mark.parametrize(("table", "inputs", "message"), [
     ("time,x\n0,1\n2,2\n1,3\n", {"d.x": "f2.real_in"}, "d.csv: row 4, column 'time': time goes back (2 -> 1)"),
-    ("time,x\n0,1\n1,nan\n", {"d.x": "f2.real_in"}, "d.csv: row 3, column 'x': nan is not a finite number"),
+    ("time,x\n0,1\n1,nan\n", {"d.x": "f2.real_in"}, "d.csv: row 3, column 'x': must be a finite number, got nan"),
     ("time,x\n0,1\n1,2\n", {"d.zz": "f2.real_in"}, "inputs.d.zz: "),
     ("time,x\n0,1\n1,300\n", {"d.x": "f3.i8_in"}, "d.csv: row 3, column 'x': 300 does not fit f3.i8_in (Int8"),
     ("time,x\n0,1\n1,2\n", {"d.x": "f2.bool_in"}, "d.csv: row 3, column 'x': 2 is not a Boolean"),
