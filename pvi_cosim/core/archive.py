@@ -38,19 +38,20 @@ def _member_problem(name: str) -> str | None:
 @contextlib.contextmanager
 def open_archive(path: Path, what: str = "archive") -> Iterator[zipfile.ZipFile]:
     """Open `path` as a zip and check its directory: member count, declared total size, member names."""
+    label = {"FMU": "an FMU", "SSP": "an SSP", "archive": "a zip"}.get(what, f"a {what}")
     try:
         zf = zipfile.ZipFile(path)
     except (zipfile.BadZipFile, OSError, ValueError) as exc:
-        label = {"FMU": "an FMU", "SSP": "an SSP", "archive": "a zip"}.get(what, f"a {what}")
         raise BadInput(f"{path}: not {label} archive (a zip file): {exc}") from None
     with zf:
         infos = zf.infolist()
         if len(infos) > MAX_ARCHIVE_MEMBERS:
-            raise BadInput(f"{path}: {len(infos)} members, more than the {MAX_ARCHIVE_MEMBERS} a {what} may hold")
+            raise BadInput(f"{path}: {len(infos)} members, more than the {MAX_ARCHIVE_MEMBERS} {label} archive "
+                           "may hold")
         total = sum(i.file_size for i in infos)
         if total > MAX_UNPACKED_BYTES:
-            raise BadInput(f"{path}: unpacks to {total} bytes, more than the {MAX_UNPACKED_BYTES} a {what} may "
-                           "(docs/reliability.md)")
+            raise BadInput(f"{path}: unpacks to {total} bytes, more than the {MAX_UNPACKED_BYTES} {label} archive "
+                           "may (docs/reliability.md)")
         for info in infos:
             problem = _member_problem(info.filename)
             if problem:
