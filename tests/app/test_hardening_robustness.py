@@ -317,6 +317,18 @@ def test_sweep_out_errors(tmp_path, capsys):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["file", "s.yaml", "sw.yaml"]
 
 
+def test_sweep_on_a_full_disk_ends_in_one_line(tmp_path, capsys, monkeypatch):
+    monkeypatch.setattr(atomic, "_fault_hook", _full_disk)
+    sweep = tmp_path / "sw.yaml"
+    sweep.write_text(yaml.safe_dump({"name": "sw", "scenario": str(write_scenario(tmp_path)), "case": "tdc",
+                                     "grid": {"controller.Mbar_p": [0.04]}}))
+    out = tmp_path / "o"
+    assert main(["sweep", str(sweep), "--out", str(out), "--quiet", "--no-plots", "--workers", "1"]) == 1
+    line = one_error_line(capsys)
+    assert "No space left on device" in line and str(out) in line
+    assert not [p for p in out.rglob("*") if p.is_file()]  # no point file, no table, no temporary
+
+
 # -- --scheduler that accepts and never answers ---------------------------------------------------
 
 
