@@ -256,22 +256,28 @@ def _full_disk(fh):  # noqa: ANN001, ANN202
 
 
 @pytest.mark.parametrize("command", ["export-ssp", "export-fmu"])
-@pytest.mark.parametrize("fault", ["full", "file-as-folder", "existing-folder"])
+@pytest.mark.parametrize("fault", ["full", "file-as-folder", "existing-folder", "read-only"])
 def test_export_output_errors(tmp_path, capsys, monkeypatch, command, fault):
     target = tmp_path / "x.out"
+    if fault == "read-only":
+        # sysfs refuses new files even to root: a read-only place without mounting anything.
+        target = Path("/sys/pvi-cosim-test.out")
+        if not Path("/sys").is_dir() or os.path.exists(target):
+            pytest.skip("no sysfs at /sys")
     if fault == "full":
         monkeypatch.setattr(atomic, "_fault_hook", _full_disk)
     elif fault == "file-as-folder":
         (tmp_path / "file").write_text("")
         target = tmp_path / "file" / "x.out"
-    else:
+    elif fault == "existing-folder":
         target.mkdir()
     rc = main([command, "scenarios/hammer.yaml", "--case", "tdc", *SHORT, "-o", str(target)])
     assert rc == (1 if fault == "full" else 2)
     line = one_error_line(capsys)
     assert str(target) in line
     assert sorted(p.name for p in tmp_path.rglob("*")) == {"full": [], "file-as-folder": ["file"],
-                                                            "existing-folder": ["x.out"]}[fault]
+                                                            "existing-folder": ["x.out"], "read-only": []}[fault]
+    assert not os.path.exists("/sys/pvi-cosim-test.out")
 
 
 def test_disk_full_through_rlimit_fsize(tmp_path):
@@ -311,7 +317,7 @@ def test_sweep_out_errors(tmp_path, capsys):
     sweep.write_text(yaml.safe_dump({"name": "sw", "scenario": str(write_scenario(tmp_path)), "case": "tdc",
                                      "grid": {"controller.Mbar_p": [0.04]}}))
     (tmp_path / "file").write_text("")
-    for out in (tmp_path / "file", tmp_path / "file" / "sub"):
+    for out in (tmp_path / "file", tmp_path / "file" / "sub", Path("/sys/pvi-cosim-test")):  # /sys: read-only
         assert main(["sweep", str(sweep), "--out", str(out), "--quiet", "--no-plots", "--workers", "1"]) == 2
         assert str(out) in one_error_line(capsys)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["file", "s.yaml", "sw.yaml"]
