@@ -65,7 +65,7 @@ def test_metric_registry_feeds_the_summary_and_the_sweep():
 
 
 def test_disturbance_kind_registry():
-    assert kinds.names() == ["hammer", "band_limited", "jumping", "csv", "table"]
+    assert kinds.names() == ["hammer", "band_limited", "jumping", "csv", "record", "table"]
     assert kinds.get("hammer").drives == kinds.FORCE
     assert kinds.get("table").drives == kinds.TABLE
     assert kinds.get("csv").path_keys == ("path",)

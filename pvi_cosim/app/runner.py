@@ -20,6 +20,7 @@ from pvi_cosim.core.results import CaseRun, RunResult, ScenarioRun
 from pvi_cosim.core.system import System
 from pvi_cosim.core.timegrid import TimeGrid, stride
 from pvi_cosim.io.atomic import check_output_dir, write_csv, write_json
+from pvi_cosim.io.result_formats import ResultFiles
 from pvi_cosim.scenario.prepare import case_signals, param_value, prepare, routed_signals
 from pvi_cosim.scenario.schema import Scenario
 from pvi_cosim.signals import disturbances
@@ -28,14 +29,16 @@ from pvi_cosim.signals import disturbances
 def run_scenario(scenario: Scenario, out_dir: Path | str, *, cases: list[str] | None = None,
                  progress: bool = True, plots: bool = True,
                  on_case: Callable[[CaseRun], None] | None = None,
-                 step_timeout: float | None = None, engine: str = "ours", fmu_log: bool = False) -> ScenarioRun:
+                 step_timeout: float | None = None, engine: str = "ours", fmu_log: bool = False,
+                 formats: tuple[str, ...] | None = None) -> ScenarioRun:
     """Run the scenario's cases in order, writing results into `out_dir` as each case ends.
 
     `step_timeout` [s] (default: the scenario's `experiment.step_timeout`) arms the master's step
     watchdog: a step that does not complete in time writes this case's rows as a partial result and
     ends the process with exit code 1 (see pvi_cosim.cosim.watchdog). `engine` names the master
     (`pvi_cosim.engines`): "ours" or "libcosim" (no watchdog there). `fmu_log` switches every
-    FMU's logging on (else the scenario's `fmu_logging` decides; default off)."""
+    FMU's logging on (else the scenario's `fmu_logging` decides; default off). `formats`: the result files
+    (`pvi_cosim.io.result_formats.FORMATS`; default the scenario's `record.formats`, else csv)."""
     if not engines.get(engine).capabilities.watchdog and (
             step_timeout is not None or scenario.model.experiment.step_timeout is not None):
         raise BadInput(f"{scenario.where}: step timeout: only our master has a step watchdog, not --engine {engine}")
@@ -50,12 +53,16 @@ def run_scenario(scenario: Scenario, out_dir: Path | str, *, cases: list[str] | 
     check_output_dir(out_dir, [*(f"{case}.csv" for case in systems), "metrics.json"])
     run = ScenarioRun(scenario.name, out_dir)
     timeout = step_timeout if step_timeout is not None else m.experiment.step_timeout
+    formats = formats or tuple(m.record.formats or ("csv",))
+    files = ResultFiles(out_dir, scenario.name, formats)
 
     def finish(case: str, result: RunResult, metrics: dict[str, Any]) -> CaseRun:
         expect = m.cases[case].expect
         if expect != "ok":
             metrics["expect"] = expect
-        cr = CaseRun(case, result, metrics, write_csv(out_dir / f"{case}.csv", result), expect)
+        csv = write_csv(out_dir / f"{case}.csv", result) if "csv" in formats else None
+        files.write(case, result.time, result.columns, systems[case])
+        cr = CaseRun(case, result, metrics, csv, expect)
         run.cases.append(cr)
         write_json(out_dir / "metrics.json", run.metrics_doc())
         return cr

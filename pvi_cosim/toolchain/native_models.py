@@ -118,6 +118,16 @@ TDC = NativeModel(
 #: Native FMUs: model name -> model.
 NATIVE: dict[str, NativeModel] = {m.name: m for m in (PLANT, TDC)}
 
+#: The signal source of self-contained SSP archives (pvi_cosim/io/signal_source.py): it needs its
+#: signals.csv in resources/, so it is built like the others but is not a scenario's built-in FMU.
+SIGNAL_SOURCE = NativeModel(
+    "PviSignalSource", "signal_source.c",
+    "Replays the disturbance signals of resources/signals.csv with the table semantics (native C)",
+    tuple(_out(n, u, d) for n, u, d in (
+        ("F_d", "N", "disturbance force on the payload"), ("x_base", "m", "base displacement"),
+        ("v_base", "m/s", "base velocity"), ("a_base", "m/s2", "base acceleration"))),
+)
+
 
 def _c_name(v: Var) -> str:
     return {"Real": "R_", "Integer": "I_", "Boolean": "B_"}[v.type] + v.name
