@@ -16,6 +16,7 @@ The SSD is validated against the SSP 1.0 schema fmpy bundles before the archive 
 
 from __future__ import annotations
 
+import tempfile
 import zipfile
 from pathlib import Path
 from typing import IO, Any
