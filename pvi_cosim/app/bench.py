@@ -34,6 +34,7 @@ from typing import Any
 import numpy as np
 
 from pvi_cosim.core import resources
+from pvi_cosim.core.atomic import write_text
 from pvi_cosim.core.errors import SimulationError
 
 SCENARIOS = resources.scenarios_dir()
@@ -685,7 +686,7 @@ def run_bench(*, quick: bool = False, stop: float | None = None, json_path: Path
     log(f"load average at the end: {doc['load_average_end']:.2f} (other processes share these cores)")
     if json_path is not None:
         json_path.parent.mkdir(parents=True, exist_ok=True)
-        json_path.write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n")
+        write_text(json_path, json.dumps(doc, indent=2, allow_nan=False) + "\n")
         log(f"wrote {json_path}")
     return doc
 

@@ -32,6 +32,7 @@ from pvi_cosim.analysis import spectra as analysis  # noqa: E402
 from pvi_cosim.analysis import stability  # noqa: E402
 from pvi_cosim.app.plots import CASE_STYLE  # noqa: E402
 from pvi_cosim.app.runner import run_scenario  # noqa: E402
+from pvi_cosim.core.atomic import save_figure, write_text  # noqa: E402
 from pvi_cosim.core.errors import EXIT_INTERRUPTED, EXIT_OK, EXIT_SIMULATION_FAILED, BadInput  # noqa: E402
 from pvi_cosim.core.results import CaseRun  # noqa: E402
 from pvi_cosim.design import rig  # noqa: E402
@@ -183,7 +184,7 @@ def _cases(rep: Report, scen: str) -> list[str]:
 
 def _save(fig: Any, path: Path) -> Path:
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path)
     plt.close(fig)
     return path
 
@@ -673,8 +674,8 @@ def write_documents(rep: Report) -> tuple[Path, Path]:
     blocks = _blocks(rep)
     md = rep.out / "report.md"
     page = rep.out / "report.html"
-    md.write_text(render_markdown(blocks), encoding="utf-8")
-    page.write_text(render_html(blocks), encoding="utf-8")
+    write_text(md, render_markdown(blocks))
+    write_text(page, render_html(blocks))
     return md, page
 
 

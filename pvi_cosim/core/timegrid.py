@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from pvi_cosim.core.errors import BadInput
+from pvi_cosim.core.limits import whole_steps
 
 #: relative tolerance for "a whole number of steps": well above the rounding of (stop - start) / step
 _WHOLE = 1e-9
@@ -25,7 +26,9 @@ def step_count(start: float, stop: float, step: float) -> int:
         raise BadInput(f"experiment.step: must be positive, got {step:g}")
     if stop <= start:
         raise BadInput(f"experiment.stop: must be after start ({stop:g} <= {start:g})")
-    n = round((stop - start) / step)
+    n = whole_steps(stop - start, step, 10**15)  # no OverflowError for a step like 5e-324
+    if n is None:
+        raise BadInput(f"experiment.step: {step:g} s gives more steps than a run can take over [{start:g}, {stop:g}]")
     if n < 1 or abs(n * step - (stop - start)) > _WHOLE * max(1.0, abs(stop - start)):
         raise BadInput(f"experiment.step: {step:g} s does not divide [{start:g}, {stop:g}] into whole steps")
     return n

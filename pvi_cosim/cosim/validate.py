@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from pvi_cosim.core.errors import BadInput
+from pvi_cosim.core.limits import run_memory_problem
 from pvi_cosim.core.system import System, VarRef
 from pvi_cosim.core.timegrid import TimeGrid, stride
 from pvi_cosim.fmi.checks import check_system, load_infos
@@ -117,6 +118,9 @@ def validate(system: System, spec: RunSpec, signals: dict[str, Any] | None = Non
         raise BadInput(f"experiment.algorithm: {spec.algorithm!r} is not one of {', '.join(ALGORITHMS)}")
     grid = TimeGrid.of(spec.start, spec.stop, spec.step)
     rows_stride = stride(spec.output_interval, spec.step)
+    problem = run_memory_problem(grid.n_steps, rows_stride, len(record) + len(signals or {}), False)
+    if problem:
+        raise BadInput(f"record: {problem}")
     signals = dict(signals or {})
     for name in system.inputs:
         if name not in signals:

@@ -28,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from pvi_cosim.core import interrupts
 from pvi_cosim.core.errors import BadInput, SimulationError
 from pvi_cosim.core.results import RunResult
 from pvi_cosim.core.system import System, VarRef
@@ -228,9 +229,12 @@ def simulate_libcosim(
     bar_every = max(1, n_steps // 200)
     unstable: tuple[int, VarRef, float] | None = None
     unstable_at: int | None = None
+    flag = interrupts.flag()
     try:
         first_read = True
         while k < n_steps:
+            if flag.set:  # a signal held back by the runner's region (pvi_cosim.core.interrupts)
+                raise KeyboardInterrupt
             m = min(_CHUNK, n_steps - k)
             for i in range(k, k + m):
                 for slave_idx, vrs, n_in, buf, table in feed_plan:

@@ -16,8 +16,10 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import io
 import shutil
 import tempfile
+import zipfile
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -36,7 +38,7 @@ from fmpy.fmi2 import (
 from fmpy.fmi3 import FMU3Slave
 from fmpy.model_description import ModelDescription, read_model_description
 
-from pvi_cosim.core import si_units
+from pvi_cosim.core import archive, si_units
 from pvi_cosim.core.errors import BadInput, SimulationError
 from pvi_cosim.fmi import types
 from pvi_cosim.fmi.typed_port import TypedPort
@@ -81,8 +83,14 @@ class FmuInfo:
         self.path = Path(path)
         if not self.path.is_file():
             raise BadInput(f"{self.path}: FMU file not found")
+        with archive.open_archive(self.path, "FMU") as zf:
+            xml = archive.read_member(zf, "modelDescription.xml", str(self.path))
+            archive.verify(zf, str(self.path))  # CRCs and real sizes: refused now, not at instantiation
+        staged = io.BytesIO()  # fmpy reads the XML from a zip: hand it one holding only the checked bytes
+        with zipfile.ZipFile(staged, "w") as one:
+            one.writestr("modelDescription.xml", xml)
         try:
-            md: ModelDescription = read_model_description(str(self.path), validate=False)
+            md: ModelDescription = read_model_description(staged, validate=False)
         except Exception as exc:  # fmpy raises bare Exceptions for malformed archives
             raise BadInput(f"{self.path}: not a readable FMU ({exc})") from None
         if md.fmiVersion not in ("2.0", "3.0"):
@@ -215,7 +223,7 @@ class FmuInstance:
         self.log: deque[str] = deque(maxlen=log_size)
         self.logging_on = bool(logging_on)
         self.time = 0.0
-        self._unzipdir: str | None = tempfile.mkdtemp(prefix=f"pvi-{instance_name}-")
+        self._unzipdir: str | None = tempfile.mkdtemp(prefix="pvi-fmu-")
         self._fmu: FMU2Slave | FMU3Slave | None = None
         self._instantiated = False
         self._initialized = False
@@ -227,7 +235,7 @@ class FmuInstance:
         #: the Real fast path of the C kernel and the Python loop (FMI 2.0 only)
         self.fast: FastPath | None = None
         try:
-            fmpy.extract(str(info.path), self._unzipdir)
+            archive.extract(info.path, Path(self._unzipdir), "FMU")
             md = info.model_description
             ident = md.coSimulation.modelIdentifier
             if self.version == "2.0":

@@ -1,64 +1,37 @@
-"""Writing results so that nothing is lost: every file goes through a temporary name in the same
-folder, is fsynced and renamed, so a file under its final name is always complete."""
+"""Result files: the case CSVs and metrics.json, and the output folder's check, all written through
+the one atomic writer (`pvi_cosim.core.atomic`: temporary name, fsync, rename; symlinks replaced,
+never followed; devices and folders refused). The writer itself sits in core so that every layer
+that writes a file (figures in analysis, a design study's JSON) uses the same one."""
 
 from __future__ import annotations
 
-import contextlib
 import json
-import os
 import tempfile
-from collections.abc import Callable
+from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from pvi_cosim.core.errors import BadInput, OutputError
+from pvi_cosim.core.atomic import atomic_write, check_target, copy_file, save_figure, write_bytes, write_text
+from pvi_cosim.core.errors import BadInput
 from pvi_cosim.core.results import RunResult
 
+__all__ = ["atomic_write", "check_output_dir", "check_target", "copy_file", "read_csv", "save_figure",
+           "write_bytes", "write_csv", "write_json", "write_text"]
 
-def check_output_dir(out_dir: Path) -> None:
-    """Create `out_dir` and prove it writable before any case runs (not after minutes of work)."""
+
+def check_output_dir(out_dir: Path, files: Iterable[str] = ()) -> None:
+    """Create `out_dir` and prove it writable before any case runs (not after minutes of work);
+    refuse result names there that are not regular files (a FIFO, a device, a folder)."""
     try:
         out_dir.mkdir(parents=True, exist_ok=True)
         with tempfile.TemporaryFile(dir=out_dir):
             pass
     except OSError as exc:
         raise BadInput(f"--out {out_dir}: cannot write results there ({exc.strerror or exc})") from None
-
-
-def _read_umask() -> int:
-    mask = os.umask(0o022)
-    os.umask(mask)
-    return mask
-
-
-_UMASK = _read_umask()  # read once: os.umask can only be read by setting it, which races with threads
-
-
-def atomic_write(path: Path, write: Callable[[Any], None], *, binary: bool = False) -> Path:
-    """Write through a unique temporary file in the same folder, fsync it, then rename it over
-    `path`: a reader (or a crash, Ctrl-C or power loss) never sees a half-written file under the
-    final name, and two runs writing the same folder do not share a temporary file. `write` gets a
-    text file handle, or with `binary` a binary one (the MAT, MF4 and Parquet writers)."""
-    try:
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".partial")
-    except OSError as exc:
-        raise OutputError(f"{path}: cannot write results ({exc.strerror or exc})") from None
-    try:
-        os.fchmod(fd, 0o666 & ~_UMASK)  # mkstemp makes 0600 files; results are ordinary files
-        with os.fdopen(fd, "wb") if binary else os.fdopen(fd, "w", newline="") as fh:
-            write(fh)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException as exc:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        if isinstance(exc, OSError):
-            raise OutputError(f"{path}: cannot write results ({exc.strerror or exc})") from None
-        raise
-    return path
+    for name in files:
+        check_target(out_dir / name)
 
 
 def write_csv(path: Path, result: RunResult) -> Path:
@@ -71,7 +44,7 @@ def write_csv(path: Path, result: RunResult) -> Path:
     if all(np.asarray(c).dtype.kind == "f" for c in columns):
         data = np.column_stack(columns) if len(result.time) else np.zeros((0, len(names)))
         return atomic_write(path, lambda fh: np.savetxt(fh, data, delimiter=",", header=",".join(names),
-                                                         comments="", fmt="%.17g"))
+                                                        comments="", fmt="%.17g"))
     row_fmt = ",".join("%.17g" if np.asarray(c).dtype.kind == "f" else "%d" for c in columns) + "\n"
     lists = [np.asarray(c).tolist() for c in columns]  # Python ints: exact for int64 and uint64
 
@@ -84,8 +57,7 @@ def write_csv(path: Path, result: RunResult) -> Path:
 
 
 def write_json(path: Path, doc: dict[str, Any]) -> Path:
-    text = json.dumps(doc, indent=2, allow_nan=False) + "\n"
-    return atomic_write(path, lambda fh: fh.write(text))
+    return write_text(path, json.dumps(doc, indent=2, allow_nan=False) + "\n")
 
 
 def read_csv(path: Path) -> dict[str, np.ndarray]:

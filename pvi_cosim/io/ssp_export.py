@@ -16,11 +16,10 @@ The SSD is validated against the SSP 1.0 schema fmpy bundles before the archive 
 
 from __future__ import annotations
 
-import os
 import tempfile
 import zipfile
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 from xml.etree import ElementTree as ET
 
 import yaml
@@ -30,6 +29,7 @@ from pvi_cosim.core.system import System
 from pvi_cosim.core.units import UNITS
 from pvi_cosim.fmi.checks import fmu_info
 from pvi_cosim.fmi.fmu import FmuInfo
+from pvi_cosim.io.atomic import atomic_write, check_target
 from pvi_cosim.scenario.prepare import prepare
 from pvi_cosim.scenario.schema import Scenario
 
@@ -276,6 +276,7 @@ def export_ssp(scenario: Scenario, case: str, out: Path, *, self_contained: bool
     (`pvi_cosim.io.signal_source`) connected to the FMU inputs they drive, so the system has no
     input connectors and any SSP tool runs the whole experiment."""
     out = Path(out)
+    check_target(out)  # before any work: a folder or a device there is refused at once
     if case not in scenario.model.cases:
         raise BadInput(f"{scenario.where}: no case {case!r} (cases: {', '.join(scenario.cases)})")
     system = prepare(scenario, [case])[case]
@@ -323,19 +324,14 @@ def _write_ssp(scenario: Scenario, case: str, system: System, out: Path, source:
     ET.indent(root)
     xml = ET.tostring(root, encoding="UTF-8", xml_declaration=True)
     validate_ssd(xml, str(out))
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", dir=out.parent)
-    os.close(fd)
-    try:
-        with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zf:
+
+    def pack(fh: IO[bytes]) -> None:
+        with zipfile.ZipFile(fh, "w", zipfile.ZIP_DEFLATED) as zf:
             zf.writestr("SystemStructure.ssd", xml)
             for arc, path in files.items():
                 zf.write(path, arc)
-        os.replace(tmp, out)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return out
+
+    return atomic_write(out, pack, binary=True)
 
 
 def fmpy_parameter_set(ssp: Path) -> Any:

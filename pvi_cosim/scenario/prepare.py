@@ -8,10 +8,11 @@ from typing import Any
 import numpy as np
 
 from pvi_cosim.core.errors import BadInput
+from pvi_cosim.core.limits import run_memory_problem
 from pvi_cosim.core.system import System, VarRef
-from pvi_cosim.core.timegrid import TimeGrid
+from pvi_cosim.core.timegrid import TimeGrid, stride
 from pvi_cosim.fmi.checks import check_system, fmu_info, load_infos
-from pvi_cosim.scenario.schema import Scenario
+from pvi_cosim.scenario.schema import SIGNALS, Scenario
 from pvi_cosim.signals import disturbances
 from pvi_cosim.signals.table_kind import table_signals
 
@@ -34,8 +35,21 @@ def prepare(scenario: Scenario, cases: list[str] | None = None) -> dict[str, Sys
                 infos[r.component].variable(r.variable)
             except BadInput as exc:
                 raise BadInput(f"{scenario.where}: {key}: {r.component}: {exc}") from None
+        _check_memory(scenario, case)
         systems[case] = system
     return systems
+
+
+def _check_memory(scenario: Scenario, case: str) -> None:
+    """Refuse, before any signal or record is allocated, a case whose record would not fit."""
+    m = scenario.model
+    exp = m.experiment
+    n_steps = TimeGrid.of(exp.start, exp.stop, exp.step).n_steps
+    columns = len(scenario.record_variables(case)) + len(SIGNALS)
+    problem = run_memory_problem(n_steps, stride(m.record.interval, exp.step), columns,
+                                 disturbances.has_base_motion(m.disturbances))
+    if problem:
+        raise BadInput(f"{scenario.where}: record: {problem}")
 
 
 def signal_grid(scenario: Scenario) -> np.ndarray:

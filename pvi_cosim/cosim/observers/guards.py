@@ -6,7 +6,7 @@ from __future__ import annotations
 import math
 
 from pvi_cosim.core.errors import SimulationError
-from pvi_cosim.cosim.watchdog import SigintFlag
+from pvi_cosim.core.interrupts import SigintFlag
 from pvi_cosim.fmi.fmu import RealPort
 
 
