@@ -2,11 +2,21 @@
 
 from __future__ import annotations
 
+import signal
 from pathlib import Path
 
 import pytest
 
 from pvi_cosim.toolchain.build import build_script
+
+# A shell without job control (a CI runner's `cmd &`) starts background jobs with SIGINT ignored, and
+# a process started so keeps it ignored: Python then installs no KeyboardInterrupt handler, and the
+# Ctrl-C tests (ours and their subprocesses, which inherit the disposition) would test nothing. Give
+# the suite the disposition a terminal gives it.
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+if signal.getsignal(signal.SIGTERM) is signal.SIG_IGN:
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
 TEST_FMUS = Path(__file__).parent / "fmus"
 
