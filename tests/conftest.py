@@ -9,14 +9,24 @@ install or a broken dependency, and the session says which tests skipped and why
 from __future__ import annotations
 
 import os
+import signal
 from pathlib import Path
 
 import numpy as np
 import pytest
-from scipy import signal
+from scipy import signal as sp_signal
 
 from pvi_cosim.cosim import kernel
 from pvi_cosim.toolchain.build import build_script
+
+# A shell without job control (a CI runner's `cmd &`) starts background jobs with SIGINT ignored, and
+# a process started so keeps it ignored: Python then installs no KeyboardInterrupt handler, and the
+# Ctrl-C tests (ours and their subprocesses, which inherit the disposition) would test nothing. Give
+# the suite the disposition a terminal gives it.
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+if signal.getsignal(signal.SIGTERM) is signal.SIG_IGN:
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
 TEST_FMUS = Path(__file__).parent / "fmus"
 
@@ -90,7 +100,7 @@ def passive_hammer_reference(t: np.ndarray, blow: float = 1.0, amplitude: float 
     force = amplitude * width / np.pi * (np.cos(np.pi * a / width) - np.cos(np.pi * b / width)) / h
     plant = (np.array([[0.0, 1.0], [-K_PASSIVE / M_P, -C_PASSIVE / M_P]]), np.array([[0.0], [1.0 / M_P]]),
              np.eye(2), np.zeros((2, 1)))
-    _, y, _ = signal.dlsim(signal.cont2discrete(plant, h, method="zoh"), force)  # from rest at t[0]
+    _, y, _ = sp_signal.dlsim(sp_signal.cont2discrete(plant, h, method="zoh"), force)  # from rest at t[0]
     return y[:, 0], y[:, 1]
 
 

@@ -43,6 +43,7 @@ def _cmd_build(args: argparse.Namespace) -> int:
 def _cmd_run(args: argparse.Namespace) -> int:
     from pvi_cosim.app.runner import run_scenario
     from pvi_cosim.app.summary import print_summary
+    from pvi_cosim.core import interrupts
     from pvi_cosim.scenario.schema import Scenario
 
     if args.step_timeout is not None and not (0 < args.step_timeout <= 86400):
@@ -71,7 +72,11 @@ def _cmd_run(args: argparse.Namespace) -> int:
     print_summary(run)
     status = run.status
     bad = next((c for c in run.cases if c.result.status == "interrupted" or not c.as_expected), None)
-    if bad is not None:
+    if bad is None and run.interrupted:
+        done = ", ".join(c.name for c in run.cases) or "none"
+        print(f"pvi-cosim: interrupted{interrupts.flag().by}: {scenario.where}: between cases "
+              f"(complete: {done}; results in {out_dir})", file=sys.stderr)
+    elif bad is not None:
         # One line on stderr as for every other error (the summary on stdout has the details too).
         label = "interrupted" if status == "interrupted" else "error"
         what = bad.result.message if not bad.result.ok else (
@@ -146,7 +151,8 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     sweep = Sweep.load(Path(args.sweep))
     out_dir = Path(args.out) if args.out else Path("results") / "sweeps" / sweep.name
     run = run_sweep(sweep, out_dir, scheduler=args.scheduler, workers=args.workers, progress=not args.quiet,
-                    keep_series=args.keep_series, plots=not args.no_plots)
+                    keep_series=args.keep_series, plots=not args.no_plots, connect_timeout=args.connect_timeout,
+                    dashboard=args.dashboard)
     counts = ", ".join(f"{k} {v}" for k, v in sorted(run.counts().items()))
     print(f"sweep {run.sweep}: {len(run.rows)} points ({run.ran} run now, {run.skipped} already done): {counts}")
     for path in run.files:
@@ -234,6 +240,10 @@ def build_parser() -> argparse.ArgumentParser:
                        epilog=EPILOG)
     p.add_argument("sweep", metavar="SWEEP", help="sweep YAML file")
     p.add_argument("--scheduler", metavar="ADDRESS", help="use a running dask cluster (default: a local one)")
+    p.add_argument("--connect-timeout", type=float, default=30.0, metavar="SECONDS",
+                   help="give up connecting to --scheduler after this long (default: 30)")
+    p.add_argument("--dashboard", action="store_true",
+                   help="start the local cluster's dask dashboard on 127.0.0.1 (off by default)")
     p.add_argument("--workers", type=int, metavar="N", help="local worker processes (default: one per core)")
     p.add_argument("--out", metavar="DIR", help="output folder (default: results/sweeps/<sweep name>)")
     p.add_argument("--keep-series", action="store_true", help="also write each run's time series CSV")
@@ -258,16 +268,32 @@ def main(argv: list[str] | None = None) -> int:
         args = argparse.Namespace(func=_passthrough(PASSTHROUGH[argv[0]][0]), rest=argv[1:])
     else:
         args = parser.parse_args(argv)
-    try:
-        return args.func(args)
-    except PviCosimError as exc:
-        print(f"pvi-cosim: error: {exc}", file=sys.stderr)
-        return exc.exit_code
-    except KeyboardInterrupt:
-        print("pvi-cosim: interrupted", file=sys.stderr)
-        return EXIT_INTERRUPTED
-    except BrokenPipeError:
-        return EXIT_OK
+    import numpy as np
+
+    from pvi_cosim.core import interrupts
+
+    # The whole command under one SIGINT/SIGTERM handler (pvi_cosim.core.interrupts); numpy's
+    # floating-point warnings off: every result that matters is checked for finiteness and
+    # refused with its key, and a RuntimeWarning before that line only confuses it.
+    with interrupts.installed() as flag, np.errstate(all="ignore"):
+        try:
+            rc = args.func(args)
+        except PviCosimError as exc:
+            if flag.set:  # e.g. a write the signal cut short; the interruption is what happened
+                print(f"pvi-cosim: interrupted{flag.by} ({exc})", file=sys.stderr)
+                return EXIT_INTERRUPTED
+            print(f"pvi-cosim: error: {exc}", file=sys.stderr)
+            return exc.exit_code
+        except KeyboardInterrupt:
+            print(f"pvi-cosim: interrupted{flag.by}", file=sys.stderr)
+            return EXIT_INTERRUPTED
+        except BrokenPipeError:
+            return EXIT_OK
+        if flag.set and rc != EXIT_INTERRUPTED:
+            # A signal held back until the work was done (never swallowed): report it all the same.
+            print(f"pvi-cosim: interrupted{flag.by} (the command had finished its work)", file=sys.stderr)
+            return EXIT_INTERRUPTED
+        return rc
 
 
 if __name__ == "__main__":

@@ -12,6 +12,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from pvi_cosim.analysis import spectra as analysis  # noqa: E402
+from pvi_cosim.core.atomic import save_figure  # noqa: E402
 from pvi_cosim.signals import disturbances  # noqa: E402
 
 if TYPE_CHECKING:
@@ -72,7 +73,7 @@ def response_figure(run: ScenarioRun, scenario: Scenario, path: Path) -> Path:
         ax2.grid(alpha=0.3)
         ax2.legend(loc="upper right", fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path)
     plt.close(fig)
     return path
 
@@ -100,7 +101,7 @@ def transmissibility_figure(run: ScenarioRun, scenario: Scenario, path: Path) ->
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path)
     plt.close(fig)
     return path
 
@@ -151,6 +152,6 @@ def variables_figure(run: ScenarioRun, scenario: Scenario, path: Path) -> Path:
     axes[-1][0].set_xlabel("time [s]")
     axes[0][0].set_title(f"{scenario.name}: recorded variables")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path)
     plt.close(fig)
     return path

@@ -14,6 +14,7 @@ from typing import Any
 from pvi_cosim import engines
 from pvi_cosim.analysis import saturation
 from pvi_cosim.analysis.metrics import case_metrics
+from pvi_cosim.core import interrupts
 from pvi_cosim.core.errors import BadInput
 from pvi_cosim.core.results import CaseRun, RunResult, ScenarioRun
 from pvi_cosim.core.system import System
@@ -42,13 +43,14 @@ def run_scenario(scenario: Scenario, out_dir: Path | str, *, cases: list[str] | 
             step_timeout is not None or scenario.model.experiment.step_timeout is not None):
         raise BadInput(f"{scenario.where}: step timeout: only our master has a step watchdog, not --engine {engine}")
     out_dir = Path(out_dir)
+    interrupts.checkpoint("setup")
     systems = prepare(scenario, cases)
     m = scenario.model
     sources = disturbances.build_sources(m.disturbances, scenario.where, scenario.path.parent)
     sigs = case_signals(scenario, sources)
     for system in systems.values():  # table columns against their inputs, for every case up front
         routed_signals(scenario, system, sources, sigs)
-    check_output_dir(out_dir)
+    check_output_dir(out_dir, [*(f"{case}.csv" for case in systems), "metrics.json"])
     run = ScenarioRun(scenario.name, out_dir)
     timeout = step_timeout if step_timeout is not None else m.experiment.step_timeout
     formats = formats or tuple(m.record.formats or ("csv",))
@@ -65,20 +67,30 @@ def run_scenario(scenario: Scenario, out_dir: Path | str, *, cases: list[str] | 
         write_json(out_dir / "metrics.json", run.metrics_doc())
         return cr
 
-    for case, system in systems.items():
-        def timed_out(partial: RunResult, case: str = case, system: System = system) -> None:
-            # Runs on the watchdog thread just before the process exits: keep it to writing files.
-            finish(case, partial, result_metrics(scenario, system, sources, partial))
+    # From a case's first step to its last file a signal only sets the flag (pvi_cosim.core.interrupts):
+    # the case's files are always written whole, and the flag is checked before the next case.
+    try:
+        with interrupts.region("defer") as flag:
+            for case, system in systems.items():
+                if flag.set:
+                    break
 
-        result, metrics = run_case(scenario, system, sources, sigs, progress=progress,
-                                   record=scenario.record_variables(case), step_timeout=timeout,
-                                   on_timeout=timed_out, engine=engine, fmu_log=fmu_log)
-        cr = finish(case, result, metrics)
-        if on_case:
-            on_case(cr)
-        if result.status == "interrupted":
-            break
-    if plots and run.cases:
+                def timed_out(partial: RunResult, case: str = case, system: System = system) -> None:
+                    # Runs on the watchdog thread just before the process exits: keep it to writing files.
+                    finish(case, partial, result_metrics(scenario, system, sources, partial))
+
+                result, metrics = run_case(scenario, system, sources, sigs, progress=progress,
+                                           record=scenario.record_variables(case), step_timeout=timeout,
+                                           on_timeout=timed_out, engine=engine, fmu_log=fmu_log)
+                interrupts.checkpoint("case-end")
+                cr = finish(case, result, metrics)
+                interrupts.checkpoint("case-written")
+                if on_case:
+                    on_case(cr)
+            run.interrupted = flag.set
+    except KeyboardInterrupt:
+        run.interrupted = True  # the held-back signal, delivered as the region ended
+    if plots and run.cases and not run.interrupted:
         from pvi_cosim.app.plots import scenario_figures
 
         scenario_figures(run, scenario, out_dir)

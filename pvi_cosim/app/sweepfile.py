@@ -24,7 +24,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 from pvi_cosim.core.errors import BadInput
 from pvi_cosim.core.system import System
-from pvi_cosim.scenario.schema import Scenario, ScenarioModel, format_validation, load_yaml
+from pvi_cosim.scenario.schema import PathName, Scenario, ScenarioModel, format_validation, load_yaml
 
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 Scalar = bool | int | float | str
@@ -185,7 +185,7 @@ class PlotsModel(_Strict):
 
 
 class SweepModel(_Strict):
-    name: str = Field(min_length=1, pattern=r"^[A-Za-z0-9_.-]+$")
+    name: PathName
     description: str | None = None
     scenario: str = Field(min_length=1, description="base scenario, relative to the sweep file")
     case: str = Field(min_length=1)

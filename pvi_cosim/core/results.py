@@ -48,6 +48,8 @@ class ScenarioRun:
     scenario: str
     out_dir: Path
     cases: list[CaseRun] = field(default_factory=list)
+    #: a signal ended the run (during a case, or between cases: then every written case is whole)
+    interrupted: bool = False
 
     @property
     def status(self) -> str:
@@ -57,7 +59,7 @@ class ScenarioRun:
         for c in self.cases:
             if c.result.status == "interrupted" or not c.as_expected:
                 return "unexpected" if c.result.ok else c.result.status
-        return "ok"
+        return "interrupted" if self.interrupted else "ok"
 
     def metrics_doc(self) -> dict[str, Any]:
         return {"scenario": self.scenario, "cases": {c.name: c.metrics for c in self.cases}}

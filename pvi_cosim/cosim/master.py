@@ -26,6 +26,7 @@ from typing import Any
 
 import numpy as np
 
+from pvi_cosim.core import interrupts
 from pvi_cosim.core.errors import SimulationError
 from pvi_cosim.core.results import RunResult
 from pvi_cosim.core.system import System, VarRef
@@ -39,7 +40,7 @@ from pvi_cosim.cosim.progress import progress_bar
 from pvi_cosim.cosim.typed_loop import get_outputs, run_typed_loop
 from pvi_cosim.cosim.typed_plan import TypedPlan, build_typed_plan, needs_typed
 from pvi_cosim.cosim.validate import ALGORITHMS, Checked, RunSpec, validate
-from pvi_cosim.cosim.watchdog import StepWatchdog, deferred_sigint
+from pvi_cosim.cosim.watchdog import StepWatchdog
 from pvi_cosim.fmi.fmu import FmuInstance
 
 __all__ = ["ALGORITHMS", "RunResult", "RunSpec", "Unstable", "simulate", "execute"]
@@ -115,17 +116,23 @@ def execute(checked: Checked, *, progress: bool | Callable[[int, int], None] = F
         if checked.spec.step_timeout is not None:  # armed first: fmi2Instantiate runs the FMU's own code too
             stack.enter_context(_watchdog(checked.spec.step_timeout, on_timeout, phase, inst, order,
                                           grid.start, grid.step))
+        # A signal only sets the flag (checked between steps), except a second one inside FMU calls
+        # (pvi_cosim.core.interrupts): the rows so far always come back.
+        sigint = stack.enter_context(interrupts.region("defer"))
         try:
-            for comp in checked.system.components:
-                phase.what, phase.component = f"fmi{checked.infos[comp.name].version[0]}Instantiate", comp.name
-                inst[comp.name] = stack.enter_context(
-                    FmuInstance(checked.infos[comp.name], comp.name, logging_on=checked.logging(comp.name)))
+            with interrupts.region("breakable"):
+                for comp in checked.system.components:
+                    phase.what, phase.component = f"fmi{checked.infos[comp.name].version[0]}Instantiate", comp.name
+                    inst[comp.name] = stack.enter_context(
+                        FmuInstance(checked.infos[comp.name], comp.name, logging_on=checked.logging(comp.name)))
         except SimulationError as exc:
             return RunResult(time=np.zeros(0), columns={}, status="failed", message=str(exc), error=exc)
+        except KeyboardInterrupt:
+            return RunResult(time=np.zeros(0), columns={}, status="interrupted",
+                             message=f"interrupted{sigint.by} while instantiating")
         plan: StepPlan | TypedPlan = build_typed_plan(checked, inst) if typed else \
             build_plan(checked, inst, streams=step_kernel is not None)
         phase.recorder = plan.recorder  # type: ignore[assignment]
-        sigint = stack.enter_context(deferred_sigint())
         # After the recorder and the guards (which the loop runs inline), in this order.
         extra_observers: list[Observer] = [*observers, InterruptCheck(sigint)]
         if phase.watchdog is not None:
@@ -136,23 +143,24 @@ def execute(checked: Checked, *, progress: bool | Callable[[int, int], None] = F
         progress_at = [0]  # steps completed when the loop raised (failure, instability, Ctrl-C)
         bar = progress_bar(progress, grid.n_steps)
         try:
-            for c in order:
-                phase.what, phase.component = "initialization", c
-                inst[c].initialize(grid.start, checked.spec.stop, checked.system.component(c).parameters,
-                                   inputs=checked.start_inputs(c), tolerance=checked.tolerance(c))
-            phase.what, phase.component = "stepping", None
-            for c in order:
+            with interrupts.region("breakable"):
+                for c in order:
+                    phase.what, phase.component = "initialization", c
+                    inst[c].initialize(grid.start, checked.spec.stop, checked.system.component(c).parameters,
+                                       inputs=checked.start_inputs(c), tolerance=checked.tolerance(c))
+                phase.what, phase.component = "stepping", None
+                for c in order:
+                    if isinstance(plan, TypedPlan):
+                        get_outputs(inst[c], plan.out_port[c], grid.start)
+                    else:
+                        inst[c].get_real(plan.out_port[c])
+                plan.recorder.record(0)
                 if isinstance(plan, TypedPlan):
-                    get_outputs(inst[c], plan.out_port[c], grid.start)
+                    done = run_typed_loop(plan, extra_observers, bar, progress_at)
+                elif step_kernel is not None and _kernel.usable(inst):
+                    done = _kernel.run(step_kernel, plan, sigint, phase.watchdog, phase, bar, progress_at)
                 else:
-                    inst[c].get_real(plan.out_port[c])
-            plan.recorder.record(0)
-            if isinstance(plan, TypedPlan):
-                done = run_typed_loop(plan, extra_observers, bar, progress_at)
-            elif step_kernel is not None and _kernel.usable(inst):
-                done = _kernel.run(step_kernel, plan, sigint, phase.watchdog, phase, bar, progress_at)
-            else:
-                done = run_loop(plan, extra_observers, bar, progress_at)
+                    done = run_loop(plan, extra_observers, bar, progress_at)
         except Unstable as exc:
             done = progress_at[0]
             status, message, error, failed_at = "unstable", str(exc), exc, exc.time
@@ -161,13 +169,11 @@ def execute(checked: Checked, *, progress: bool | Callable[[int, int], None] = F
             status, message, error, failed_at = "failed", str(exc), exc, exc.time
             if sigint.set:
                 # A second Ctrl-C raised inside an FMU's own Python code comes back as an FMI error.
-                by = "" if sigint.name == "Ctrl-C" else f" by {sigint.name}"
-                status, message = "interrupted", f"interrupted{by} at t = {grid.t(done):.6g} s ({exc})"
+                status, message = "interrupted", f"interrupted{sigint.by} at t = {grid.t(done):.6g} s ({exc})"
         except KeyboardInterrupt:
             done = progress_at[0]
             failed_at = grid.t(done)
-            by = "" if sigint.name == "Ctrl-C" else f" by {sigint.name}"
-            status, message = "interrupted", f"interrupted{by} at t = {failed_at:.6g} s"
+            status, message = "interrupted", f"interrupted{sigint.by} at t = {failed_at:.6g} s"
         finally:
             if bar is not None:
                 bar(-1, grid.n_steps)

@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from pvi_cosim.core.errors import BadInput
+from pvi_cosim.core.limits import MAX_CSV_BYTES, MAX_CSV_FIELD, MAX_MAGNITUDE, number_problem, parse_number
 
 #: Integer ranges of the FMI integer types (Enumeration: FMI 2.0 stores it as Integer, 3.0 as Int64).
 INT_RANGES: dict[str, tuple[int, int]] = {
@@ -136,11 +137,11 @@ def _check(table: Table) -> None:
     for name, col in [("time", time), *table.columns.items()]:
         if len(col) != len(time):
             raise BadInput(f"{p}: column '{name}' has {len(col)} values, time has {len(time)}")
-        if col.dtype.kind == "f":
-            bad = np.flatnonzero(~np.isfinite(col))
+        if col.dtype.kind == "f":  # the number rule (MAT files too); integer columns are range-checked
+            bad = np.flatnonzero(~(np.abs(col) <= MAX_MAGNITUDE))
             if bad.size:
                 i = int(bad[0])
-                raise BadInput(f"{p}: row {table.row(i)}, column '{name}': {col[i]} is not a finite number")
+                raise BadInput(f"{p}: row {table.row(i)}, column '{name}': {number_problem(float(col[i]))}")
     back = np.flatnonzero(np.diff(time) < 0)
     if back.size:
         i = int(back[0]) + 1
@@ -184,6 +185,9 @@ def read_csv(path: Path, columns: Sequence[str] | None = None) -> Table:
     """A comma-separated file: a header row (`name` or `name [unit]`), then numbers; the first
     column is time. Lines starting with `#` and blank lines are skipped. Integers stay integers,
     `true`/`false` are booleans."""
+    size = path.stat().st_size
+    if size > MAX_CSV_BYTES:
+        raise BadInput(f"{path}: {size} bytes, more than a table may be ({MAX_CSV_BYTES})")
     try:
         text = path.read_text(encoding="utf-8")
     except UnicodeDecodeError as exc:
@@ -192,7 +196,13 @@ def read_csv(path: Path, columns: Sequence[str] | None = None) -> Table:
              if line.strip() and not line.lstrip().startswith("#")]
     if not lines:
         raise BadInput(f"{path}: empty table (a header row and at least one data row are needed)")
-    header_row, *data = list(csv.reader([line for _, line in lines]))
+    reader = csv.reader([line for _, line in lines])
+    try:
+        header_row, *data = list(reader)
+    except csv.Error:  # never quote the file: its content is not ours to echo
+        row = lines[min(max(reader.line_num, 1), len(lines)) - 1][0]
+        raise BadInput(f"{path}: row {row}: not a CSV row (a field longer than {MAX_CSV_FIELD} characters, "
+                       "or a stray quote)") from None
     numbers = [n for n, _ in lines]
     names, units = [], {}
     for cell in header_row:
@@ -230,9 +240,9 @@ def _column(path: Path, name: str, cells: list[str], rows: np.ndarray) -> np.nda
     values = np.empty(len(cells))
     for i, c in enumerate(cells):
         try:
-            values[i] = float(c)
-        except ValueError:
-            raise BadInput(f"{path}: row {rows[i]}, column '{name}': '{c}' is not a number") from None
+            values[i] = parse_number(c)
+        except ValueError as exc:  # the number rule (pvi_cosim.core.limits); the cell is not quoted
+            raise BadInput(f"{path}: row {rows[i]}, column '{name}': {exc}") from None
     return values
 
 
@@ -245,6 +255,10 @@ def read_mat(path: Path, columns: Sequence[str] | None = None) -> Table:
     """A MATLAB file with a `time` vector and equally long vectors (each a column, in file order),
     or one matrix whose first column is time, named by a `names` string array if present."""
     from scipy.io import loadmat
+
+    size = path.stat().st_size
+    if size > MAX_CSV_BYTES:
+        raise BadInput(f"{path}: {size} bytes, more than a table may be ({MAX_CSV_BYTES})")
 
     try:
         data = loadmat(str(path), squeeze_me=True)
