@@ -18,17 +18,17 @@ ROOT = Path(__file__).resolve().parents[2]
 
 def test_response_figure_plots_the_recorded_payload_acceleration(tmp_path: Path,
                                                                   monkeypatch: pytest.MonkeyPatch) -> None:
-    saved: dict[str, Figure] = {}
+    saved: list[Figure] = []
     real = Figure.savefig
 
     def spy(self: Figure, fname, *args, **kwargs):  # noqa: ANN001, ANN002, ANN003, ANN202
-        saved[Path(fname).name] = self
+        saved.append(self)  # fname may be a path or an open (atomic) file
         return real(self, fname, *args, **kwargs)
 
     monkeypatch.setattr(Figure, "savefig", spy)
     sc = Scenario.load(ROOT / "scenarios" / "hammer.yaml", ["experiment.stop=1.5"])
     run_scenario(sc, tmp_path, cases=["passive", "tdc"], progress=False, plots=True)
-    fig = saved["response.png"]
+    (fig,) = [f for f in saved if f.axes and f.axes[0].get_title().endswith("payload acceleration")]
     whole, zoom = fig.axes
     for case in ("passive", "tdc"):
         d = read_csv(tmp_path / f"{case}.csv")
