@@ -216,8 +216,11 @@ def dask_client(scheduler: str | None = None, workers: int | None = None, *, con
     previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
     try:
         # Loopback only: the scheduler and workers take pickled tasks from anyone who reaches them.
+        # dashboard_address=None does not turn the dashboard off (dask/distributed#8136): the
+        # scheduler's HTTP server always starts, so it gets a free loopback port and, unless asked
+        # for, no dashboard pages (only dask's health endpoint answers there).
         cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
-                               dashboard_address="127.0.0.1:0" if dashboard else None,
+                               dashboard_address="127.0.0.1:0", scheduler_kwargs={"dashboard": bool(dashboard)},
                                silence_logs=logging.ERROR)
     finally:
         if main:
