@@ -33,7 +33,7 @@ from pvi_cosim.core.errors import BadInput, SimulationError
 from pvi_cosim.core.results import RunResult
 from pvi_cosim.core.system import System, VarRef
 from pvi_cosim.cosim.progress import progress_bar
-from pvi_cosim.cosim.validate import RunSpec, validate
+from pvi_cosim.cosim.validate import Checked, RunSpec, validate
 from pvi_cosim.engines.base import Capabilities
 from pvi_cosim.fmi.fmu import coerce
 
@@ -106,18 +106,7 @@ def simulate_libcosim(
         raise BadInput(f"experiment.step: {step:g} s is not a whole number of nanoseconds (libcosim's time unit)")
     n_steps, stride, infos, signals = checked.grid.n_steps, checked.stride, checked.infos, checked.signals
     record_refs, limit_refs = checked.record, checked.limits
-    for name, info in infos.items():
-        if info.version != "2.0":
-            raise BadInput(f"components.{name}: {info.path.name} is FMI {info.version}; --engine libcosim runs "
-                           "FMI 2.0 FMUs here, our master (--engine ours) runs both")
-    for i, conn in enumerate(system.connections):
-        types = {infos[r.component].variable(r.variable).type for r in (conn.source, conn.target)}
-        if types != {"Real"} or conn.convert is not None or conn.scale is not None:
-            raise BadInput(f"connections.{i}: --engine libcosim connects Reals as they are (no other types, "
-                           "convert: or scale:); our master (--engine ours) does")
-    for ref in [*record_refs, *limit_refs]:
-        if infos[ref.component].variable(ref.variable).type != "Real":
-            raise BadInput(f"{ref}: only Real variables can be recorded or limited")
+    _refuse_what_libcosim_cannot_carry(system, checked)
 
     try:
         from libcosimpy.CosimEnums import CosimVariableType
@@ -133,44 +122,16 @@ def simulate_libcosim(
     lib = _clib()
     log_output_level(CosimLogLevel.WARNING)
     execution = CosimExecution.from_step_size(step_ns)
-    index: dict[str, int] = {}
     keep: list[Any] = []  # libcosimpy objects free their C side when collected
-    for comp in system.components:
-        slave = CosimLocalSlave(fmu_path=str(comp.fmu.resolve()), instance_name=comp.name)
-        keep.append(slave)
-        idx = execution.add_local_slave(slave)
-        if idx < 0:
-            return _failed(f"{comp.name}: libcosim cannot load {comp.fmu.name}: {_last_error(lib)}")
-        index[comp.name] = idx
-        setters = {"Real": execution.real_initial_value, "Integer": execution.integer_initial_value,
-                   "Boolean": execution.boolean_initial_value, "String": execution.string_initial_value}
-        for name, value in comp.parameters.items():
-            var = infos[comp.name].variable(name)
-            if not setters[var.type](idx, var.vr, coerce(var, value)):
-                return _failed(f"{comp.name}: libcosim refused parameter {name} = {value!r}: {_last_error(lib)}")
-    for conn in system.connections:
-        src = infos[conn.source.component].variable(conn.source.variable)
-        dst = infos[conn.target.component].variable(conn.target.variable)
-        if execution.connect_real_variables(index[conn.source.component], src.vr,
-                                            index[conn.target.component], dst.vr) < 0:
-            return _failed(f"connection {conn.source} -> {conn.target}: libcosim refused it: {_last_error(lib)}")
+    index = _add_components(execution, system, infos, lib, keep, CosimLocalSlave)
+    if isinstance(index, RunResult):
+        return index
 
     # Signals: one batched override call per (component) and step, from preallocated buffers.
     manipulator = CosimManipulator.create_override()
     keep.append(manipulator)
     execution.add_manipulator(manipulator)
-    feeds: dict[str, list[tuple[int, np.ndarray]]] = {}
-    for name, refs in system.inputs.items():
-        values = np.ascontiguousarray(signals[name], dtype=float)
-        for ref in refs:
-            feeds.setdefault(ref.component, []).append(
-                (infos[ref.component].variable(ref.variable).vr, values))
-    feed_plan = []
-    for comp, rows in feeds.items():
-        vrs = (ctypes.c_uint32 * len(rows))(*[vr for vr, _ in rows])
-        buf = (ctypes.c_double * len(rows))()
-        stacked = np.stack([v for _, v in rows], axis=1)  # (N+1) x inputs, row k = values before step k
-        feed_plan.append((index[comp], vrs, len(rows), buf, stacked.tolist()))
+    feed_plan = _feed_plan(system, signals, infos, index)
 
     # Observed: what is recorded, what is limited, and every connected output (checked for
     # non-finite values like our master's FiniteGuard).
@@ -284,6 +245,68 @@ def simulate_libcosim(
     error = SimulationError(message, time=failed_at) if status in ("failed", "unstable") and message else None
     return RunResult(time=times, columns=columns, status=status, message=message, error=error,
                      failed_at=failed_at, wall_time_s=_time.perf_counter() - wall0, steps=k, log={})
+
+
+def _refuse_what_libcosim_cannot_carry(system: System, checked: Checked) -> None:
+    """BadInput for FMI 3.0 components, typed or converted connections, non-Real records."""
+    infos = checked.infos
+    for name, info in infos.items():
+        if info.version != "2.0":
+            raise BadInput(f"components.{name}: {info.path.name} is FMI {info.version}; --engine libcosim runs "
+                           "FMI 2.0 FMUs here, our master (--engine ours) runs both")
+    for i, conn in enumerate(system.connections):
+        types = {infos[r.component].variable(r.variable).type for r in (conn.source, conn.target)}
+        if types != {"Real"} or conn.convert is not None or conn.scale is not None:
+            raise BadInput(f"connections.{i}: --engine libcosim connects Reals as they are (no other types, "
+                           "convert: or scale:); our master (--engine ours) does")
+    for ref in [*checked.record, *checked.limits]:
+        if infos[ref.component].variable(ref.variable).type != "Real":
+            raise BadInput(f"{ref}: only Real variables can be recorded or limited")
+
+
+def _add_components(execution: Any, system: System, infos: dict[str, Any], lib: ctypes.CDLL, keep: list[Any],
+                    slave_cls: Any) -> dict[str, int] | RunResult:
+    """Load the slaves, set their parameters as initial values and connect them: the slaves' indices
+    by component, or the failed RunResult when libcosim refuses one of these."""
+    index: dict[str, int] = {}
+    for comp in system.components:
+        slave = slave_cls(fmu_path=str(comp.fmu.resolve()), instance_name=comp.name)
+        keep.append(slave)
+        idx = execution.add_local_slave(slave)
+        if idx < 0:
+            return _failed(f"{comp.name}: libcosim cannot load {comp.fmu.name}: {_last_error(lib)}")
+        index[comp.name] = idx
+        setters = {"Real": execution.real_initial_value, "Integer": execution.integer_initial_value,
+                   "Boolean": execution.boolean_initial_value, "String": execution.string_initial_value}
+        for name, value in comp.parameters.items():
+            var = infos[comp.name].variable(name)
+            if not setters[var.type](idx, var.vr, coerce(var, value)):
+                return _failed(f"{comp.name}: libcosim refused parameter {name} = {value!r}: {_last_error(lib)}")
+    for conn in system.connections:
+        src = infos[conn.source.component].variable(conn.source.variable)
+        dst = infos[conn.target.component].variable(conn.target.variable)
+        if execution.connect_real_variables(index[conn.source.component], src.vr,
+                                            index[conn.target.component], dst.vr) < 0:
+            return _failed(f"connection {conn.source} -> {conn.target}: libcosim refused it: {_last_error(lib)}")
+    return index
+
+
+def _feed_plan(system: System, signals: dict[str, Any], infos: dict[str, Any],
+               index: dict[str, int]) -> list[tuple[int, Any, int, Any, list[list[float]]]]:
+    """Per slave: (index, value references, count, a value buffer, the rows of values before each step)."""
+    feeds: dict[str, list[tuple[int, np.ndarray]]] = {}
+    for name, refs in system.inputs.items():
+        values = np.ascontiguousarray(signals[name], dtype=float)
+        for ref in refs:
+            feeds.setdefault(ref.component, []).append(
+                (infos[ref.component].variable(ref.variable).vr, values))
+    feed_plan = []
+    for comp, rows in feeds.items():
+        vrs = (ctypes.c_uint32 * len(rows))(*[vr for vr, _ in rows])
+        buf = (ctypes.c_double * len(rows))()
+        stacked = np.stack([v for _, v in rows], axis=1)  # (N+1) x inputs, row k = values before step k
+        feed_plan.append((index[comp], vrs, len(rows), buf, stacked.tolist()))
+    return feed_plan
 
 
 class _StepFailed(Exception):
