@@ -7,6 +7,7 @@ the same FMI calls in the same order.
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 import numpy as np
@@ -48,20 +49,27 @@ def _add(names: list[str], name: str) -> None:
         names.append(name)
 
 
-def build_plan(checked: Checked, inst: dict[str, FmuInstance], *, streams: bool) -> StepPlan:
-    """The plan for `inst` (instantiated from `checked`). With `streams` a stream signal stays a
-    stream (the C kernel evaluates it chunk by chunk); else every signal becomes an array."""
-    system_inputs = checked.inputs
-    in_names: dict[str, list[str]] = {c: [] for c in inst}
-    out_names: dict[str, list[str]] = {c: [] for c in inst}
+def port_names(checked: Checked, components: Iterable[str]) -> tuple[dict[str, list[str]], dict[str, list[str]]]:
+    """Per component, the inputs written every step (connection targets, fed inputs) and the outputs
+    read every step (connection sources, recorded and limited variables), each once, in first-use order."""
+    in_names: dict[str, list[str]] = {c: [] for c in components}
+    out_names: dict[str, list[str]] = {c: [] for c in in_names}
     for conn in checked.connections:
         _add(in_names[conn.target.component], conn.target.variable)
         _add(out_names[conn.source.component], conn.source.variable)
-    for refs in system_inputs.values():
+    for refs in checked.inputs.values():
         for ref in refs:
             _add(in_names[ref.component], ref.variable)
     for ref in [*checked.record, *checked.limits]:
         _add(out_names[ref.component], ref.variable)
+    return in_names, out_names
+
+
+def build_plan(checked: Checked, inst: dict[str, FmuInstance], *, streams: bool) -> StepPlan:
+    """The plan for `inst` (instantiated from `checked`). With `streams` a stream signal stays a
+    stream (the C kernel evaluates it chunk by chunk); else every signal becomes an array."""
+    system_inputs = checked.inputs
+    in_names, out_names = port_names(checked, inst)
     in_port = {c: inst[c].port(in_names[c]) for c in inst}
     out_port = {c: inst[c].port(out_names[c]) for c in inst}
 

@@ -16,6 +16,7 @@ import numpy as np
 from pvi_cosim.core.system import VarRef
 from pvi_cosim.core.timegrid import TimeGrid
 from pvi_cosim.cosim.observers.typed_recorder import TypedRecorder
+from pvi_cosim.cosim.plan import port_names
 from pvi_cosim.cosim.validate import Checked
 from pvi_cosim.fmi.fmu import FmuInstance
 from pvi_cosim.fmi.typed_port import TypedPort
@@ -65,22 +66,8 @@ def signal_array(values: Any, t: FmiType) -> np.ndarray:
     return np.ascontiguousarray(arr, dtype=np.uint64 if arr.dtype == np.uint64 else np.int64)
 
 
-def _add(names: list[str], name: str) -> None:
-    if name not in names:
-        names.append(name)
-
-
 def build_typed_plan(checked: Checked, inst: dict[str, FmuInstance]) -> TypedPlan:
-    in_names: dict[str, list[str]] = {c: [] for c in inst}
-    out_names: dict[str, list[str]] = {c: [] for c in inst}
-    for conn in checked.connections:
-        _add(in_names[conn.target.component], conn.target.variable)
-        _add(out_names[conn.source.component], conn.source.variable)
-    for refs in checked.inputs.values():
-        for ref in refs:
-            _add(in_names[ref.component], ref.variable)
-    for ref in [*checked.record, *checked.limits]:
-        _add(out_names[ref.component], ref.variable)
+    in_names, out_names = port_names(checked, inst)
     in_port = {c: inst[c].typed_port(in_names[c]) for c in inst}
     out_port = {c: inst[c].typed_port(out_names[c]) for c in inst}
 
