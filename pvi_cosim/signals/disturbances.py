@@ -73,8 +73,12 @@ def has_base_motion(spec: dict[str, dict[str, Any]]) -> bool:
 
 def first_force_time(sources: dict[str, object]) -> float | None:
     """When the first force event (a hammer blow) starts, or None without force sources."""
-    times = [t for s in sources.values() if (k := kinds.of(s)).drives == kinds.FORCE and k.onset
-             and (t := k.onset(s)) is not None]
+    times = []
+    for source in _split(sources)[0]:
+        onset = kinds.of(source).onset
+        t = onset(source) if onset else None
+        if t is not None:
+            times.append(t)
     return min(times) if times else None
 
 
