@@ -20,6 +20,9 @@ _CONVERT = {Real: float, Boolean: bool, Integer: int}
 
 
 class SampledController(FastReals, Fmi2Slave):
+    #: Outputs change only in doStep: none reads an input directly (ModelStructure dependencies="").
+    FEEDTHROUGH: dict = {}
+
     def __init__(self, law: Any, **kwargs: Any) -> None:
         super().__init__(**kwargs)
         self.law = law

@@ -32,6 +32,9 @@ PARAMETERS = (
 
 
 class LevellingController(FastReals, Fmi2Slave):
+    #: Outputs change only in doStep: none reads an input directly (ModelStructure dependencies="").
+    FEEDTHROUGH: dict = {}
+
     description = (
         "Height levelling of a pneumatic vibration isolator: a slow PID on the low-pass filtered payload "
         "height, V_level = clip(-(kp xf + ki int xf + kd dxf/dt)). Timing: doStep(t, h) samples x_meas "

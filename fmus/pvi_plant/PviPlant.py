@@ -80,6 +80,9 @@ OUTPUTS = {
 class PviPlant(FastReals, Fmi2Slave):
     """One-DOF single-chamber pneumatic vibration isolator (paper eqs. (1)-(2)), positive upward."""
 
+    #: Outputs change only in doStep: none reads an input directly (ModelStructure dependencies="").
+    FEEDTHROUGH: dict = {}
+
     description = "One-DOF single-chamber pneumatic vibration isolator plant (pvi-cosim)"
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=10.0, step_size=1e-3)
 

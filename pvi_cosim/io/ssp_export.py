@@ -37,7 +37,11 @@ NS = {
     "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
     "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
     "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
+    # OMSimulator reads its annotation by these literal prefixed names (pugixml), so the prefix matters.
+    "oms": "https://raw.githubusercontent.com/OpenModelica/OMSimulator/master/schema/oms.xsd",
 }
+#: OpenModelica's vendor annotation type (OMSimulator takes the system type and step from it).
+OMS_ANNOTATION_TYPE = "org.openmodelica"
 #: Our annotation: its type, and the namespace of the element inside it.
 ANNOTATION_TYPE = "org.pvi-cosim.scenario"
 PVI_NS = "https://github.com/pvi-cosim/ssp/1.0"
@@ -196,7 +200,11 @@ def build_ssd(scenario: Scenario, case: str, system: System, fmu_names: dict[str
             ET.SubElement(u, _q("ssc", "BaseUnit"), {k: _fmt(v) for k, v in base.items()})
     exp = m.experiment
     ET.SubElement(root, _q("ssd", "DefaultExperiment"), startTime=repr(exp.start), stopTime=repr(exp.stop))
-    ann = ET.SubElement(ET.SubElement(root, _q("ssd", "Annotations")), _q("ssc", "Annotation"), type=ANNOTATION_TYPE)
+    # Both annotations sit on ssd:System: OMSimulator rejects a root-level ssd:Annotations ("wrong xml
+    # schema detected") and reads only the *first* ssc:Annotation of the system, so its own comes first.
+    annotations = ET.SubElement(sysel, _q("ssd", "Annotations"))
+    _oms_annotation(annotations, exp.step)
+    ann = ET.SubElement(annotations, _q("ssc", "Annotation"), type=ANNOTATION_TYPE)
     info_el = ET.SubElement(ann, f"{{{PVI_NS}}}Scenario", case=case, stepSize=repr(exp.step),
                             algorithm=exp.algorithm)
     if exp.order:
@@ -205,6 +213,16 @@ def build_ssd(scenario: Scenario, case: str, system: System, fmu_names: dict[str
         info_el.set("signalSource", source)  # `pvi-cosim run` sets it aside (ssp_import)
     info_el.text = _scenario_yaml(scenario, fmu_names, csv_names)
     return root
+
+
+def _oms_annotation(parent: ET.Element, step: float) -> None:
+    """OpenModelica's annotation as OMSimulator's importer and its test suite spell it: a weakly coupled
+    system (co-simulation) with its fixed-step master at the scenario step; the stop time is the
+    DefaultExperiment's. Without it OMSimulator's command line cannot add the system at all."""
+    ann = ET.SubElement(parent, _q("ssc", "Annotation"), type=OMS_ANNOTATION_TYPE)
+    info = ET.SubElement(ET.SubElement(ann, _q("oms", "Annotations")), _q("oms", "SimulationInformation"))
+    ET.SubElement(info, _q("oms", "FixedStepMaster"), description="oms-ma", stepSize=repr(step),
+                  absoluteTolerance="1e-06", relativeTolerance="1e-06")
 
 
 def _bindings(case: str, params: list[tuple[Any, str, Any]], infos: dict[str, FmuInfo],

@@ -237,7 +237,9 @@ class _Ssd:
 
     def annotation(self) -> tuple[dict[str, Any], dict[str, Any]]:
         """(our annotation's attributes, its scenario YAML as a mapping), both empty when absent."""
-        for a in self.root.findall(f"{_q('ssd', 'Annotations')}/{_q('ssc', 'Annotation')}"):
+        # On ssd:System since OMSimulator could import our archives; at the root in older archives.
+        path = f"{_q('ssd', 'Annotations')}/{_q('ssc', 'Annotation')}"
+        for a in [*self.system.findall(path), *self.root.findall(path)]:
             if a.get("type") != ANNOTATION_TYPE:
                 continue
             el = a.find(f"{{{PVI_NS}}}Scenario")

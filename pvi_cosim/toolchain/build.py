@@ -46,7 +46,7 @@ BUILTIN: dict[str, str] = {
 }
 
 # Bump when the post-processing below changes, so cached FMUs are rebuilt.
-_BUILD_RECIPE = "5"
+_BUILD_RECIPE = "6"
 
 
 def build_dir() -> Path:
@@ -132,7 +132,8 @@ def build_script(script: Path, target: Path, project_files: Sequence[Path] = ())
         project_files = [stage / Path(f).name for f in project_files]
         built = FmuBuilder.build_FMU(script, dest=tmp, project_files=list(project_files),
                                      canGetAndSetFMUstate=True, canSerializeFMUstate=True)
-        _add_units(Path(built), _declared_units(script, script.stem))
+        units, feedthrough = _declared(script, script.stem)
+        _rewrite_model_description(Path(built), units, feedthrough)
         _use_export_layer(Path(built))
         _add_c_host_support(Path(built))
         target.parent.mkdir(parents=True, exist_ok=True)
@@ -182,7 +183,8 @@ def _add_c_host_support(fmu: Path) -> bool:
     return False
 
 
-def _declared_units(script: Path, class_name: str) -> dict[str, str]:
+def _declared(script: Path, class_name: str) -> tuple[dict[str, str], dict[str, list[str]] | None]:
+    """The slave class's UNITS and FEEDTHROUGH ({output: inputs it reads directly}, None when absent)."""
     spec = importlib.util.spec_from_file_location(f"_pvi_build_{class_name}", script)
     assert spec is not None and spec.loader is not None
     module = importlib.util.module_from_spec(spec)
@@ -191,18 +193,44 @@ def _declared_units(script: Path, class_name: str) -> dict[str, str]:
         spec.loader.exec_module(module)
     finally:
         sys.path.remove(str(script.parent))
-    units = dict(getattr(getattr(module, class_name), "UNITS", {}))
+    cls = getattr(module, class_name)
+    units = dict(getattr(cls, "UNITS", {}))
     unknown = sorted({u for u in units.values() if u not in UNITS})
     if unknown:
         raise BadInput(f"{script}: UNITS uses units not in pvi_cosim.core.units: {', '.join(unknown)}")
-    return units
+    feedthrough = getattr(cls, "FEEDTHROUGH", None)
+    return units, None if feedthrough is None else {k: list(v) for k, v in feedthrough.items()}
 
 
-def _add_units(fmu: Path, units: dict[str, str]) -> None:
-    """Rewrite modelDescription.xml inside `fmu` with unit attributes and UnitDefinitions."""
+def _add_dependencies(root: ET.Element, feedthrough: dict[str, list[str]], where: str) -> None:
+    """`dependencies` on every ModelStructure/Outputs entry: the inputs it reads in the same step.
+
+    pythonfmu writes none, which means "depends on every input": OMSimulator then finds an algebraic
+    loop in every closed loop and iterates it each step. Our slaves compute their outputs in doStep,
+    so an output depends on no input directly (FEEDTHROUGH = {}); InitialUnknowns keep pythonfmu's
+    default, since exitInitializationMode does read the inputs.
+    """
+    svs = list(root.iter("ScalarVariable"))
+    index = {sv.get("name"): i for i, sv in enumerate(svs, start=1)}
+    inputs = {sv.get("name") for sv in svs if sv.get("causality") == "input"}
+    outputs = root.find("ModelStructure/Outputs")
+    for unknown in outputs if outputs is not None else []:
+        name = svs[int(unknown.get("index", "0")) - 1].get("name")
+        reads = feedthrough.get(name, [])
+        bad = [r for r in reads if r not in inputs]
+        if bad:
+            raise BadInput(f"{where}: FEEDTHROUGH: {name}: {', '.join(bad)} is not an input of the slave")
+        unknown.set("dependencies", " ".join(str(index[r]) for r in reads))
+
+
+def _rewrite_model_description(fmu: Path, units: dict[str, str], feedthrough: dict[str, list[str]] | None) -> None:
+    """Rewrite modelDescription.xml inside `fmu` with unit attributes, UnitDefinitions and the outputs'
+    dependencies (when the slave declares FEEDTHROUGH)."""
     with zipfile.ZipFile(fmu) as zin:
         entries = [(info, zin.read(info.filename)) for info in zin.infolist()]
     root = ET.fromstring(next(data for info, data in entries if info.filename == "modelDescription.xml"))
+    if feedthrough is not None:
+        _add_dependencies(root, feedthrough, str(fmu))
     used: list[str] = []
     for sv in root.iter("ScalarVariable"):
         unit = units.get(sv.get("name", ""))

@@ -48,8 +48,12 @@ def model_description(model: NativeModel, guid: str) -> bytes:
     ms = ET.SubElement(root, "ModelStructure")
     out_el = ET.SubElement(ms, "Outputs")
     init_el = ET.SubElement(ms, "InitialUnknowns")
+    position = {v.name: i for i, v in enumerate(model.variables, start=1)}
     for index in outputs:
-        ET.SubElement(out_el, "Unknown", index=str(index))
+        # dependencies="" says what OMSimulator needs to see no algebraic loop; InitialUnknowns keep the
+        # default (all), since exitInitializationMode computes the outputs from the inputs.
+        reads = model.variables[index - 1].reads
+        ET.SubElement(out_el, "Unknown", index=str(index), dependencies=" ".join(str(position[r]) for r in reads))
         ET.SubElement(init_el, "Unknown", index=str(index))
     return _xml(root)
 
@@ -116,8 +120,9 @@ def model_description_fmi3(model: NativeModel, token: str) -> bytes:
             attrs["unit"] = v.unit
         ET.SubElement(mv, _FMI3_TYPE[v.type], attrs)
     ms = ET.SubElement(root, "ModelStructure")
+    reads = {vrs[v.name]: v.reads for v in model.variables}
     for vr in outputs:
-        ET.SubElement(ms, "Output", valueReference=str(vr))
+        ET.SubElement(ms, "Output", valueReference=str(vr), dependencies=" ".join(str(vrs[r]) for r in reads[vr]))
     for vr in outputs:
         ET.SubElement(ms, "InitialUnknown", valueReference=str(vr))
     return _xml(root)

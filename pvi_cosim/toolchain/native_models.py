@@ -20,6 +20,9 @@ class Var:
     unit: str | None = None
     variability: str = "continuous"  # parameter: fixed or tunable; Real input/output: continuous
     description: str = ""
+    #: output: the inputs it reads directly, without a doStep (FMI `dependencies`). The C models
+    #: compute their outputs in doStep, so none does.
+    reads: tuple[str, ...] = ()
 
 
 def _p(name: str, start: float, unit: str, description: str, *, tunable: bool = False) -> Var:

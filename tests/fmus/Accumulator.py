@@ -8,6 +8,9 @@ from pythonfmu.enums import Fmi2Status
 
 
 class Accumulator(Fmi2Slave):
+    #: Outputs change only in doStep: none reads an input directly (ModelStructure dependencies="").
+    FEEDTHROUGH: dict = {}
+
     UNITS = {"u": "m/s", "x": "m", "x0": "m", "kick": "m"}
 
     def __init__(self, **kwargs):

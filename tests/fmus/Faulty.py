@@ -12,6 +12,9 @@ from pythonfmu.enums import Fmi2Status
 
 
 class Faulty(Fmi2Slave):
+    #: Outputs change only in doStep: none reads an input directly (ModelStructure dependencies="").
+    FEEDTHROUGH: dict = {}
+
     UNITS = {"u": "m", "y": "m"}
 
     def __init__(self, **kwargs):

@@ -4,6 +4,9 @@ from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Re
 
 
 class Gain(Fmi2Slave):
+    #: Outputs change only in doStep: none reads an input directly (ModelStructure dependencies="").
+    FEEDTHROUGH: dict = {}
+
     UNITS = {"u": "m", "y": "m/s", "gain": "1/s"}
 
     def __init__(self, **kwargs):

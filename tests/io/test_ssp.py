@@ -65,6 +65,25 @@ def hammer_ssp(tmp_path_factory: pytest.TempPathFactory) -> tuple[Scenario, Path
     return scenario, export_ssp(scenario, "tdc", tmp_path_factory.mktemp("ssp") / "hammer.ssp")
 
 
+def test_annotations_sit_where_omsimulator_reads_them(hammer_ssp):
+    """OMSimulator 3.0 (Model.cpp getSystemType, SystemWC importFromSSD_SimulationInformation) reads the
+    *first* ssc:Annotation of ssd:System by its literal prefixed names and refuses any root-level element
+    other than System, Units, Enumerations and DefaultExperiment."""
+    _, path = hammer_ssp
+    with zipfile.ZipFile(path) as zf:
+        xml = zf.read("SystemStructure.ssd")
+    root = ET.fromstring(xml)
+    assert [el.tag.rpartition("}")[2] for el in root] == ["System", "Units", "DefaultExperiment"]
+    first, second = root.find(_q("ssd", "System")).find(_q("ssd", "Annotations"))
+    assert first.get("type") == "org.openmodelica" and second.get("type") == "org.pvi-cosim.scenario"
+    info = first.find(f"{_q('oms', 'Annotations')}/{_q('oms', 'SimulationInformation')}")
+    master = info.find(_q("oms", "FixedStepMaster"))
+    assert master.get("description") == "oms-ma" and float(master.get("stepSize")) == 1e-3
+    for literal in (b"<ssc:Annotation type=\"org.openmodelica\">", b"<oms:Annotations>",
+                    b"<oms:SimulationInformation>", b"<oms:FixedStepMaster "):
+        assert literal in xml
+
+
 def test_exported_ssd_validates_and_describes_the_system(hammer_ssp):
     _, path = hammer_ssp
     ssd = read_ssd(str(path), validate=True)  # fmpy's SSP 1.0 schema
@@ -149,9 +168,14 @@ def _rewrite(src: Path, dst: Path, edit) -> Path:  # noqa: ANN001 - edit(root) c
     return dst
 
 
+def _drop_annotations(root: ET.Element) -> None:
+    system = root.find(_q("ssd", "System"))
+    system.remove(system.find(_q("ssd", "Annotations")))
+
+
 def _foreign(root: ET.Element) -> None:
     """What another tool might write: no pvi-cosim annotation, parameters on each component."""
-    root.remove(root.find(_q("ssd", "Annotations")))
+    _drop_annotations(root)
     system = root.find(_q("ssd", "System"))
     bindings = system.find(_q("ssd", "ParameterBindings"))
     system.remove(bindings)
@@ -266,7 +290,7 @@ def test_unsupported_ssd_content_is_a_clear_bad_input(hammer_ssp, tmp_path, edit
 def test_missing_stop_time_names_the_fix(hammer_ssp, tmp_path):
     def edit(root: ET.Element) -> None:
         root.remove(root.find(_q("ssd", "DefaultExperiment")))
-        root.remove(root.find(_q("ssd", "Annotations")))
+        _drop_annotations(root)
 
     bad = _rewrite(hammer_ssp[1], tmp_path / "nostop.ssp", edit)
     with pytest.raises(BadInput, match=r"experiment.stop: required key is missing.*--set experiment.stop="):
