@@ -182,16 +182,62 @@ def _instantiate_fails(host: Path, fmu: Path, tmp_path: Path, env: dict[str, str
     return done.stderr
 
 
-def test_bad_pythonhome_is_an_fmi_error_not_a_crash(host: Path, fmus: dict[str, Path], tmp_path: Path) -> None:
-    """With PYTHONHOME pointing elsewhere, Py_Initialize would abort the host (init_fs_encoding)."""
+def _run_once(host: Path, fmu: Path, tmp_path: Path, env: dict[str, str]) -> subprocess.CompletedProcess:
+    md = read_model_description(str(fmu))
+    fmu_dir = _unzip(fmu, tmp_path / "run")
+    return subprocess.run([str(host), str(fmu_dir), md.coSimulation.modelIdentifier, md.guid, "3", "0.001"],
+                          env=env, capture_output=True, text=True, timeout=60)
+
+
+def _broken_encodings(folder: Path) -> Path:
+    """A folder holding an `encodings` package that cannot be imported (what kills Py_Initialize)."""
+    (folder / "encodings").mkdir(parents=True)
+    (folder / "encodings" / "__init__.py").write_text("raise ImportError('a broken encodings package')\n")
+    return folder
+
+
+@pytest.mark.parametrize("env", ["PYTHONPATH", "PYTHONHOME", "both", "env -i"])
+def test_host_python_variables_are_ignored(host: Path, fmus: dict[str, Path], tmp_path: Path, env: str) -> None:
+    """The interpreter starts from an isolated PyConfig: a broken `encodings` on the host's PYTHONPATH,
+    a PYTHONHOME without Python, or no environment at all (fmusim-style `env -i`) change nothing."""
+    broken = str(_broken_encodings(tmp_path / "pp"))
+    empty = tmp_path / "no-python-here"
+    empty.mkdir()
+    envs = {"PYTHONPATH": {**MINIMAL_ENV, "PYTHONPATH": broken},
+            "PYTHONHOME": {**MINIMAL_ENV, "PYTHONHOME": str(empty)},
+            "both": {**MINIMAL_ENV, "PYTHONPATH": broken, "PYTHONHOME": str(empty), "PYTHONNOUSERSITE": "",
+                     "PYTHONSTARTUP": broken + "/encodings/__init__.py"},
+            "env -i": {}}
+    done = _run_once(host, fmus["TdcController"], tmp_path, envs[env])
+    assert done.returncode == 0, done.stderr
+    rows = done.stdout.split()
+    assert rows[0] == "time" and [float(t) for t in rows[1:]] == pytest.approx([0.0, 0.001, 0.002, 0.003])
+
+
+def test_empty_home_is_an_fmi_error_not_a_crash(host: Path, fmus: dict[str, Path], tmp_path: Path) -> None:
+    """PVI_PYTHONHOME (the one override) naming a folder without Python: NULL and a message saying what to do."""
     lib = shim.python_lib()
     assert lib is not None
     bad = tmp_path / "no-python-here"
     bad.mkdir()
-    log = _instantiate_fails(host, fmus["TdcController"], tmp_path, {"PYTHONHOME": str(bad)})
-    assert f"its home {bad} (from PYTHONHOME) has no standard library" in log
+    log = _instantiate_fails(host, fmus["TdcController"], tmp_path, {"PVI_PYTHONHOME": str(bad)})
+    assert f"its home {bad} (from PVI_PYTHONHOME) has no standard library" in log
     assert f"{bad}/lib/python{lib.version}/os.py is missing" in log
-    assert "Unset PYTHONHOME, or set it to the prefix of a Python" in log and str(lib.home) in log
+    assert "Unset PVI_PYTHONHOME, or set it to the prefix of a Python" in log and str(lib.home) in log
+
+
+def test_fake_home_is_an_fmi_error_not_a_crash(host: Path, fmus: dict[str, Path], tmp_path: Path) -> None:
+    """A home that passes the shim's file checks but whose standard library is broken: Python's start-up
+    fails in init_fs_encoding, which Py_Initialize turns into a fatal error; the shim reports the
+    PyStatus and returns NULL, and the host lives on."""
+    lib = shim.python_lib()
+    assert lib is not None
+    fake = tmp_path / "fake-home"
+    stdlib = _broken_encodings(fake / "lib" / f"python{lib.version}")
+    (stdlib / "os.py").write_text("# not the standard library\n")
+    log = _instantiate_fails(host, fmus["TdcController"], tmp_path, {"PVI_PYTHONHOME": str(fake)})
+    assert f"cannot start with home {fake} (from PVI_PYTHONHOME): Py_InitializeFromConfig failed" in log
+    assert "init_fs_encoding" in log  # Python's own reason, from the PyStatus
 
 
 def test_missing_libpython_is_an_fmi_error_not_a_crash(host: Path, tmp_path: Path) -> None:

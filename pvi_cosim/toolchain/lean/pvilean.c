@@ -16,8 +16,9 @@
  * else holds it; the log queue is looked at only when it is not empty; no C++ std::function, no
  * format-string parsing, no attribute-name strings built per call.
  *
- * In a process without Python (a C host), the first fmi2Instantiate initializes the interpreter on
- * a helper thread with Py_Initialize and releases the GIL, as pythonfmu does; the interpreter is
+ * In a process without Python (a C host), the pvishim library in front has initialized the interpreter
+ * (isolated, explicit home); without it the first fmi2Instantiate does so on a helper thread from an
+ * isolated PyConfig and releases the GIL, as pythonfmu does; the interpreter is
  * never finalized (libpython is kept loaded by the pvishim library, which the FMU build also adds).
  */
 #define PY_SSIZE_T_CLEAN
@@ -159,10 +160,17 @@ static fmi2Status fatal(Instance *in, const char *where) {
 
 static pthread_mutex_t init_lock = PTHREAD_MUTEX_INITIALIZER;
 
-static void *initialize_python(void *unused) {
-    (void)unused;
-    Py_Initialize();
-    PyEval_SaveThread(); /* the GIL is free for the host's threads; this thread only did the set-up */
+/* Only reached without the pvishim library in front (which starts Python itself, with an explicit
+ * home): an isolated PyConfig, so the host's PYTHON* variables cannot break the start-up, and the
+ * PyStatus checked, so a failure is an FMI error and never Py_Initialize's Py_FatalError. */
+static void *initialize_python(void *ok) {
+    PyConfig config;
+    PyConfig_InitIsolatedConfig(&config);
+    config.install_signal_handlers = 0; /* the host owns SIGINT */
+    PyStatus status = Py_InitializeFromConfig(&config);
+    PyConfig_Clear(&config);
+    *(int *)ok = !PyStatus_Exception(status);
+    if (*(int *)ok) PyEval_SaveThread(); /* the GIL is free for the host's threads; this thread only did the set-up */
     return NULL;
 }
 
@@ -172,7 +180,8 @@ static int ensure_python(void) {
     pthread_mutex_lock(&init_lock);
     if (!Py_IsInitialized()) {
         pthread_t thread;
-        if (pthread_create(&thread, NULL, initialize_python, NULL) != 0 || pthread_join(thread, NULL) != 0) rc = -1;
+        int ok = 0;
+        if (pthread_create(&thread, NULL, initialize_python, &ok) != 0 || pthread_join(thread, NULL) != 0 || !ok) rc = -1;
         if (!Py_IsInitialized()) rc = -1;
     }
     pthread_mutex_unlock(&init_lock);

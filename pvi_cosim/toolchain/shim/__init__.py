@@ -1,8 +1,9 @@
 """Make pythonfmu FMUs load in C hosts (FMU Compliance Checker, OMSimulator, FMIL-based tools).
 
 pythonfmu's linux64 binary uses libpython without linking it (pythonfmu issue #202), so a C host
-fails with `undefined symbol: _Py_NoneStruct`; and an embedded Python that cannot start (a wrong
-PYTHONHOME, a missing libpython) kills the host inside Py_Initialize. `patch_fmu` fixes a built FMU
+fails with `undefined symbol: _Py_NoneStruct`; and an embedded Python that cannot start (a broken
+`encodings` on the host's PYTHONPATH, a wrong home, a missing libpython) kills the host inside
+Py_Initialize. `patch_fmu` fixes a built FMU
 in place:
 
 - the export layer `binaries/linux64/<model>.so` (our lean one or pythonfmu's) moves to
@@ -12,8 +13,10 @@ in place:
   becomes `<model>.so`: it links no Python, so a host can always load it.
 
 Its fmi2Instantiate loads libpython with RTLD_GLOBAL (needed by C-extension modules such as `math`),
-pins the build interpreter's home and checks that the home has the standard library; if anything
-is missing it logs why (which Python, which home, what to install or set) and returns NULL.
+takes the build interpreter's home (or $PVI_PYTHONHOME), checks that it has the standard library and
+starts Python from an isolated PyConfig (the host's PYTHON* variables and user site ignored), checking
+every PyStatus; if anything fails it logs why (which Python, which home, Python's own message, what
+to install or set) and returns NULL.
 Otherwise it loads the layer and forwards every FMI call to it. In a process that already runs
 Python (fmpy, libcosimpy) it only forwards. See docs/fmu-hosts.md.
 
@@ -143,7 +146,7 @@ def build_shim(dest: Path, lib: PythonLib, cc: str) -> Path:
         # RUNPATH (new dtags) on LIBDIR: dlopen(soname) from the shim searches it; -fvisibility=hidden
         # keeps everything but the FMI functions private
         cmd = [cc, "-std=c11", "-O2", "-Wall", "-Wextra", "-fPIC", "-shared", "-fvisibility=hidden",
-               f"-I{tmp}", f"-I{_fmi_headers()}", f"-Wl,--enable-new-dtags,-rpath,{lib.libdir}", "-o", str(dest),
+               f"-I{tmp}", f"-I{_fmi_headers()}", f"-I{sysconfig.get_paths()['include']}", f"-Wl,--enable-new-dtags,-rpath,{lib.libdir}", "-o", str(dest),
                str(SHIM_SOURCE), "-ldl", "-lpthread"]
         done = subprocess.run(cmd, capture_output=True, text=True)
         if done.returncode != 0:

@@ -9,28 +9,39 @@
  * ("Fatal Python error: init_fs_encoding: ..."), with no FMI status returned.
  *
  * At the first fmi2Instantiate:
- *   1. if the process already runs an initialized Python (fmpy, libcosimpy, ...), it goes to 4;
+ *   1. if the process already runs an initialized Python (fmpy, libcosimpy, ...), it goes to 5;
  *   2. it loads libpython with RTLD_GLOBAL (the copy already loaded, else the soname through this
  *      library's RUNPATH, else the build interpreter's file): Python's C-extension modules (math,
  *      _struct, ...) look Python's symbols up in the global scope. If no libpython loads, it
  *      logs why and returns NULL;
- *   3. it finds the home the interpreter will use: $PYTHONHOME if set, else the build
- *      interpreter's sys.base_prefix if this libpython is the build's file (pinned with
- *      Py_SetPythonHome, and Py_SetProgramName with its executable, so that the stdlib and
- *      sys.executable are not those of whatever `python3` is first on the host's PATH). If that
+ *   3. it picks the home explicitly: $PVI_PYTHONHOME if set, else the build interpreter's
+ *      sys.base_prefix if this libpython is the build's file (with its executable as the program
+ *      name, so that sys.executable is not whatever `python3` is first on the host's PATH). If that
  *      home lacks the standard library (lib/pythonX.Y/os.py, encodings/), it logs which Python,
  *      which home and what to install or set, and returns NULL;
- *   4. it loads <model>_python.so (RTLD_LOCAL) and forwards fmi2Instantiate and all later calls.
- * The checks are repeated for every instantiation until one succeeds; libpython stays loaded for
- * the life of the process (the interpreter is never finalized), the layer as long as this library.
- * Set PVI_SHIM_DEBUG=1 to have it report what it did on stderr.
+ *   4. it initializes the interpreter itself, on a helper thread, from an *isolated* PyConfig: the
+ *      host's PYTHONPATH, PYTHONHOME, PYTHONSTARTUP, ... and the user site are ignored (a broken
+ *      `encodings` on the host's PYTHONPATH would otherwise abort it), no signal handlers are
+ *      installed (the host owns SIGINT). Every PyStatus is checked: a failure (say a home whose
+ *      standard library is broken) is logged with Python's own message and instantiate returns
+ *      NULL; Py_Initialize, which turns such a failure into Py_FatalError, is never called. A failed
+ *      initialization is not retried (a half-initialized runtime cannot be started again);
+ *   5. it loads <model>_python.so (RTLD_LOCAL) and forwards fmi2Instantiate and all later calls;
+ *      the layer finds Python initialized and leaves it as it is.
+ * The checks of 2 and 3 are repeated for every instantiation until one succeeds; libpython stays
+ * loaded for the life of the process (the interpreter is never finalized), the layer as long as this
+ * library. Set PVI_SHIM_DEBUG=1 to have it report what it did on stderr.
  *
  * pvishim_config.h (written by pvi_cosim/shim.py) defines PVI_LIBPYTHON_SONAME,
  * PVI_LIBPYTHON_PATH, PVI_PYTHON_VERSION ("3.11"), PVI_PYTHON_HOME (narrow) and PVI_PYTHON_HOME_W
  * (wide) string literals, and PVI_PYTHON_EXECUTABLE_W (wide) if the build interpreter's executable
  * is known.
  */
-#define _GNU_SOURCE
+/* Python.h for the PyConfig layout and the function types only: this library does not link libpython,
+ * every Python function is looked up with dlsym once libpython is loaded. */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+
 #include <dlfcn.h>
 #include <limits.h>
 #include <link.h>
@@ -123,16 +134,15 @@ static int is_file(const char *path) {
     return stat(path, &st) == 0 && S_ISREG(st.st_mode);
 }
 
-/* Pins the build interpreter's home unless PYTHONHOME is set; the home Python will use goes to `home`
- * ("" if it cannot be known: another libpython and no PYTHONHOME, Python then searches by itself). */
-static void choose_home(char *home, size_t size, const char **source) {
-    const char *env = getenv("PYTHONHOME");
+/* The home Python will use goes to `home`, the program name to `*program` ("" and NULL when this
+ * libpython is not the build's and PVI_PYTHONHOME is unset: Python then searches by itself). */
+static void choose_home(char *home, size_t size, const char **source, const wchar_t **program) {
+    const char *env = getenv("PVI_PYTHONHOME");
     home[0] = '\0';
+    *program = NULL;
     if (env && *env) {
-        /* PYTHONHOME=prefix[:exec_prefix]: the stdlib is under prefix */
-        size_t n = strcspn(env, ":");
-        snprintf(home, size, "%.*s", (int)n, env);
-        *source = "PYTHONHOME";
+        snprintf(home, size, "%s", env);
+        *source = "PVI_PYTHONHOME";
         return;
     }
     if (!is_build_libpython(libpython_handle)) {
@@ -140,31 +150,16 @@ static void choose_home(char *home, size_t size, const char **source) {
         *source = "none";
         return;
     }
-    void (*set_home)(const wchar_t *) = (void (*)(const wchar_t *))dlsym(libpython_handle, "Py_SetPythonHome");
-    if (set_home) {
-        static const wchar_t pinned[] = PVI_PYTHON_HOME_W; /* Py_SetPythonHome keeps the pointer */
-        set_home(pinned);
-        debug("Py_SetPythonHome", PVI_PYTHON_HOME);
 #ifdef PVI_PYTHON_EXECUTABLE_W
-        void (*set_program)(const wchar_t *) = (void (*)(const wchar_t *))dlsym(libpython_handle, "Py_SetProgramName");
-        if (set_program) {
-            static const wchar_t program[] = PVI_PYTHON_EXECUTABLE_W;
-            set_program(program);
-            debug("Py_SetProgramName", "the build interpreter's base executable");
-        }
+    static const wchar_t executable[] = PVI_PYTHON_EXECUTABLE_W;
+    *program = executable;
 #endif
-    } else {
-        setenv("PYTHONHOME", PVI_PYTHON_HOME, 0);
-        debug("PYTHONHOME set", PVI_PYTHON_HOME);
-    }
     snprintf(home, size, "%s", PVI_PYTHON_HOME);
     *source = "the build interpreter";
 }
 
-static int check_home(char *why, size_t size) {
-    char home[PATH_MAX], path[PATH_MAX + 64];
-    const char *source = "";
-    choose_home(home, sizeof home, &source);
+static int check_home(const char *home, const char *source, char *why, size_t size) {
+    char path[PATH_MAX + 64];
     if (!home[0]) return 1;
     static const char *const needed[] = {"os.py", "encodings/__init__.py"};
     for (size_t k = 0; k < sizeof needed / sizeof *needed; k++) {
@@ -174,10 +169,10 @@ static int check_home(char *why, size_t size) {
                  "the embedded Python " PVI_PYTHON_VERSION " (%s) cannot start: its home %s (from %s) has no standard "
                  "library (%s is missing). %s",
                  PVI_LIBPYTHON_SONAME, home, source, path,
-                 strcmp(source, "PYTHONHOME") == 0
-                     ? "Unset PYTHONHOME, or set it to the prefix of a Python " PVI_PYTHON_VERSION " installation "
+                 strcmp(source, "PVI_PYTHONHOME") == 0
+                     ? "Unset PVI_PYTHONHOME, or set it to the prefix of a Python " PVI_PYTHON_VERSION " installation "
                        "(this FMU was built with " PVI_PYTHON_HOME ")"
-                     : "Reinstall Python " PVI_PYTHON_VERSION " at " PVI_PYTHON_HOME ", or set PYTHONHOME to the "
+                     : "Reinstall Python " PVI_PYTHON_VERSION " at " PVI_PYTHON_HOME ", or set PVI_PYTHONHOME to the "
                        "prefix of a Python " PVI_PYTHON_VERSION " installation");
         return 0;
     }
@@ -185,7 +180,86 @@ static int check_home(char *why, size_t size) {
     return 1;
 }
 
-/* ---- step 4: the export layer ---- */
+/* ---- step 4: an isolated interpreter ---- */
+
+#define PY_FUNCTIONS(X)                                                                              \
+    X(PyConfig_InitIsolatedConfig) X(PyConfig_SetBytesString) X(PyConfig_SetString) X(PyConfig_Clear) \
+    X(Py_InitializeFromConfig) X(PyStatus_Exception) X(PyEval_SaveThread)
+
+static struct {
+#define PY_MEMBER(name) __typeof__(&name) name;
+    PY_FUNCTIONS(PY_MEMBER)
+#undef PY_MEMBER
+} py;
+
+typedef struct {
+    const char *home, *source;
+    const wchar_t *program;
+    char *why;
+    size_t size;
+    int ok;
+} InitJob;
+
+static int status_ok(InitJob *job, PyStatus status, const char *step) {
+    if (!py.PyStatus_Exception(status)) return 1;
+    snprintf(job->why, job->size,
+             "the embedded Python " PVI_PYTHON_VERSION " (%s) cannot start with home %s (from %s): %s failed%s%s%s%s",
+             PVI_LIBPYTHON_SONAME, job->home[0] ? job->home : "(Python's own search)", job->source, step,
+             status.func ? " in " : "", status.func ? status.func : "", status.err_msg ? ": " : "",
+             status.err_msg ? status.err_msg : "");
+    return 0;
+}
+
+/* Runs on a helper thread, as pythonfmu's and our layer's own start-up do: the thread that initializes
+ * then releases the GIL, so any host thread can take it with PyGILState_Ensure. */
+static void *initialize_isolated(void *arg) {
+    InitJob *job = arg;
+    PyConfig config;
+    py.PyConfig_InitIsolatedConfig(&config);
+    config.install_signal_handlers = 0;
+    job->ok = (!job->home[0] || status_ok(job, py.PyConfig_SetBytesString(&config, &config.home, job->home), "setting the home")) &&
+              (!job->program || status_ok(job, py.PyConfig_SetString(&config, &config.program_name, job->program),
+                                          "setting the program name")) &&
+              status_ok(job, py.Py_InitializeFromConfig(&config), "Py_InitializeFromConfig");
+    py.PyConfig_Clear(&config);
+    if (job->ok) py.PyEval_SaveThread();
+    return NULL;
+}
+
+static char init_failure[2048]; /* set once an initialization has failed: it is not tried again */
+
+static int start_python(char *why, size_t size) {
+    if (init_failure[0]) {
+        snprintf(why, size, "%s", init_failure);
+        return 0;
+    }
+    char home[PATH_MAX];
+    const char *source = "";
+    const wchar_t *program = NULL;
+    choose_home(home, sizeof home, &source, &program);
+    if (!check_home(home, source, why, size)) return 0;
+#define PY_RESOLVE(name)                                                                                     \
+    if (!(py.name = (__typeof__(&name))dlsym(libpython_handle, #name))) {                                   \
+        snprintf(why, size, "the Python library " PVI_LIBPYTHON_SONAME " has no %s (Python 3.8 or later needed)", #name); \
+        return 0;                                                                                           \
+    }
+    PY_FUNCTIONS(PY_RESOLVE)
+#undef PY_RESOLVE
+    InitJob job = {home, source, program, why, size, 0};
+    pthread_t thread;
+    if (pthread_create(&thread, NULL, initialize_isolated, &job) != 0 || pthread_join(thread, NULL) != 0) {
+        snprintf(why, size, "cannot start a thread to initialize the embedded Python");
+        return 0;
+    }
+    if (!job.ok) {
+        snprintf(init_failure, sizeof init_failure, "%s", why);
+        return 0;
+    }
+    debug("isolated interpreter initialized with home", home[0] ? home : "(Python's own search)");
+    return 1;
+}
+
+/* ---- step 5: the export layer ---- */
 
 static int load_layer(char *why, size_t size) {
     Dl_info self;
@@ -223,7 +297,7 @@ static int prepare(char *why, size_t size) {
     pthread_mutex_lock(&load_lock);
     if (!layer_handle) {
         if (python_running()) debug("Python already initialized in this process; no checks", NULL);
-        else ok = load_libpython(why, size) && check_home(why, size);
+        else ok = load_libpython(why, size) && start_python(why, size);
         ok = ok && load_layer(why, size);
     }
     pthread_mutex_unlock(&load_lock);
