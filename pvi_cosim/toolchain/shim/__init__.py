@@ -146,7 +146,8 @@ def build_shim(dest: Path, lib: PythonLib, cc: str) -> Path:
         # RUNPATH (new dtags) on LIBDIR: dlopen(soname) from the shim searches it; -fvisibility=hidden
         # keeps everything but the FMI functions private
         cmd = [cc, "-std=c11", "-O2", "-Wall", "-Wextra", "-fPIC", "-shared", "-fvisibility=hidden",
-               f"-I{tmp}", f"-I{_fmi_headers()}", f"-I{sysconfig.get_paths()['include']}", f"-Wl,--enable-new-dtags,-rpath,{lib.libdir}", "-o", str(dest),
+               f"-I{tmp}", f"-I{_fmi_headers()}", f"-I{sysconfig.get_paths()['include']}",
+               f"-Wl,--enable-new-dtags,-rpath,{lib.libdir}", "-o", str(dest),
                str(SHIM_SOURCE), "-ldl", "-lpthread"]
         done = subprocess.run(cmd, capture_output=True, text=True)
         if done.returncode != 0:
