@@ -113,11 +113,7 @@ def _cmd_export_fmu(args: argparse.Namespace) -> int:
     from pvi_cosim.scenario.schema import Scenario
 
     scenario = Scenario.load(Path(args.scenario), args.set)
-    print(export_container_fmu(scenario, _export_case(scenario, args.case), Path(args.output)))
-    if scenario.model.experiment.algorithm != "jacobi":
-        print("pvi-cosim: note: the container couples its FMUs Jacobi-style (one step of delay around the loop); "
-              "it reproduces experiment.algorithm: jacobi, not " + scenario.model.experiment.algorithm,
-              file=sys.stderr)
+    print(export_container_fmu(scenario, _export_case(scenario, args.case), Path(args.output), native=args.native))
     return EXIT_OK
 
 
@@ -229,6 +225,9 @@ def build_parser() -> argparse.ArgumentParser:
             p.add_argument("--self-contained", action="store_true",
                            help="put the disturbance signals into the archive as a signal-source FMU: "
                                 "no system inputs, any SSP tool runs the experiment (docs/ssp.md)")
+        else:
+            p.add_argument("--native", action="store_true",
+                           help="refuse FMUs that need Python: the closed loop is one Python-free FMU (docs/ssp.md)")
         p.set_defaults(func=func)
 
     for name, (module, text) in PASSTHROUGH.items():
