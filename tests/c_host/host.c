@@ -2,7 +2,8 @@
  * A minimal FMI 2.0 co-simulation host in C, for tests/toolchain/test_c_host.py.
  *
  * It has no Python of its own: it dlopen()s the FMU's binaries/linux64/<id>.so with RTLD_LOCAL (as
- * FMIL-based tools, the FMU Compliance Checker and OMSimulator do) and runs the full calling
+ * FMIL-based tools, the FMU Compliance Checker and OMSimulator do; compiled with mingw-w64 for win64 it
+ * loads binaries/win64/<id>.dll with LoadLibraryA, for wine) and runs the full calling
  * sequence: instantiate, setupExperiment, set parameters, enter/exit initialization, then for each
  * of N steps set inputs, doStep, get outputs; finally terminate and freeInstance.
  *
@@ -12,11 +13,27 @@
  *   -c VALUE,...  constant values for the -i inputs
  *   -f FILE       input values for the -i inputs, one line per step (comma or space separated)
  *   -o VR,VR,...  Real outputs, printed after initialization and after every step
+ *   -s 1          also set the first inputs in initialization mode (the values at the start time)
  * Output: CSV on stdout, "time,<vr>,..." header, then one row per communication point, %.17g.
  * Exit status: 0 on success, 2 on bad usage, 3 on a load or FMI failure.
  */
+#ifdef _WIN32
+#include <windows.h>
+#define dlopen(path, flags) ((void *)LoadLibraryA(path))
+#define dlsym(lib, name) ((void *)GetProcAddress((HMODULE)(lib), name))
+#define dlclose(lib) FreeLibrary((HMODULE)(lib))
+#define dlerror() "LoadLibraryA failed"
+#define strtok_r strtok_s
+#define PLATFORM "win64"
+#define LIB_EXT ".dll"
+#define URI_ROOT "file:///"
+#else
 #define _POSIX_C_SOURCE 200809L
 #include <dlfcn.h>
+#define PLATFORM "linux64"
+#define LIB_EXT ".so"
+#define URI_ROOT "file://"
+#endif
 #include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -90,7 +107,7 @@ int main(int argc, char **argv) {
     double h = strtod(argv[5], NULL);
     fmi2ValueReference pvr[MAX_VARS], ivr[MAX_VARS], ovr[MAX_VARS];
     fmi2Real pval[MAX_VARS], ival[MAX_VARS], oval[MAX_VARS];
-    int np = 0, ni = 0, no = 0, nc = 0;
+    int np = 0, ni = 0, no = 0, nc = 0, start_inputs = 0;
     FILE *infile = NULL;
     for (int a = 6; a < argc; a++) {
         if (a + 1 >= argc) return 2;
@@ -114,6 +131,8 @@ int main(int argc, char **argv) {
             }
         } else if (!strcmp(opt, "-o")) {
             no = parse_vrs(arg, ovr);
+        } else if (!strcmp(opt, "-s")) {
+            start_inputs = atoi(arg);
         } else {
             fprintf(stderr, "host: unknown option %s\n", opt);
             return 2;
@@ -125,8 +144,10 @@ int main(int argc, char **argv) {
     }
 
     char lib_path[4096], resources[4200];
-    snprintf(lib_path, sizeof lib_path, "%s/binaries/linux64/%s.so", dir, model);
-    snprintf(resources, sizeof resources, "file://%s/resources", dir);
+    snprintf(lib_path, sizeof lib_path, "%s/binaries/" PLATFORM "/%s" LIB_EXT, dir, model);
+    snprintf(resources, sizeof resources, URI_ROOT "%s/resources", dir);
+    for (char *p = resources; *p; p++)
+        if (*p == '\\') *p = '/';
     void *lib = dlopen(lib_path, RTLD_NOW | RTLD_LOCAL);
     if (!lib) {
         fprintf(stderr, "host: dlopen failed: %s\n", dlerror());
@@ -161,12 +182,20 @@ int main(int argc, char **argv) {
     CHECK(setupExperiment(c, fmi2False, 0.0, 0.0, fmi2False, 0.0));
     if (np) CHECK(setReal(c, pvr, (size_t)np, pval));
     CHECK(enterInit(c));
+    char line[8192];
+    int have_line = 0;
+    if (start_inputs && ni) {
+        if (infile) {
+            if (!fgets(line, sizeof line, infile) || parse_reals(line, ival, MAX_VARS) < ni) return 2;
+            have_line = 1; /* it is also the first step's */
+        }
+        CHECK(setReal(c, ivr, (size_t)ni, ival));
+    }
     CHECK(exitInit(c));
 
     printf("time");
     for (int j = 0; j < no; j++) printf(",%u", (unsigned)ovr[j]);
     printf("\n");
-    char line[8192];
     for (long k = 0; k <= steps; k++) {
         double t = (double)k * h;
         if (k > 0) CHECK(doStep(c, (double)(k - 1) * h, h, fmi2True));
@@ -176,7 +205,7 @@ int main(int argc, char **argv) {
         printf("\n");
         if (k == steps || !ni) continue;
         /* inputs for the step starting at t: the file's line k (1-based k+1), or the constants */
-        if (infile) {
+        if (infile && !(k == 0 && have_line)) {
             if (!fgets(line, sizeof line, infile) || parse_reals(line, ival, MAX_VARS) < ni) {
                 fprintf(stderr, "host: input file too short or malformed at step %ld\n", k);
                 return 2;

@@ -12,7 +12,6 @@ import numpy as np
 import pytest
 from fmpy.ssp.simulation import simulate_ssp
 from fmpy.ssp.ssd import read_ssd
-from fmpy.validation import validate_fmu
 
 from pvi_cosim.app.cli import main
 from pvi_cosim.core.errors import BadInput
@@ -27,7 +26,7 @@ from pvi_cosim.signals import disturbances
 
 ROOT = Path(__file__).resolve().parents[2]
 HAMMER = ROOT / "scenarios" / "hammer.yaml"
-#: fmpy's SSP master and the container FMU do not reproduce our runs once the plant's sensor noise is on
+#: fmpy's SSP master does not reproduce our runs once the plant's sensor noise is on
 #: (relative differences ~2e-4 in a_p from the second sample; with the noise off they agree exactly,
 #: levelling FMU included): the comparisons with them run the realistic rig without its noise.
 NOISE_OFF = ["components.plant.parameters.sensor_noise_psd=0", "components.plant.parameters.adc_noise_rms=0",
@@ -308,36 +307,6 @@ def test_not_an_ssp(tmp_path):
     with zipfile.ZipFile(tmp_path / "y.ssp", "w") as zf:
         zf.writestr("other.xml", "<a/>")
     assert main(["run", str(tmp_path / "y.ssp")]) == 2
-
-
-# seismic: the base is already displaced at t_0, so the inputs' values during initialization matter.
-@pytest.mark.parametrize("name, stop", [("hammer", "2"), ("seismic", "1")])
-def test_container_fmu_validates_and_equals_our_jacobi_master(tmp_path, name, stop):
-    scenario = Scenario.load(ROOT / "scenarios" / f"{name}.yaml",
-                             [f"experiment.stop={stop}", "experiment.algorithm=jacobi", *NOISE_OFF])
-    fmu = export_container_fmu(scenario, "tdc", tmp_path / "closed_loop.fmu")
-    assert validate_fmu(str(fmu)) == []
-    md = fmpy.read_model_description(str(fmu))
-    by = {}
-    for v in md.modelVariables:
-        by.setdefault(v.causality, []).append(v.name)
-    assert by["independent"] == ["time"] and md.modelVariables[0].valueReference == 0
-    assert by["input"] == ["F_d", "x_base", "v_base", "a_base"]
-    assert by["output"][:5] == ["a_p", "v_p", "x_p", "acc_sensor", "V_valve"]
-    start = {v.name: v.start for v in md.modelVariables}
-    assert start["controller.Mbar_p"] == "0.04" and start["controller.enabled"] == "true"
-    # fmpy's container runtime initializes the inner FMUs before it passes on any input, so our
-    # master is compared with its inputs set only from the first step (start_inputs=False).
-    sigs, r = our_jacobi(scenario, "tdc", start_inputs=False)
-    if name == "seismic":
-        assert sigs["base_displacement"][0] != 0.0
-    exp = scenario.model.experiment
-    res = fmpy.simulate_fmu(str(fmu), start_time=exp.start, stop_time=exp.stop, output_interval=exp.step,
-                            input=zoh_input(signal_grid(scenario), sigs),
-                            output=[n.split(".")[1] for n in COMPARED])
-    np.testing.assert_array_equal(res["time"], r.time)
-    for name in COMPARED:
-        assert_same(r.columns[name], res[name.split(".")[1]], name)
 
 
 def test_passive_container_fmu_is_the_exact_passive_response(tmp_path, passive_hammer):

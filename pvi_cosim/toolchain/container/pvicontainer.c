@@ -117,7 +117,9 @@ static void say(Container *c, fmi2Status status, const char *fmt, ...) {
 }
 
 /* The inner FMUs log through here: the message is kept for the container's own error line and passed
- * on to the host under the container's name, prefixed with the component's. */
+ * on to the host under the container's name, prefixed with the component's. The inner FMUs always
+ * log (pythonfmu's layers say nothing at all otherwise, not even why instantiate failed); what
+ * reaches the host is filtered here: everything when its logging is on, else warnings and worse. */
 static void inner_logger(fmi2ComponentEnvironment env, fmi2String instance, fmi2Status status, fmi2String category,
                          fmi2String message, ...) {
     Container *c = env;
@@ -127,7 +129,7 @@ static void inner_logger(fmi2ComponentEnvironment env, fmi2String instance, fmi2
     vsnprintf(text, sizeof text, message ? message : "", args);
     va_end(args);
     if (status > fmi2OK) snprintf(c->last, sizeof c->last, "%s", text);
-    if (c->host && c->host->logger)
+    if (c->host && c->host->logger && (c->logging_on || status > fmi2OK))
         c->host->logger(c->host->componentEnvironment, c->name, status, category, "%s: %s", instance ? instance : "?",
                         text);
 }
@@ -397,7 +399,7 @@ static int load_inner(Container *c, Inner *in, const char *res, fmi2Boolean visi
     char *uri = path_to_uri(path);
     if (!uri) return 0;
     c->last[0] = '\0';
-    in->c = in->fmi2Instantiate(in->name, fmi2CoSimulation, in->guid, uri, &c->inner_cb, visible, c->logging_on);
+    in->c = in->fmi2Instantiate(in->name, fmi2CoSimulation, in->guid, uri, &c->inner_cb, visible, fmi2True);
     free(uri);
     if (!in->c) {
         say(c, fmi2Error, "%s: fmi2Instantiate returned NULL%s%s", in->name, c->last[0] ? ": " : "", c->last);
@@ -464,9 +466,10 @@ void fmi2FreeInstance(fmi2Component comp) { free_container(comp); }
 fmi2Status fmi2SetDebugLogging(fmi2Component comp, fmi2Boolean loggingOn, size_t n, const fmi2String categories[]) {
     Container *c = comp;
     c->logging_on = loggingOn;
-    for (int k = 0; k < c->n_inner; k++) {
+    /* Off: the inner FMUs keep logging and inner_logger filters. On: they get the host's categories. */
+    for (int k = 0; loggingOn && k < c->n_inner; k++) {
         Inner *in = &c->inner[k];
-        INNER(in, in->fmi2SetDebugLogging(in->c, loggingOn, n, categories), "fmi2SetDebugLogging");
+        INNER(in, in->fmi2SetDebugLogging(in->c, fmi2True, n, categories), "fmi2SetDebugLogging");
     }
     return fmi2OK;
 }
