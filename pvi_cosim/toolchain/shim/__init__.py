@@ -231,8 +231,8 @@ def describe() -> str:
     return "\n".join([
         f"build interpreter:  {sys.executable} (Python {sys.version.split()[0]})",
         f"libpython:          {lib.soname} (Python {lib.version}), found through RUNPATH {lib.libdir}",
-        f"pinned home:        {lib.home} (Py_SetPythonHome, unless PYTHONHOME is set)",
-        f"sys.executable:     {lib.executable} (Py_SetProgramName, with the home)",
+        f"home:               {lib.home} (isolated PyConfig; host PYTHON* ignored; PVI_PYTHONHOME overrides)",
+        f"sys.executable:     {lib.executable} (the PyConfig's program name, with the home)",
         f"shim compiler:      {compiler()}; patchelf: {patchelf()}",
         "A C host needs this same Python installation at this same path; no environment variable.",
     ])

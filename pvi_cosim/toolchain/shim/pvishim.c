@@ -217,9 +217,14 @@ static void *initialize_isolated(void *arg) {
     PyConfig config;
     py.PyConfig_InitIsolatedConfig(&config);
     config.install_signal_handlers = 0;
+    char program[PATH_MAX + 32];
+    /* PVI_PYTHONHOME's own interpreter as sys.executable, not whatever python3 is first on PATH */
+    snprintf(program, sizeof program, "%s/bin/python" PVI_PYTHON_VERSION, job->home);
     job->ok = (!job->home[0] || status_ok(job, py.PyConfig_SetBytesString(&config, &config.home, job->home), "setting the home")) &&
-              (!job->program || status_ok(job, py.PyConfig_SetString(&config, &config.program_name, job->program),
-                                          "setting the program name")) &&
+              (job->program ? status_ok(job, py.PyConfig_SetString(&config, &config.program_name, job->program),
+                                        "setting the program name")
+               : !job->home[0] || status_ok(job, py.PyConfig_SetBytesString(&config, &config.program_name, program),
+                                            "setting the program name")) &&
               status_ok(job, py.Py_InitializeFromConfig(&config), "Py_InitializeFromConfig");
     py.PyConfig_Clear(&config);
     if (job->ok) py.PyEval_SaveThread();
