@@ -13,7 +13,6 @@ from pathlib import Path
 import fmpy
 import numpy as np
 import pytest
-import yaml
 from fmpy.validation import validate_fmu
 
 from pvi_cosim.app.cli import main
@@ -224,21 +223,6 @@ def test_platforms_are_those_every_inner_fmu_has(tmp_path: Path) -> None:
 
 
 # -- the Python-free closed loop: export-fmu --native ------------------------------------------------------
-
-@pytest.fixture(scope="module")
-def native_loop(tmp_path_factory: pytest.TempPathFactory) -> Scenario:
-    """hammer_native.yaml without its levelling loop (the one component with no native twin)."""
-    doc = yaml.safe_load((SCENARIOS / "hammer_native.yaml").read_text())
-    del doc["components"]["levelling"]
-    doc["connections"] = [c for c in doc["connections"] if "levelling" not in c["from"] + c["to"]]
-    for case in doc["cases"].values():
-        case["components"].pop("levelling", None)
-    doc["experiment"].update(order=["controller", "plant"], stop=2.0)
-    doc["record"]["variables"] = [v for v in doc["record"]["variables"] if not v.startswith("levelling")]
-    path = tmp_path_factory.mktemp("native_loop") / "hammer_native_loop.yaml"
-    path.write_text(yaml.safe_dump(doc, sort_keys=False))
-    return Scenario.load(path)
-
 
 def test_native_refuses_python_fmus(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["export-fmu", str(SCENARIOS / "hammer_native.yaml"), "--case", "tdc", "--native",
