@@ -200,8 +200,16 @@
 
 - id: container-input-not-held
   file: pvi_cosim/io/container.py
-  old: "times = np.concatenate([[t[0] - (t[1] - t[0])], np.repeat(t, 2)[:-1]])"
-  new: "times = np.concatenate([[t[0] - (t[1] - t[0])], np.repeat(t, 2)[1:]])"
-  why: the container FMU's input table shifted by half a sample pair (the value after each grid time comes a step late)
+  old: "arr[SIGNAL_CONNECTORS[s]] = np.repeat(np.asarray(v, dtype=float), 2)[:-1]"
+  new: "arr[SIGNAL_CONNECTORS[s]] = np.repeat(np.asarray(v, dtype=float), 2)[1:]"
+  why: the container FMU's input table shifted by half a sample pair (each signal value comes a step early)
   tests:
     - tests/io/test_ssp.py::test_passive_container_fmu_is_the_exact_passive_response
+
+- id: container-initial-outputs-not-passed
+  file: pvi_cosim/toolchain/container/pvicontainer.c
+  old: "fmi2Status s = get_outputs(c, &c->inner[c->order[k]]);"
+  new: "fmi2Status s = fmi2OK;"
+  why: the container's first step sees the inner outputs' start values, not the initial outputs (what fmpy's runtime did)
+  tests:
+    - "tests/io/test_container.py::test_container_equals_our_master_bit_for_bit[hammer-sampled-2]"
