@@ -200,9 +200,9 @@
 
 - id: container-input-not-held
   file: pvi_cosim/io/container.py
-  old: "arr[SIGNAL_CONNECTORS[s]] = np.repeat(np.asarray(v, dtype=float), 2)[:-1]"
-  new: "arr[SIGNAL_CONNECTORS[s]] = np.repeat(np.asarray(v, dtype=float), 2)[1:]"
-  why: the container FMU's input table shifted by half a sample pair (each signal value comes a step early)
+  old: "times = np.repeat(t, 2)[1:]"
+  new: "times = np.repeat(t, 2)[:-1] + (t[1] - t[0])"
+  why: the container FMU's input table a step late (signal[k-1] held over [t_k, t_k+1))
   tests:
     - tests/io/test_ssp.py::test_passive_container_fmu_is_the_exact_passive_response
 
