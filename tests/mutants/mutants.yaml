@@ -213,3 +213,11 @@
   why: the container's first step sees the inner outputs' start values, not the initial outputs (what fmpy's runtime did)
   tests:
     - "tests/io/test_container.py::test_container_equals_our_master_bit_for_bit[hammer-sampled-2]"
+
+- id: shim-reads-host-python-variables
+  file: pvi_cosim/toolchain/shim/pvishim.c
+  old: "py.PyConfig_InitIsolatedConfig(&config);"
+  new: "py.PyConfig_InitIsolatedConfig(&config); config.isolated = 0; config.use_environment = 1;"
+  why: the embedded Python reads the host's PYTHONPATH again (a broken encodings there aborts the host)
+  tests:
+    - "tests/toolchain/test_c_host.py::test_host_python_variables_are_ignored[PYTHONPATH]"
