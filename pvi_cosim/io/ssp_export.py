@@ -199,7 +199,12 @@ def build_ssd(scenario: Scenario, case: str, system: System, fmu_names: dict[str
             u = ET.SubElement(uel, _q("ssc", "Unit"), name=name)
             ET.SubElement(u, _q("ssc", "BaseUnit"), {k: _fmt(v) for k, v in base.items()})
     exp = m.experiment
-    ET.SubElement(root, _q("ssd", "DefaultExperiment"), startTime=repr(exp.start), stopTime=repr(exp.stop))
+    de = ET.SubElement(root, _q("ssd", "DefaultExperiment"), startTime=repr(exp.start), stopTime=repr(exp.stop))
+    # OMSimulator reads its result settings here and, finding no annotation, warns "Wrong/deprecated
+    # content detected"; the file name is its own default for a model without one.
+    oms = ET.SubElement(ET.SubElement(de, _q("ssd", "Annotations")), _q("ssc", "Annotation"), type=OMS_ANNOTATION_TYPE)
+    ET.SubElement(ET.SubElement(oms, _q("oms", "Annotations")), _q("oms", "SimulationInformation"),
+                  resultFile=f"{scenario.name}_res.mat", loggingInterval="0.0", bufferSize="10")
     # Both annotations sit on ssd:System: OMSimulator rejects a root-level ssd:Annotations ("wrong xml
     # schema detected") and reads only the *first* ssc:Annotation of the system, so its own comes first.
     annotations = ET.SubElement(sysel, _q("ssd", "Annotations"))

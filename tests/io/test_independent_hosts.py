@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import scipy.io
 
 from pvi_cosim.cosim.master import simulate
 from pvi_cosim.io.container import export_container_fmu
@@ -46,48 +47,62 @@ def fmucheck() -> str | None:
     return _tool("PVI_FMUCHECK", "/work/fmuchk/install/fmuCheck.linux64", shutil.which("fmuCheck.linux64") or "")
 
 
-def _jacobi(scenario: Scenario, case: str) -> dict[str, np.ndarray]:
+def _ours(scenario: Scenario, case: str, record: list[str] = PAYLOAD) -> dict[str, np.ndarray]:
     m = scenario.model
     t = signal_grid(scenario)
     sigs = disturbances.evaluate(disturbances.build_sources(m.disturbances, scenario.where, scenario.path.parent),
                                  t, scenario.where)
     r = simulate(prepare(scenario, [case])[case], start=m.experiment.start, stop=m.experiment.stop,
-                 step=m.experiment.step, algorithm="jacobi", signals=sigs, record=PAYLOAD)
+                 step=m.experiment.step, algorithm=m.experiment.algorithm, signals=sigs, record=record)
     assert r.ok, r.message
     return r.columns
 
 
+def _read_mat(path: Path) -> dict[str, np.ndarray]:
+    """A Dymola/OpenModelica result file (names as a char matrix, one column per variable)."""
+    mat = scipy.io.loadmat(str(path), chars_as_strings=False)
+    names = ["".join(mat["name"][:, i]).rstrip() for i in range(mat["name"].shape[1])]
+    out = {}
+    for i, name in enumerate(names):
+        table, index = int(mat["dataInfo"][0, i]), int(mat["dataInfo"][1, i])
+        out[name] = np.sign(index) * mat[f"data_{table or 2}"][abs(index) - 1, :]
+    return out
+
+
+# OMSimulator passes h = (t + step) - t with t summed step by step, a few ulps off the step, into the
+# plant's exact discretisation. Measured (largest difference over a_p, v_p, x_p, acc_sensor, V_valve,
+# relative to the peak): 5.4e-13 at 1 ms, 7.9e-15 at 2 ms, over 2 s; the bounds are ~20x and ~13x.
 @pytest.mark.optional("OMSimulator is built from its sources (/work/omsim/build.sh); no package installs it")
-def test_omsimulator_command_line_runs_our_ssp_as_it_is(tmp_path: Path) -> None:
+@pytest.mark.parametrize("step, bound", [(0.001, 1e-11), (0.002, 1e-13)])
+def test_omsimulator_command_line_runs_our_ssp_as_it_is(tmp_path: Path, step: float, bound: float) -> None:
     exe = omsimulator()
     if exe is None:
         pytest.skip("no OMSimulator executable (set PVI_OMSIMULATOR or build it: /work/omsim/build.sh)")
-    # The shipped rig, noise on; self-contained: OMSimulator's command line has no way to drive
-    # system inputs, so the disturbances come from the archive's signal-source FMU.
-    scenario = Scenario.load(SCENARIOS / "hammer.yaml", ["experiment.stop=2", "experiment.algorithm=jacobi"])
+    # The shipped rig, noise on; self-contained, since OMSimulator's command line has no way to drive
+    # system inputs (the disturbances come from the archive's signal-source FMU).
+    scenario = Scenario.load(SCENARIOS / "hammer.yaml", ["experiment.stop=2", "experiment.algorithm=jacobi",
+                                                          f"experiment.step={step}", f"record.interval={step}"])
     ssp = export_ssp(scenario, "tdc", tmp_path / "hammer.ssp", self_contained=True)
-    result = tmp_path / "r.csv"
-    done = subprocess.run([exe, str(ssp), "--stopTime=2", "--stepSize=0.001", f"--resultFile={result}",
-                           f"--tempDir={tmp_path / 'temp'}"], capture_output=True, text=True, timeout=600,
-                          cwd=tmp_path)
+    # No --stepSize: for an SSP the command line takes the step from our org.openmodelica annotation
+    # only (its --stopTime, default 1 s, overrides DefaultExperiment's stop time, so it is given).
+    done = subprocess.run([exe, str(ssp), "--stopTime=2", "--resultFile=r.mat", f"--tempDir={tmp_path}"],
+                          capture_output=True, text=True, timeout=600, cwd=tmp_path)
     log = done.stdout + done.stderr
     assert done.returncode == 0, log[-3000:]
-    assert "error" not in log.lower(), log[-3000:]
-    # dependencies="" on every output: OMSimulator finds no algebraic loop to solve
-    assert "algebraic loop" not in log.lower(), log[-3000:]
-    header = result.read_text().splitlines()[0].split(",")
-    data = np.loadtxt(result, delimiter=",", skiprows=1, ndmin=2)
-    ours = _jacobi(scenario, "tdc")
+    assert re.search(r"info:\s+0 errors", log) or "error" not in log.lower(), log[-3000:]
+    assert "warning" not in log.lower(), log[-3000:]  # no "Wrong/deprecated content", no algebraic loop
+    res = _read_mat(tmp_path / "r.mat")
+    t = res["time"]
+    keep = np.append(np.diff(t) > 0, True)  # every time is written twice (before and after the step)
+    n = round(2.0 / step) + 1
+    t = t[keep][:n]
+    np.testing.assert_allclose(t, np.arange(n) * step, rtol=0, atol=1e-12)  # the annotation's step
+    ours = _ours(scenario, "tdc")
     for name in PAYLOAD:
-        column = next(i for i, h in enumerate(header) if h.strip('"').endswith(name))
-        theirs = data[:, column]
-        assert len(theirs) == len(ours[name]), (name, len(theirs), len(ours[name]))
+        theirs = next(v for k, v in res.items() if k.endswith("." + name))[keep][:n]
         scale = float(np.max(np.abs(ours[name])))
         assert scale > 0, name
-        # OMSimulator sums its steps (t += h): the plant and controller see times a few ulps off
-        # t0 + k h, which moves nothing they compute; what differs is the result file's decimals
-        # and rounding in that sum. Measured: see docs/ssp.md; the bound is 100x that.
-        assert float(np.max(np.abs(theirs - ours[name]))) <= 1e-9 * scale, name
+        assert float(np.max(np.abs(theirs - ours[name]))) <= bound * scale, name
 
 
 @pytest.mark.optional("the FMU Compliance Checker is built from its sources (/work/fmuchk/build.sh)")
@@ -116,3 +131,32 @@ def test_fmu_compliance_checker_reports_nothing(tmp_path: Path, what: str, nativ
                         r"\s*(\d+) Error\(s\)", log)
     assert summary is not None, log[-3000:]
     assert summary.groups() == ("0", "0", "0"), log[-3000:]
+
+
+@pytest.mark.optional("OMSimulator is built from its sources (/work/omsim/build.sh); no package installs it")
+@pytest.mark.parametrize("kind", ["pythonfmu inside", "native"])
+def test_omsimulator_runs_the_container_fmu(tmp_path: Path, kind: str, native_loop: Scenario) -> None:
+    """OMSimulator's single-FMU mode leaves the inputs at 0: the hammer's force is 0 before its blow
+    at 1 s, so up to there the container's run must be ours, and the rig's noise keeps it moving.
+    OMSimulator's summed clock ends 1.1e-13 s short of 2 s and asks for that as a last step, which the
+    container takes as the rounding it is."""
+    exe = omsimulator()
+    if exe is None:
+        pytest.skip("no OMSimulator executable (set PVI_OMSIMULATOR or build it: /work/omsim/build.sh)")
+    if kind == "native":
+        scenario, payload = native_loop, ["plant.acc_payload", "plant.z_payload", "controller.u_valve_V"]
+    else:
+        scenario = Scenario.load(SCENARIOS / "hammer.yaml", ["experiment.stop=2"])
+        payload = ["plant.a_p", "plant.x_p", "controller.V_valve"]
+    fmu = export_container_fmu(scenario, "tdc", tmp_path / "cl.fmu", native=kind == "native")
+    done = subprocess.run([exe, str(fmu), "--stopTime=2", "--stepSize=0.001", "--resultFile=r.mat",
+                           f"--tempDir={tmp_path}"], capture_output=True, text=True, timeout=600, cwd=tmp_path)
+    log = done.stdout + done.stderr
+    assert done.returncode == 0 and "error" not in log.lower(), log[-3000:]
+    res = _read_mat(tmp_path / "r.mat")
+    keep = np.append(np.diff(res["time"]) > 0, True)
+    ours = _ours(scenario, "tdc", payload)
+    for name in payload:
+        theirs = next(v for k, v in res.items() if k.endswith(name.split(".")[1]))[keep][:1000]
+        assert float(np.max(np.abs(ours[name][:1000]))) > 0, name
+        np.testing.assert_array_equal(theirs, ours[name][:1000], err_msg=name)

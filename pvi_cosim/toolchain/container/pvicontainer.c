@@ -14,7 +14,8 @@
  *     `sampled` takes the components in order, each reading what the ones before it have just
  *     produced; `jacobi` sets every input from the outputs at t_k before any component steps;
  *     the container's inputs are held over the container's communication step;
- *   - a communication step must be a whole number of internal steps (variable ones are fine).
+ *   - a communication step must be a whole number of internal steps (variable ones are fine), up to
+ *     a millionth of a step of rounding (hosts that sum their steps).
  * Every inner call is checked: a NULL instance or a status worse than fmi2Warning ends the call with
  * that status (fmi2Error for NULL) and a log line naming the component, the call and the inner FMU's
  * last message; nothing here aborts the host.
@@ -602,7 +603,9 @@ fmi2Status fmi2DoStep(fmi2Component comp, fmi2Real t, fmi2Real h, fmi2Boolean no
         say(c, fmi2Error, "fmi2DoStep(%.17g, %.17g): the container is at t = %.17g", t, h, now);
         return fmi2Error;
     }
-    if (n < 1.0 || fabs(n * c->step - h) > 1e-6 * c->step) {
+    /* n = 0 with h within that rounding: the last "step" of a host whose summed clock ended a few ulps
+     * short of the stop time (OMSimulator asks for 1.1e-13 s at 1.9999999999998905); nothing to do. */
+    if (n < 0.0 || fabs(n * c->step - h) > 1e-6 * c->step) {
         say(c, fmi2Error, "fmi2DoStep(%.17g, %.17g): the communication step must be a whole number of the "
                           "container's steps of %.17g s", t, h, c->step);
         return fmi2Error;
