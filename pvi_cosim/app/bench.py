@@ -108,10 +108,10 @@ def _load(scenario: Path, stop: float, overrides: list[str], case: str = "tdc") 
     """The scenario, its prepared case (`systems[case]`) and its signals as `pvi-cosim run` makes them (arrays or
     streams, `runner.case_signals`; `np.asarray` gives the samples)."""
     from pvi_cosim.scenario.prepare import case_signals, prepare
-    from pvi_cosim.scenario.schema import Scenario, load_yaml
+    from pvi_cosim.scenario.schema import Scenario, load_scenario_doc
     from pvi_cosim.signals import disturbances
 
-    sc = Scenario.from_doc(two_fmu_doc(load_yaml(scenario)), scenario, [f"experiment.stop={stop}", *overrides])
+    sc = Scenario.from_doc(two_fmu_doc(load_scenario_doc(scenario)), scenario, [f"experiment.stop={stop}", *overrides])
     systems = prepare(sc, [case])
     m = sc.model
     sources = disturbances.build_sources(m.disturbances, sc.where, sc.path.parent)

@@ -77,11 +77,11 @@ def run_scenario(scenario: Scenario, out_dir: Path | str, *, cases: list[str] | 
 
                 def timed_out(partial: RunResult, case: str = case, system: System = system) -> None:
                     # Runs on the watchdog thread just before the process exits: keep it to writing files.
-                    finish(case, partial, result_metrics(scenario, system, sources, partial))
+                    finish(case, partial, result_metrics(scenario, system, sources, partial, case))
 
                 result, metrics = run_case(scenario, system, sources, sigs, progress=progress,
                                            record=scenario.record_variables(case), step_timeout=timeout,
-                                           on_timeout=timed_out, engine=engine, fmu_log=fmu_log)
+                                           on_timeout=timed_out, engine=engine, fmu_log=fmu_log, case=case)
                 interrupts.checkpoint("case-end")
                 cr = finish(case, result, metrics)
                 interrupts.checkpoint("case-written")
@@ -100,12 +100,13 @@ def run_scenario(scenario: Scenario, out_dir: Path | str, *, cases: list[str] | 
 def run_case(scenario: Scenario, system: System, sources: dict[str, object], sigs: dict[str, Any], *,
              progress: bool | Callable[[int, int], None] = False, record: list[str] | None = None,
              step_timeout: float | None = None, on_timeout: Callable[[RunResult], None] | None = None,
-             engine: str = "ours", fmu_log: bool = False) -> tuple[RunResult, dict[str, Any]]:
+             engine: str = "ours", fmu_log: bool = False,
+             case: str | None = None) -> tuple[RunResult, dict[str, Any]]:
     """Simulate one prepared case (`prepare`) on the signals `sigs` of `sources`; its result and metrics.
 
     `record`: the variables to record (`Scenario.record_variables(case)`; default `record.variables`).
     `step_timeout`, `on_timeout`: the master's step watchdog (see `pvi_cosim.cosim.watchdog`; ours only).
-    `engine`: the master (`pvi_cosim.engines`).
+    `engine`: the master (`pvi_cosim.engines`). `case`: whose `map:`s resolve the analysis inputs.
     """
     m = scenario.model
     chosen = engines.get(engine)
@@ -123,18 +124,19 @@ def run_case(scenario: Scenario, system: System, sources: dict[str, object], sig
                              output_interval=m.record.interval, limits=dict(m.limits), progress=progress,
                              **watchdog, **general)
     result = saturation.check(result, m.saturation)
-    return result, result_metrics(scenario, system, sources, result)
+    return result, result_metrics(scenario, system, sources, result, case)
 
 
 def result_metrics(scenario: Scenario, system: System, sources: dict[str, object],
-                   result: RunResult) -> dict[str, Any]:
-    """metrics.json entry of one case's (possibly partial) result."""
+                   result: RunResult, case: str | None = None) -> dict[str, Any]:
+    """metrics.json entry of one case's (possibly partial) result; the analysis inputs resolved through
+    `case`'s maps (None: the components' own)."""
     m = scenario.model
-    tde_ref = m.analysis.tde
+    tde_ref = scenario.analysis(case).tde
     enabled = tde_ref is not None and bool(param_value(system, "controller.enabled", False)) \
         and tde_ref.hhat in result.columns
     metrics = case_metrics(
-        result, m.analysis, force_time=disturbances.first_force_time(sources),
+        result, scenario.analysis(case), force_time=disturbances.first_force_time(sources),
         has_base=disturbances.has_base_motion(m.disturbances),
         controller_params={tde_ref.mbar_p.partition(".")[2]: param_value(system, tde_ref.mbar_p, 0.04)}
         if tde_ref else None,

@@ -63,7 +63,8 @@ def run_point(scenario_path: str, overrides: list[str], case: str, stability: di
         system = prepare(scenario, [case])[case]
         sources = disturbances.build_sources(scenario.model.disturbances, scenario.where, scenario.path.parent)
         sigs = case_signals(scenario, sources)
-        result, metrics = run_case(scenario, system, sources, sigs, record=scenario.record_variables(case))
+        result, metrics = run_case(scenario, system, sources, sigs, record=scenario.record_variables(case),
+                                   case=case)
         metrics.pop("status", None)
         metrics.pop("message", None)
         metrics.update(tail_metrics(result.time, result.columns, result.status, stability))
@@ -98,13 +99,13 @@ _DOCS: dict[tuple[str, int, int], dict[str, Any]] = {}
 
 def _scenario_doc(path: Path) -> dict[str, Any]:
     # A worker runs many points of one base scenario: parse its YAML (pure-Python, ~20 ms) once per version.
-    from pvi_cosim.scenario.schema import load_yaml
+    from pvi_cosim.scenario.schema import load_scenario_doc
 
     st = path.stat()
     key = (str(path), st.st_mtime_ns, st.st_size)
     if key not in _DOCS:
         _DOCS.clear()
-        _DOCS[key] = load_yaml(path)
+        _DOCS[key] = load_scenario_doc(path)
     return _DOCS[key]
 
 

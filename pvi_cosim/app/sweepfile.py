@@ -24,7 +24,14 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 from pvi_cosim.core.errors import BadInput
 from pvi_cosim.core.system import System
-from pvi_cosim.scenario.schema import PathName, Scenario, ScenarioModel, format_validation, load_yaml
+from pvi_cosim.scenario.schema import (
+    PathName,
+    Scenario,
+    ScenarioModel,
+    format_validation,
+    load_scenario_doc,
+    load_yaml,
+)
 
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 Scalar = bool | int | float | str
@@ -290,7 +297,7 @@ class Sweep:
             spath = path.parent / spath
         if not spath.is_file():
             raise BadInput(f"{where}: scenario: base scenario {spath} not found")
-        doc = load_yaml(spath)
+        doc = load_scenario_doc(spath)
         base = Scenario.from_doc(doc, spath)
         if model.case not in base.cases:
             raise BadInput(f"{where}: case: {spath} has no case {model.case!r} (cases: {', '.join(base.cases)})")

@@ -12,6 +12,7 @@ from pvi_cosim.core.limits import run_memory_problem
 from pvi_cosim.core.system import System, VarRef
 from pvi_cosim.core.timegrid import TimeGrid, stride
 from pvi_cosim.fmi.checks import check_system, fmu_info, load_infos
+from pvi_cosim.scenario import metric_inputs
 from pvi_cosim.scenario.schema import SIGNALS, Scenario
 from pvi_cosim.signals import disturbances
 from pvi_cosim.signals.table_kind import table_signals
@@ -26,8 +27,8 @@ def prepare(scenario: Scenario, cases: list[str] | None = None) -> dict[str, Sys
         infos = load_infos(system)
         check_system(system, infos, where=scenario.where)
         scenario.check_roles(case, infos)
-        key = "record.variables" if scenario.model.cases[case].record is None else f"cases.{case}.record"
-        for ref in scenario.record_variables(case):
+        metric_inputs.check(scenario.where, scenario.model.analysis, scenario.metric_inputs(case), infos)
+        for ref, key in scenario.record_sources(case).items():
             r = VarRef.parse(ref)
             if r.component not in infos:
                 raise BadInput(f"{scenario.where}: {key}: no component named {r.component!r}")

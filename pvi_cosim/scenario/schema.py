@@ -9,10 +9,12 @@ message is one line: `<file>: <key path>: <what is wrong>`.
 from __future__ import annotations
 
 import copy
+import difflib
 import math
 import re
+import types
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, Literal, Union, get_args, get_origin
 
 import yaml
 from pydantic import (
@@ -31,6 +33,8 @@ from pvi_cosim.core.limits import MAX_DEPTH, name_problem, number_problem, whole
 from pvi_cosim.core.system import Component, Connection, System, VarRef
 from pvi_cosim.fmi.fmu import FmuInfo
 from pvi_cosim.fmi.roles import check_role
+from pvi_cosim.scenario import extends, metric_inputs
+from pvi_cosim.scenario.extends import Replace
 from pvi_cosim.toolchain.build import BUILTIN, builtin_path
 from pvi_cosim.toolchain.native import NATIVE, native_path
 
@@ -300,7 +304,16 @@ def _construct_mapping(loader: _UniqueKeyLoader, node: yaml.MappingNode, deep: b
     return yaml.SafeLoader.construct_mapping(loader, node, deep=deep)
 
 
+def _construct_replace(loader: _UniqueKeyLoader, node: yaml.Node) -> Replace:
+    if not isinstance(node, yaml.MappingNode):
+        raise yaml.constructor.ConstructorError(
+            None, None, "!replace tags a mapping ({key: value, ...}); a list or value replaces the parent's anyway",
+            node.start_mark)
+    return Replace(_construct_mapping(loader, node, deep=True))
+
+
 _UniqueKeyLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
+_UniqueKeyLoader.add_constructor("!replace", _construct_replace)  # extends.py: no merge with the parent
 # YAML 1.1 (PyYAML) reads `1e5`, `1.0e308` and `.5e3` as strings (its floats need a dot and a signed
 # exponent), which would slip past the number rule and reach an FMU as text: read every YAML 1.2
 # float spelling as a float. Integers keep their own resolver, which is tried first.
@@ -396,6 +409,11 @@ def parse_yaml_text(text: str, where: str) -> Any:
         raise BadInput(f"{where}: YAML nests deeper than {MAX_DEPTH} levels") from None
 
 
+def load_scenario_doc(path: Path) -> dict[str, Any]:
+    """A scenario file's mapping with its `extends:` chain merged in (pvi_cosim.scenario.extends)."""
+    return extends.resolve(Path(path), load_yaml, frozenset([*BUILTIN, *NATIVE]))
+
+
 def load_yaml(path: Path) -> dict[str, Any]:
     """Read a YAML mapping; BadInput naming the file for every way it can be unreadable."""
     if not path.exists():
@@ -476,13 +494,51 @@ def apply_overrides(doc: dict[str, Any], overrides: list[str], where: str) -> di
     return doc
 
 
-def format_validation(where: str, exc: ValidationError, reference: str = "docs/scenarios.md") -> BadInput:
+def known_keys(model: type[BaseModel] | None, loc: tuple[Any, ...]) -> list[str]:
+    """The keys `model` accepts at key path `loc` (dict keys and list indices stepped over), or []."""
+    node: Any = model
+    for part in loc:
+        node = _unwrap(node)
+        if isinstance(node, type) and issubclass(node, BaseModel):
+            field = next((f for n, f in node.model_fields.items() if part in (n, f.alias)), None)
+            if field is None:
+                return []
+            node = field.annotation
+        elif get_origin(node) in (dict, list):
+            node = get_args(node)[-1]  # `part` is a key or an index of it
+        else:
+            return []
+    node = _unwrap(node)
+    if not (isinstance(node, type) and issubclass(node, BaseModel)):
+        return []
+    return [f.alias or n for n, f in node.model_fields.items()]
+
+
+def _unwrap(tp: Any) -> Any:
+    """`tp` without Annotated[...] and `| None`."""
+    while True:
+        if get_origin(tp) is Annotated:
+            tp = get_args(tp)[0]
+        elif get_origin(tp) in (Union, types.UnionType) and type(None) in get_args(tp):
+            rest = [a for a in get_args(tp) if a is not type(None)]
+            if len(rest) != 1:
+                return tp
+            tp = rest[0]
+        else:
+            return tp
+
+
+def format_validation(where: str, exc: ValidationError, reference: str = "docs/scenarios.md",
+                      model: type[BaseModel] | None = None) -> BadInput:
     """One line for a pydantic error: the file, the key path, what is wrong (first error + a count)."""
     err = exc.errors()[0]
     loc = ".".join(str(p) for p in err["loc"] if not (isinstance(p, str) and p.startswith("function-")))
     msg = err["msg"].removeprefix("Value error, ")
     if err["type"] == "extra_forbidden":
-        msg = f"unknown key; check its spelling against {reference}"
+        keys = known_keys(model, err["loc"][:-1]) + (["extends"] if model is ScenarioModel and len(err["loc"]) == 1 else [])
+        close = difflib.get_close_matches(str(err["loc"][-1]), keys, n=1)
+        msg = f"unknown key; did you mean {close[0]}?" if close else \
+            f"unknown key; check its spelling against {reference}"
     elif err["type"] == "missing":
         msg = "required key is missing"
     more = f" (and {len(exc.errors()) - 1} more)" if len(exc.errors()) > 1 else ""
@@ -500,7 +556,7 @@ class Scenario:
     @classmethod
     def load(cls, path: Path | str, overrides: list[str] | None = None) -> Scenario:
         path = Path(path)
-        return cls.from_doc(load_yaml(path), path, overrides)
+        return cls.from_doc(load_scenario_doc(path), path, overrides)
 
     @classmethod
     def from_doc(cls, doc: dict[str, Any], path: Path, overrides: list[str] | None = None) -> Scenario:
@@ -510,7 +566,7 @@ class Scenario:
         try:
             model = ScenarioModel.model_validate(doc)
         except ValidationError as exc:
-            raise format_validation(str(path), exc) from None
+            raise format_validation(str(path), exc, model=ScenarioModel) from None
         scenario = cls(model, path)
         scenario._check_structure()
         return scenario
@@ -598,10 +654,36 @@ class Scenario:
 
     def record_variables(self, case: str) -> list[str]:
         """The variables recorded in `case`: the case's own `record` list, else `record.variables`,
-        plus the variables `saturation` watches (the check reads them from the record)."""
+        plus those `saturation` watches and the figures of merit read (both read the record)."""
+        return list(self.record_sources(case))
+
+    def record_sources(self, case: str) -> dict[str, str]:
+        """Each variable `record_variables` gives, with the key that asks for it."""
         own = self.model.cases[case].record
-        names = list(self.model.record.variables if own is None else own)
-        return names + [k for k in self.model.saturation if k not in names]
+        out = dict.fromkeys(self.model.record.variables if own is None else own,
+                            "record.variables" if own is None else f"cases.{case}.record")
+        for name in self.model.saturation:
+            out.setdefault(name, f"saturation.{name}")
+        for key, ref in self.metric_inputs(case).items():
+            if key in metric_inputs.RECORDED:
+                out.setdefault(ref, key)
+        return out
+
+    def component_maps(self, case: str | None) -> dict[str, dict[str, str]]:
+        """Per component, its `map:` in `case` (a case's own `map:` replaces the component's)."""
+        overlay = self.model.cases[case].components if case in self.model.cases else {}
+        return {name: overlay[name].map if name in overlay and overlay[name].map is not None else comp.map
+                for name, comp in self.model.components.items()}
+
+    def analysis(self, case: str | None) -> AnalysisModel:
+        """`analysis:` with its variable references resolved through `case`'s maps (metric_inputs.py)."""
+        return metric_inputs.resolved(self.model.analysis, self.component_maps(case))
+
+    def metric_inputs(self, case: str) -> dict[str, str]:
+        """The resolved variables the figures of merit of `case` read, by analysis key (metric_inputs.py)."""
+        m = self.model
+        return metric_inputs.inputs(m.analysis, self.component_maps(case), list(m.components), m.disturbances,
+                                    list(m.record.variables if m.cases[case].record is None else m.cases[case].record))
 
     def check_roles(self, case: str, infos: dict[str, FmuInfo]) -> None:
         """Check each component that declares a role against it (BadInput naming file, component, variables)."""
