@@ -1,16 +1,17 @@
 # Hammer blow; native C plant (NativePviPlant) with the Python TDC.
-# Identical to hammer.yaml except for the swapped FMU(s) and their variable names.
+# hammer.yaml's passive and tdc cases with the plant swapped: written here is only what the swap changes,
+# the FMU's own variable names. The figures of merit read plant.a_p through map: (a_p: acc_payload).
+extends: hammer.yaml
 name: hammer_native_plant
 description: Hammer blow; native C plant (NativePviPlant) with the Python TDC.
 
 components:
   plant:
     fmu: NativePviPlant      # native C FMU (docs/native.md), built on first use
-    role: plant              # checked against docs/interfaces.md before the run
     map: {V_valve: u_valve_V, x_base: z_base, v_base: dz_base, a_base: ddz_base, F_d: F_dist,
           acc_sensor: acc_meas_V, a_p: acc_payload, v_p: vel_payload, x_p: z_payload, x_rel: z_rel,
           P_chamber: p_chamber, mdot: mdot_in, F_diaphragm: F_membrane, m_gas: m_air}
-    parameters:
+    parameters: !replace     # PviPlant's names do not exist here
       # The realistic rig of hammer.yaml (docs/calibration.md "Sensor chain"), under the native names:
       # PCB 393B31 noise floor, IEPE high-pass, x1 conditioning gain, the ds1103's 16-bit converter and its noise.
       acc_noise_density: 1.0e-14  # V2/Hz: sensor_noise_psd
@@ -19,22 +20,6 @@ components:
       adc_noise_V: 0.000534       # V: adc_noise_rms
       adc_bits: 16
       noise_seed: 1
-  controller:
-    fmu: TdcController
-    role: controller
-    parameters:
-      Mbar_p: 0.04           # V/(m/s3), eq. (25)
-      zeta: 1.0              # eq. (24)
-      f_n: 3.50141           # Hz: omega_n = 22 rad/s, as hammer.yaml (docs/findings.md)
-      a_leak: 0.1            # Hz, eq. (26)
-
-  levelling:                 # height levelling, as hammer.yaml (docs/levelling.md); the pythonfmu FMU
-    fmu: LevellingController
-    role: levelling
-    parameters:              # gains per case below (pvi-cosim design-levelling, crossover 0.05 Hz)
-      v_limit: 1.0          # V, authority of the levelling command
-      noise_rms: 1.0e-6        # m, displacement sensor noise
-      noise_seed: 1
 
 connections:
   - {from: plant.acc_meas_V, to: controller.acc_sensor}
@@ -42,48 +27,21 @@ connections:
   - {from: plant.z_rel, to: levelling.x_meas}
   - {from: levelling.V_level, to: controller.V_level}
 
-disturbances:
-  blow:
-    kind: hammer
-    amplitude: -200.0        # N, downward
-    width: 0.008             # s, half-sine
-    times: [1.0]
-
 inputs:
   force: plant.F_dist
   base_displacement: plant.z_base
   base_velocity: plant.dz_base
   base_acceleration: plant.ddz_base
 
-experiment:
-  start: 0.0
-  stop: 8.0
-  step: 0.001                # L = 1 ms, the controller's sampling period
-  algorithm: sampled         # controller samples at t_k, plant advances holding its output
-  order: [levelling, controller, plant]   # levelling samples the height first, as hammer.yaml
-
 record:
-  interval: 0.001
   variables: [plant.acc_payload, plant.vel_payload, plant.z_payload, plant.acc_meas_V, plant.p_chamber, plant.mdot_in,
               controller.V_valve, controller.Vc_prime, controller.Hhat, controller.u, levelling.V_level]
 
-limits:
+limits: !replace
   plant.p_chamber: [0.0, 2.0e6]   # Pa: a chamber below vacuum or far above supply means the loop diverged
   plant.z_payload: [-0.02, 0.02]  # m: the isolator's stroke
 
-saturation:                       # as hammer.yaml
-  controller.V_valve: {limit: 10.0, max_fraction: 0.2, window: 1.0}
-
-analysis:                    # hammer.yaml uses the defaults (plant.a_p, ...); here the FMUs' own names
-  settling_signal: plant.acc_payload
-  payload_acceleration: plant.acc_payload
-  tde:
-    hhat: controller.Hhat
-    vc_prime: controller.Vc_prime
-    acceleration: plant.acc_payload
-    mbar_p: controller.Mbar_p
-
-cases:
+cases: !replace                   # only hammer.yaml's passive and tdc
   passive:
     description: controller off, the pneumatic spring alone
     components:
