@@ -29,29 +29,75 @@ from pvi_cosim.io.result_formats import describe_columns, parse_formats, write_f
 from pvi_cosim.signals.table_kind import TableSource, table_signals
 
 
+class _Values(argparse.Action):
+    """`--record a b`, `--start-values n v ...`, `--fmu-log [CATEGORIES]`: options that take values up
+    to the next option. An argument ending in `.fmu` among them is the FMU, wherever it stands
+    (`--record a b X.fmu` records a and b of X.fmu), and goes back to the FMU positional."""
+
+    def __init__(self, *args: Any, pairs: bool = False, **kwargs: Any) -> None:
+        self.pairs = pairs
+        super().__init__(*args, **kwargs)
+
+    def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace, values: Any,
+                 option_string: str | None = None) -> None:
+        items = [values] if isinstance(values, str) else list(values or [])
+        fmus = [v for v in items if v.lower().endswith(".fmu")]
+        items = [v for v in items if not v.lower().endswith(".fmu")]
+        namespace.fmu_given_back = [*getattr(namespace, "fmu_given_back", []), *fmus]
+        if self.nargs == "?":  # --fmu-log: categories or nothing
+            setattr(namespace, self.dest, items[0] if items else self.const)
+            return
+        if not items:
+            parser.error(f"{option_string}: expected {'NAME VALUE pairs' if self.pairs else 'at least one name'}")
+        if self.pairs:
+            if len(items) % 2:
+                parser.error(f"{option_string}: expected NAME VALUE pairs, got {len(items)} words ({' '.join(items)})")
+            items = [f"{n}={v}" for n, v in zip(items[::2], items[1::2], strict=True)]
+        setattr(namespace, self.dest, [*(getattr(namespace, self.dest) or []), *items])
+
+
 def add_parser(sub: Any, epilog: str) -> None:
+    """`simulate`'s options; each of fmpy simulate's names is an alias where it means the same (docs/cli.md)."""
     p = sub.add_parser("simulate", help="run one FMU (FMI 2.0 or 3.0 co-simulation) as fmpy simulate does",
                        epilog=epilog)
-    p.add_argument("fmu", metavar="FMU", help="the .fmu file")
-    p.add_argument("--start", type=float, help="start time [s] (default: DefaultExperiment, else 0)")
-    p.add_argument("--stop", type=float, help="stop time [s] (default: DefaultExperiment, else start + 1)")
-    p.add_argument("--step", type=float, help="communication step [s] (default: DefaultExperiment stepSize, "
-                   "else the output interval, else (stop - start)/500)")
+    p.add_argument("fmu", metavar="FMU", nargs="?", help="the .fmu file")
+    p.add_argument("--start", "--start-time", type=float, dest="start",
+                   help="start time [s] (default: DefaultExperiment, else 0)")
+    p.add_argument("--stop", "--stop-time", type=float, dest="stop",
+                   help="stop time [s] (default: DefaultExperiment, else start + 1)")
+    p.add_argument("--step", "--step-size", type=float, dest="step",
+                   help="communication step [s] (default: DefaultExperiment stepSize, else the output interval, "
+                   "else (stop - start)/500)")
     p.add_argument("--output-interval", type=float, metavar="S", help="seconds between rows (default: the step)")
     p.add_argument("--input-file", metavar="TABLE", help="CSV (or .mat) whose first column is time and whose "
                    "other columns are named after the FMU's inputs")
-    p.add_argument("--record", nargs="+", metavar="NAME", help="variables to record (default: all outputs)")
+    p.add_argument("--record", "--output-variables", nargs="+", action=_Values, dest="record", metavar="NAME",
+                   help="variables to record (default: all outputs)")
     p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                    help="set a parameter or start value (repeatable)")
-    p.add_argument("--tolerance", type=float, help="relative tolerance for the FMU's solver "
-                   "(default: DefaultExperiment tolerance)")
-    p.add_argument("--fmu-log", nargs="?", const="on", metavar="CATEGORIES",
+    p.add_argument("--start-values", nargs="+", action=_Values, pairs=True, dest="set", metavar="NAME VALUE",
+                   help="as fmpy: name-value pairs, the same as --set NAME=VALUE for each")
+    p.add_argument("--tolerance", "--relative-tolerance", type=float, dest="tolerance",
+                   help="relative tolerance for the FMU's solver (default: DefaultExperiment tolerance)")
+    p.add_argument("--fmu-log", "--fmi-logging", nargs="?", const="on", action=_Values, dest="fmu_log",
+                   metavar="CATEGORIES",
                    help="switch the FMU's logging on (optionally only these comma-separated categories)")
-    p.add_argument("-o", "--output", metavar="OUT.csv", help="result file (default: <FMU name>_out.csv)")
+    p.add_argument("-o", "--output", "--output-file", dest="output", metavar="OUT.csv",
+                   help="result file (default: <FMU name>_out.csv)")
     p.add_argument("--format", metavar="LIST", help="result files, any of csv,mat,mf4,parquet (default csv): "
                    "OUT with each format's suffix (docs/scenarios.md, Result files)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.set_defaults(func=run)
+    p.set_defaults(func=run, fmu_given_back=[])
+
+
+def fmu_argument(args: argparse.Namespace) -> Path:
+    """The FMU positional, also when it stood after `--record a b` (see `_Values`)."""
+    given = [*([args.fmu] if args.fmu else []), *args.fmu_given_back]
+    if not given:
+        raise BadInput("simulate: FMU: missing; give the .fmu file (pvi-cosim simulate FMU [options])")
+    if len(given) > 1:
+        raise BadInput(f"simulate: FMU: {len(given)} FMUs given ({', '.join(given)}); simulate runs one")
+    return Path(given[0])
 
 
 def _component_name(path: Path) -> str:
@@ -90,7 +136,7 @@ def _parameters(info: FmuInfo, items: list[str]) -> dict[str, Any]:
 
 
 def run(args: argparse.Namespace) -> int:
-    path = Path(args.fmu)
+    path = fmu_argument(args)
     info = fmu_info(path)
     comp = _component_name(path)
     start, stop, step, interval = _grid(info, args)
