@@ -212,9 +212,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="switch every FMU's logging on (default: the scenario's fmu_logging, else off)")
     p.set_defaults(func=_cmd_run)
 
+    from pvi_cosim.app.info_cmd import add_parser as add_info
     from pvi_cosim.app.simulate_cmd import add_parser as add_simulate
 
     add_simulate(sub, EPILOG)
+    add_info(sub, EPILOG)
 
     for name, func, what, default in (
             ("export-ssp", _cmd_export_ssp, "write one case as an SSP 1.0 archive (docs/ssp.md)", "system.ssp"),

@@ -76,23 +76,29 @@ class Variable:
         return fmi_type(self.version, self.type)
 
 
+def read_description(path: Path) -> ModelDescription:
+    """fmpy's reading of the model description of the FMU file `path`, any FMI version and interface,
+    after the archive's limits and CRCs are checked (pvi_cosim.core.archive); BadInput naming the file."""
+    if not path.is_file():
+        raise BadInput(f"{path}: FMU file not found")
+    with archive.open_archive(path, "FMU") as zf:
+        xml = archive.read_member(zf, "modelDescription.xml", str(path))
+        archive.verify(zf, str(path))  # CRCs and real sizes: refused now, not at instantiation
+    staged = io.BytesIO()  # fmpy reads the XML from a zip: hand it one holding only the checked bytes
+    with zipfile.ZipFile(staged, "w") as one:
+        one.writestr("modelDescription.xml", xml)
+    try:
+        return read_model_description(staged, validate=False)
+    except Exception as exc:  # fmpy raises bare Exceptions for malformed archives
+        raise BadInput(f"{path}: not a readable FMU ({exc})") from None
+
+
 class FmuInfo:
     """The model description of an FMU file: its variables, by name. Loads no binary."""
 
     def __init__(self, path: Path | str) -> None:
         self.path = Path(path)
-        if not self.path.is_file():
-            raise BadInput(f"{self.path}: FMU file not found")
-        with archive.open_archive(self.path, "FMU") as zf:
-            xml = archive.read_member(zf, "modelDescription.xml", str(self.path))
-            archive.verify(zf, str(self.path))  # CRCs and real sizes: refused now, not at instantiation
-        staged = io.BytesIO()  # fmpy reads the XML from a zip: hand it one holding only the checked bytes
-        with zipfile.ZipFile(staged, "w") as one:
-            one.writestr("modelDescription.xml", xml)
-        try:
-            md: ModelDescription = read_model_description(staged, validate=False)
-        except Exception as exc:  # fmpy raises bare Exceptions for malformed archives
-            raise BadInput(f"{self.path}: not a readable FMU ({exc})") from None
+        md = read_description(self.path)
         if md.fmiVersion not in ("2.0", "3.0"):
             raise BadInput(f"{self.path}: FMI {md.fmiVersion} FMU; pvi-cosim runs FMI 2.0 and 3.0 co-simulation FMUs")
         if md.coSimulation is None:
