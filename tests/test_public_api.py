@@ -1,4 +1,4 @@
-"""The public API re-exported at `pvi_cosim` (README, "Python API") and the registries behind the
+"""The public API re-exported at `pvi_cosim` (docs/cli.md, "Python API") and the registries behind the
 extension points (docs/architecture.md)."""
 
 from __future__ import annotations

@@ -31,10 +31,13 @@ def load_infos(system: System) -> dict[str, FmuInfo]:
     return {c.name: fmu_info(c.fmu) for c in system.components}
 
 
-def check_system(system: System, infos: dict[str, FmuInfo], where: str = "") -> None:
+def check_system(system: System, infos: dict[str, FmuInfo], where: str = "",
+                 param_keys: dict[tuple[str, str], str] | None = None) -> None:
     """Raise BadInput for unknown components or variables, wrong causalities, unit mismatches.
 
     `where` prefixes every message (the scenario file), so each error is one self-contained line.
+    `param_keys`: (component, parameter) -> the key that set it, when not `components.<c>.parameters.<p>`
+    (a case's overlay), so the message names the key the user wrote.
     """
     prefix = f"{where}: " if where else ""
 
@@ -73,14 +76,14 @@ def check_system(system: System, infos: dict[str, FmuInfo], where: str = "") -> 
             targets[ref] = f"inputs.{signal}"
     for comp in system.components:
         for pname, value in comp.parameters.items():
-            v = var(VarRef(comp.name, pname), f"components.{comp.name}.parameters.{pname}")
+            pkey = (param_keys or {}).get((comp.name, pname), f"components.{comp.name}.parameters.{pname}")
+            v = var(VarRef(comp.name, pname), pkey)
             if v.causality not in ("parameter", "input") and v.variability != "tunable":
-                raise BadInput(f"{prefix}components.{comp.name}.parameters.{pname}: {comp.name}.{pname} is "
-                               f"a {v.causality} and cannot be set")
+                raise BadInput(f"{prefix}{pkey}: {comp.name}.{pname} is a {v.causality} and cannot be set")
             try:
                 coerce(v, value)
             except BadInput as exc:
-                raise BadInput(f"{prefix}components.{comp.name}.parameters.{pname}: {exc}") from None
+                raise BadInput(f"{prefix}{pkey}: {exc}") from None
     if system.order is not None:
         names = [c.name for c in system.components]
         if sorted(system.order) != sorted(names):

@@ -25,7 +25,7 @@ def prepare(scenario: Scenario, cases: list[str] | None = None) -> dict[str, Sys
     for case in names:
         system = scenario.system(case)
         infos = load_infos(system)
-        check_system(system, infos, where=scenario.where)
+        check_system(system, infos, where=scenario.where, param_keys=scenario.parameter_keys(case))
         scenario.check_roles(case, infos)
         metric_inputs.check(scenario.where, scenario.model.analysis, scenario.metric_inputs(case), infos)
         for ref, key in scenario.record_sources(case).items():

@@ -669,6 +669,11 @@ class Scenario:
                 out.setdefault(ref, key)
         return out
 
+    def parameter_keys(self, case: str) -> dict[tuple[str, str], str]:
+        """(component, parameter) -> its key, for the parameters `case` sets itself."""
+        return {(comp, p): f"cases.{case}.components.{comp}.parameters.{p}"
+                for comp, over in self.model.cases[case].components.items() for p in over.parameters}
+
     def component_maps(self, case: str | None) -> dict[str, dict[str, str]]:
         """Per component, its `map:` in `case` (a case's own `map:` replaces the component's)."""
         overlay = self.model.cases[case].components if case in self.model.cases else {}
