@@ -531,11 +531,14 @@ def _unwrap(tp: Any) -> Any:
 def format_validation(where: str, exc: ValidationError, reference: str = "docs/scenarios.md",
                       model: type[BaseModel] | None = None) -> BadInput:
     """One line for a pydantic error: the file, the key path, what is wrong (first error + a count)."""
-    err = exc.errors()[0]
+    # An unknown key first: a misspelt key also leaves the one it meant missing, and the typo is the news.
+    err = min(exc.errors(), key=lambda e: e["type"] != "extra_forbidden")
     loc = ".".join(str(p) for p in err["loc"] if not (isinstance(p, str) and p.startswith("function-")))
     msg = err["msg"].removeprefix("Value error, ")
     if err["type"] == "extra_forbidden":
-        keys = known_keys(model, err["loc"][:-1]) + (["extends"] if model is ScenarioModel and len(err["loc"]) == 1 else [])
+        keys = known_keys(model, err["loc"][:-1])
+        if model is ScenarioModel and len(err["loc"]) == 1:
+            keys.append("extends")  # read (and removed) before validation, still a key of the file
         close = difflib.get_close_matches(str(err["loc"][-1]), keys, n=1)
         msg = f"unknown key; did you mean {close[0]}?" if close else \
             f"unknown key; check its spelling against {reference}"
