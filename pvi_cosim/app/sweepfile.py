@@ -259,7 +259,7 @@ def yaml_value(value: Any) -> str:
 
 
 def _format_sweep(where: str, exc: ValidationError) -> BadInput:
-    return format_validation(where, exc, "docs/sweeps.md")
+    return format_validation(where, exc, "docs/sweeps.md", model=SweepModel)
 
 
 def _file_digest(path: Path) -> str:

@@ -39,7 +39,7 @@ from pvi_cosim.scenario.schema import (
     apply_overrides,
     check_numbers,
     format_validation,
-    load_yaml,
+    load_scenario_doc,
     parse_yaml_text,
 )
 from pvi_cosim.signals import kinds
@@ -371,7 +371,7 @@ def _scenario(ssd: _Ssd, root: Path, overrides: list[str], scenario_file: Path |
             spec[key] = str(_inside(root, spec[key], f"{ssd.where}: Annotation {ANNOTATION_TYPE}: "
                                                      f"disturbances.{name}.{key}"))
     if scenario_file is not None:
-        doc = load_yaml(scenario_file)
+        doc = load_scenario_doc(scenario_file)  # its `extends:` merged in
         run.update({k: doc[k] for k in RUN_SECTIONS if k in doc and k not in ("name", "description")})
         experiment.update(doc.get("experiment") or {})
         for spec in (doc.get("disturbances") or {}).values():
@@ -409,7 +409,7 @@ def _scenario(ssd: _Ssd, root: Path, overrides: list[str], scenario_file: Path |
     try:
         model = ScenarioModel.model_validate(doc)
     except ValidationError as exc:
-        err = format_validation(str(ssd.path), exc)
+        err = format_validation(str(ssd.path), exc, model=ScenarioModel)
         if "experiment.st" in str(err):
             err = BadInput(f"{err}; SSP 1.0 carries stop in DefaultExperiment and no step: "
                            "pass --set experiment.stop=... / --set experiment.step=...")

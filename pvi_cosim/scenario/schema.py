@@ -565,6 +565,9 @@ class Scenario:
     def from_doc(cls, doc: dict[str, Any], path: Path, overrides: list[str] | None = None) -> Scenario:
         """Validate an already parsed scenario file `doc` (of `path`) with `overrides` applied."""
         doc = apply_overrides(doc, overrides or [], str(path))
+        if "extends" in doc:  # resolved by load_scenario_doc; here only from --set or an unresolved doc
+            raise BadInput(f"{path}: extends: is read from the file itself; --set cannot "
+                           "change what a scenario extends")
         check_numbers(doc, str(path))
         try:
             model = ScenarioModel.model_validate(doc)
