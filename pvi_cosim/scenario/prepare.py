@@ -12,6 +12,7 @@ from pvi_cosim.core.limits import run_memory_problem
 from pvi_cosim.core.system import System, VarRef
 from pvi_cosim.core.timegrid import TimeGrid, stride
 from pvi_cosim.fmi.checks import check_system, fmu_info, load_infos
+from pvi_cosim.fmi.fmu import FmuInfo, Variable
 from pvi_cosim.scenario import metric_inputs
 from pvi_cosim.scenario.schema import SIGNALS, Scenario
 from pvi_cosim.signals import disturbances
@@ -28,17 +29,34 @@ def prepare(scenario: Scenario, cases: list[str] | None = None) -> dict[str, Sys
         check_system(system, infos, where=scenario.where, param_keys=scenario.parameter_keys(case))
         scenario.check_roles(case, infos)
         metric_inputs.check(scenario.where, scenario.model.analysis, scenario.metric_inputs(case), infos)
-        for ref, key in scenario.record_sources(case).items():
-            r = VarRef.parse(ref)
-            if r.component not in infos:
-                raise BadInput(f"{scenario.where}: {key}: no component named {r.component!r}")
-            try:
-                infos[r.component].variable(r.variable)
-            except BadInput as exc:
-                raise BadInput(f"{scenario.where}: {key}: {r.component}: {exc}") from None
+        _check_watched(scenario, case, infos)
         _check_memory(scenario, case)
         systems[case] = system
     return systems
+
+
+def _check_watched(scenario: Scenario, case: str, infos: dict[str, FmuInfo]) -> None:
+    """The recorded and the `limits` variables of `case`, each refused under the key that names it
+    (the master checks them again, but only when the case starts and without the file)."""
+    where = scenario.where
+
+    def variable(ref: str, key: str) -> Variable:
+        r = VarRef.parse(ref)
+        if r.component not in infos:
+            raise BadInput(f"{where}: {key}: no component named {r.component!r} (components: {', '.join(infos)})")
+        try:
+            return infos[r.component].variable(r.variable)
+        except BadInput as exc:
+            raise BadInput(f"{where}: {key}: {r.component}: {exc}") from None
+
+    for ref, key in scenario.record_sources(case).items():
+        v = variable(ref, key)
+        if v.array or not v.fmi.recordable:
+            raise BadInput(f"{where}: {key}: {ref} is {'an array' if v.array else v.type}; float, integer and "
+                           "Boolean scalars can be recorded")
+    for ref in scenario.model.limits:
+        if variable(ref, f"limits.{ref}").fmi.kind != "float":
+            raise BadInput(f"{where}: limits.{ref}: {ref} is not a float variable; limits watch Real / Float outputs")
 
 
 def _check_memory(scenario: Scenario, case: str) -> None:

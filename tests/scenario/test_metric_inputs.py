@@ -149,3 +149,15 @@ def test_a_pid_case_has_no_tde_inputs_and_is_not_refused(tmp_path):
     s = Scenario.load(SCENARIOS / "hammer.yaml")
     assert not any(k.startswith("analysis.tde") for k in s.metric_inputs("pid"))
     prepare(s, ["pid"])
+
+
+def test_a_bad_limits_variable_is_refused_before_any_case_runs(tmp_path):
+    """Today's code found it only when the case started (after the cases before it had run), with
+    neither the file nor the key in the message."""
+    doc = hammer()
+    doc["limits"]["plant.x_pp"] = doc["limits"].pop("plant.x_p")
+    path = tmp_path / "s.yaml"
+    path.write_text(yaml.safe_dump(doc, sort_keys=False))
+    with pytest.raises(BadInput) as info:
+        prepare(Scenario.load(path), ["tdc"])
+    assert str(info.value).startswith(f"{path}: limits.plant.x_pp: plant: PviPlant.fmu has no variable 'x_pp'")
