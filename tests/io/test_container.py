@@ -190,8 +190,9 @@ def test_inner_errors_and_bad_steps_are_fmi_errors(host: Path, tmp_path: Path) -
     fmu_dir = _unzip(export_container_fmu(scenario, "tdc", tmp_path / "cl.fmu"), tmp_path / "u")
     vrs = {v.name: v.valueReference for v in _md(fmu_dir).modelVariables}
     log = _host_fails(host, fmu_dir, ["-p", f"{vrs['plant.m_p']}=-1"])
-    # pythonfmu reports the slave's exception as fmi2Fatal; the container passes the status on
+    # pythonfmu reports the slave's exception as fmi2Fatal; the container says so and returns fmi2Error
     assert "plant: fmi2ExitInitializationMode returned fmi2Fatal: " in log and "m_p=-1.0 must be > 0" in log
+    assert "host: exitInit(c) returned status 3" in log
     md = _md(fmu_dir)
     done = subprocess.run([str(host), str(fmu_dir), md.coSimulation.modelIdentifier, md.guid, "3", "0.0015"],
                           env=MINIMAL_ENV, capture_output=True, text=True, timeout=120)

@@ -16,9 +16,9 @@
  *     the container's inputs are held over the container's communication step;
  *   - a communication step must be a whole number of internal steps (variable ones are fine), up to
  *     a millionth of a step of rounding (hosts that sum their steps).
- * Every inner call is checked: a NULL instance or a status worse than fmi2Warning ends the call with
- * that status (fmi2Error for NULL) and a log line naming the component, the call and the inner FMU's
- * last message; nothing here aborts the host.
+ * Every inner call is checked: a NULL instance ends instantiate with NULL, a status worse than
+ * fmi2Warning ends the call with that status (fmi2Fatal as fmi2Error), each with a log line naming
+ * the component, the call and the inner FMU's last message; nothing here aborts the host.
  *
  * resources/container.txt (written by pvi_cosim/io/container.py) is a list of lines of
  * space-separated fields; Reals are C99 hex floats (exact):
@@ -68,6 +68,7 @@ typedef struct {
 #define MEMBER(f) f##TYPE *f;
     INNER_FUNCTIONS(MEMBER)
 #undef MEMBER
+    int fatal; /* it reported fmi2Fatal: never called again, not even freed (see inner_status) */
     int n_in, n_out;
     fmi2ValueReference *in_vr, *out_vr;
     fmi2Real *in_val, *out_val;
@@ -140,12 +141,20 @@ static const char *status_name(fmi2Status s) {
     return (unsigned)s < 6 ? names[s] : "an unknown status";
 }
 
-/* An inner call's status, logged with the inner FMU's last message when it is worse than a warning. */
+/* An inner call's status, logged with the inner FMU's last message when it is worse than a warning.
+ * An inner fmi2Fatal becomes the container's fmi2Error: the container can still be freed, and the
+ * FMU that failed is left alone (the standard allows no call after fmi2Fatal, and pythonfmu's
+ * fmi2FreeInstance after one crashed the process now and then; our master abandons it the same way). */
 static fmi2Status inner_status(Container *c, Inner *in, const char *call, fmi2Status s) {
     if (s > fmi2Warning) {
-        say(c, s, "%s: %s returned %s%s%s", in->name, call, status_name(s), c->last[0] ? ": " : "", c->last);
+        say(c, s > fmi2Error ? fmi2Error : s, "%s: %s returned %s%s%s", in->name, call, status_name(s),
+            c->last[0] ? ": " : "", c->last);
         c->last[0] = '\0';
         if (s > fmi2Discard) c->state = BROKEN;
+        if (s > fmi2Error) {
+            in->fatal = 1;
+            s = fmi2Error;
+        }
     }
     return s;
 }
@@ -413,12 +422,14 @@ static void free_container(Container *c) {
     if (!c) return;
     for (int k = 0; c->inner && k < c->n_inner; k++) {
         Inner *in = &c->inner[k];
-        if (in->c && in->fmi2FreeInstance) in->fmi2FreeInstance(in->c);
+        if (!in->fatal) {
+            if (in->c && in->fmi2FreeInstance) in->fmi2FreeInstance(in->c);
 #ifdef _WIN32
-        if (in->lib) FreeLibrary((HMODULE)in->lib);
+            if (in->lib) FreeLibrary((HMODULE)in->lib);
 #else
-        if (in->lib) dlclose(in->lib);
+            if (in->lib) dlclose(in->lib);
 #endif
+        }
         free(in->name), free(in->id), free(in->guid);
         free(in->in_vr), free(in->in_val), free(in->in_kind), free(in->in_a), free(in->in_b);
         free(in->out_vr), free(in->out_val);
@@ -470,6 +481,7 @@ fmi2Status fmi2SetDebugLogging(fmi2Component comp, fmi2Boolean loggingOn, size_t
     /* Off: the inner FMUs keep logging and inner_logger filters. On: they get the host's categories. */
     for (int k = 0; loggingOn && k < c->n_inner; k++) {
         Inner *in = &c->inner[k];
+        if (in->fatal) continue;
         INNER(in, in->fmi2SetDebugLogging(in->c, fmi2True, n, categories), "fmi2SetDebugLogging");
     }
     return fmi2OK;
@@ -622,6 +634,7 @@ fmi2Status fmi2Terminate(fmi2Component comp) {
     fmi2Status worst = fmi2OK;
     for (int k = 0; k < c->n_inner; k++) {
         Inner *in = &c->inner[k];
+        if (in->fatal) continue;
         fmi2Status s = inner_status(c, in, "fmi2Terminate", in->fmi2Terminate(in->c));
         if (s > worst) worst = s;
     }
@@ -631,6 +644,12 @@ fmi2Status fmi2Terminate(fmi2Component comp) {
 
 fmi2Status fmi2Reset(fmi2Component comp) {
     Container *c = comp;
+    for (int k = 0; k < c->n_inner; k++)
+        if (c->inner[k].fatal) {
+            say(c, fmi2Error, "fmi2Reset: %s reported fmi2Fatal; free this instance and instantiate a new one",
+                c->inner[k].name);
+            return fmi2Error;
+        }
     for (int k = 0; k < c->n_inner; k++) {
         Inner *in = &c->inner[k];
         INNER(in, in->fmi2Reset(in->c), "fmi2Reset");
