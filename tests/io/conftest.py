@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from pvi_cosim.scenario.schema import Scenario
+from pvi_cosim.scenario.schema import Scenario, load_scenario_doc
 
 SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
 
@@ -16,7 +16,7 @@ SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
 def native_loop(tmp_path_factory: pytest.TempPathFactory) -> Scenario:
     """hammer_native.yaml without its levelling loop (the one component with no native twin), 2 s: a
     closed loop of native FMUs only, for `export-fmu --native`."""
-    doc = yaml.safe_load((SCENARIOS / "hammer_native.yaml").read_text())
+    doc = load_scenario_doc(SCENARIOS / "hammer_native.yaml")  # its `extends:` chain merged in
     del doc["components"]["levelling"]
     doc["connections"] = [c for c in doc["connections"] if "levelling" not in c["from"] + c["to"]]
     for case in doc["cases"].values():
