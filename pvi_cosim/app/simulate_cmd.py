@@ -15,8 +15,6 @@ import sys
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 from pvi_cosim.core.errors import EXIT_INTERRUPTED, EXIT_OK, EXIT_SIMULATION_FAILED, BadInput
 from pvi_cosim.core.results import RunResult
 from pvi_cosim.core.system import Component, System, VarRef
@@ -26,6 +24,7 @@ from pvi_cosim.fmi.checks import fmu_info
 from pvi_cosim.fmi.fmu import FmuInfo
 from pvi_cosim.io.atomic import check_target, write_csv
 from pvi_cosim.io.result_formats import describe_columns, parse_formats, write_files
+from pvi_cosim.scenario.schema import parse_value
 from pvi_cosim.signals.table_kind import TableSource, table_signals
 
 
@@ -81,11 +80,7 @@ def _parameters(info: FmuInfo, items: list[str]) -> dict[str, Any]:
         if not sep or not name:
             raise BadInput(f"--set {item!r}: expected NAME=VALUE")
         info.variable(name)  # BadInput with close names
-        try:
-            value = yaml.safe_load(text) if text.strip() else ""
-        except yaml.YAMLError:
-            value = text
-        out[name] = value
+        out[name] = parse_value(text)  # the scenario's YAML rules (no base-60 `1:30`)
     return out
 
 

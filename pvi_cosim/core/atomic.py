@@ -6,9 +6,10 @@ it over `path`. So:
 
 - a reader, a crash, a full disk or a signal never leaves a half-written file under the final name,
   and nothing named `.partial` survives a failure;
-- a symlink at `path` is replaced by the new file, never written through (rename does not follow
-  it), and an existing `path` that is not a regular file or a symlink (a device such as /dev/full,
-  a FIFO, a socket, a folder) is refused before anything is written;
+- an existing `path` that is not a regular file is never replaced: a character device (/dev/null,
+  a terminal) is written through, in place; a symlink, a FIFO, a socket, a block device or a folder
+  is refused before anything is written (a symlink is neither replaced, which would destroy a link
+  someone made, e.g. /dev/stdout as root, nor followed, which would write wherever it points);
 - the write runs in an `interrupts.region("defer")`: a Ctrl-C or SIGTERM in the middle of it is
   held until the file is complete.
 
@@ -43,21 +44,26 @@ def _read_umask() -> int:
 
 _UMASK = _read_umask()  # read once: os.umask can only be read by setting it, which races with threads
 
-_KINDS = {stat.S_IFCHR: "a character device", stat.S_IFBLK: "a block device", stat.S_IFIFO: "a FIFO",
+_KINDS = {stat.S_IFLNK: "a symbolic link", stat.S_IFBLK: "a block device", stat.S_IFIFO: "a FIFO",
           stat.S_IFSOCK: "a socket", stat.S_IFDIR: "a folder"}
 
 
-def check_target(path: Path) -> None:
-    """BadInput unless `path` is absent, a regular file or a symlink (which the write replaces)."""
+def check_target(path: Path) -> bool:
+    """BadInput unless `path` is absent, a regular file or a character device; True for a device
+    (which the write goes through instead of replacing)."""
     try:
         st = os.lstat(path)
     except FileNotFoundError:
-        return
+        return False
     except OSError as exc:
         raise BadInput(f"{path}: cannot write there ({exc.strerror or exc})") from None
-    if not (stat.S_ISREG(st.st_mode) or stat.S_ISLNK(st.st_mode)):
+    if stat.S_ISCHR(st.st_mode):
+        return True
+    if not stat.S_ISREG(st.st_mode):
         kind = _KINDS.get(stat.S_IFMT(st.st_mode), "not a regular file")
-        raise BadInput(f"{path}: exists and is {kind}; give the path of a file to write")
+        hint = " (for standard output give -o -)" if stat.S_ISLNK(st.st_mode) else ""
+        raise BadInput(f"{path}: exists and is {kind}; give the path of a file to write{hint}")
+    return False
 
 
 def _reason(exc: OSError) -> str:
@@ -67,7 +73,8 @@ def _reason(exc: OSError) -> str:
 def atomic_write(path: Path | str, write: Callable[[IO[Any]], object], *, binary: bool = False) -> Path:
     """Write `path` through `write(fh)` atomically (see the module doc); returns `path`."""
     path = Path(path)
-    check_target(path)
+    if check_target(path):
+        return _write_device(path, write, binary)
     with interrupts.region("defer"):
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
@@ -93,6 +100,27 @@ def atomic_write(path: Path | str, write: Callable[[IO[Any]], object], *, binary
                 cls = OutputError if exc.errno in _FULL else BadInput
                 raise cls(f"{path}: cannot write results ({_reason(exc)})") from None
             raise
+    return path
+
+
+def _write_device(path: Path, write: Callable[[IO[Any]], object], binary: bool) -> Path:
+    """Write through to the character device `path` (opened without following a link planted since
+    the check, and checked again once open)."""
+    try:
+        fd = os.open(path, os.O_WRONLY | os.O_NOFOLLOW | os.O_NOCTTY)
+    except OSError as exc:
+        raise BadInput(f"{path}: cannot write there ({_reason(exc)})") from None
+    with interrupts.region("defer"):
+        try:
+            if not stat.S_ISCHR(os.fstat(fd).st_mode):
+                os.close(fd)
+                raise BadInput(f"{path}: changed while it was opened; give the path of a file to write")
+            with os.fdopen(fd, "wb" if binary else "w", **({} if binary else {"newline": ""})) as fh:
+                write(fh)
+                fh.flush()
+        except OSError as exc:
+            cls = OutputError if exc.errno in _FULL else BadInput
+            raise cls(f"{path}: cannot write results ({_reason(exc)})") from None
     return path
 
 

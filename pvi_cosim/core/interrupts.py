@@ -1,4 +1,8 @@
-"""SIGINT and SIGTERM, handled the same way for a whole command.
+"""SIGINT, SIGTERM, SIGHUP and SIGUSR1, handled the same way for a whole command.
+
+SIGHUP (the terminal closed, an ssh session dropped) and SIGUSR1 (batch systems' "time is nearly
+up") would otherwise kill the process with nothing written and the extracted FMUs left behind; they
+end a run exactly as SIGTERM does.
 
 Python raises KeyboardInterrupt wherever the main thread happens to be, so a Ctrl-C could land
 between a case's last step and its CSV, inside a write, or in a `finally` that was about to clean
@@ -27,11 +31,11 @@ import signal
 import threading
 from collections.abc import Iterator
 
-_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP, signal.SIGUSR1)
 
 
 class SigintFlag:
-    """Set by the first SIGINT or SIGTERM of the command."""
+    """Set by the first handled signal of the command."""
 
     def __init__(self) -> None:
         self.set = False
@@ -76,9 +80,9 @@ def _install() -> bool:
     """Install the handler (fresh flag) where the handlers are still Python's defaults; True if done."""
     if _state.installed is not None or threading.current_thread() is not threading.main_thread():
         return False
-    defaults = {signal.SIGINT: signal.default_int_handler, signal.SIGTERM: signal.SIG_DFL}
     previous = {sig: signal.getsignal(sig) for sig in _SIGNALS}
-    mine = {sig: previous[sig] for sig in _SIGNALS if previous[sig] is defaults[sig]}
+    default = {signal.SIGINT: signal.default_int_handler}
+    mine = {sig: previous[sig] for sig in _SIGNALS if previous[sig] is default.get(sig, signal.SIG_DFL)}
     if not mine:
         return False  # someone else (a test runner, an embedding application) handles them
     _state.flag = SigintFlag()

@@ -44,16 +44,15 @@ class StepPlan:
         return [self.finite] if self.ranges is None else [self.finite, self.ranges]
 
 
-def _add(names: list[str], name: str) -> None:
-    if name not in names:
-        names.append(name)
+def _add(names: dict[str, None], name: str) -> None:
+    names.setdefault(name)  # a dict as an ordered set: a list's `in` made 20 000 outputs quadratic
 
 
 def port_names(checked: Checked, components: Iterable[str]) -> tuple[dict[str, list[str]], dict[str, list[str]]]:
     """Per component, the inputs written every step (connection targets, fed inputs) and the outputs
     read every step (connection sources, recorded and limited variables), each once, in first-use order."""
-    in_names: dict[str, list[str]] = {c: [] for c in components}
-    out_names: dict[str, list[str]] = {c: [] for c in in_names}
+    in_names: dict[str, dict[str, None]] = {c: {} for c in components}
+    out_names: dict[str, dict[str, None]] = {c: {} for c in in_names}
     for conn in checked.connections:
         _add(in_names[conn.target.component], conn.target.variable)
         _add(out_names[conn.source.component], conn.source.variable)
@@ -62,7 +61,7 @@ def port_names(checked: Checked, components: Iterable[str]) -> tuple[dict[str, l
             _add(in_names[ref.component], ref.variable)
     for ref in [*checked.record, *checked.limits]:
         _add(out_names[ref.component], ref.variable)
-    return in_names, out_names
+    return {c: list(v) for c, v in in_names.items()}, {c: list(v) for c, v in out_names.items()}
 
 
 def build_plan(checked: Checked, inst: dict[str, FmuInstance], *, streams: bool) -> StepPlan:
@@ -75,7 +74,7 @@ def build_plan(checked: Checked, inst: dict[str, FmuInstance], *, streams: bool)
 
     def slot(ports: dict[str, RealPort], ref: VarRef) -> tuple[RealPort, int]:
         p = ports[ref.component]
-        return p, p.names.index(ref.variable)
+        return p, p.index[ref.variable]
 
     copies: dict[str, list[Copy]] = {c: [] for c in inst}
     for conn in checked.connections:

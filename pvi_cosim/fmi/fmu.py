@@ -200,6 +200,8 @@ class RealPort:
 
     def __init__(self, instance: FmuInstance, names: Sequence[str]) -> None:
         self.names = list(names)
+        #: position of each name in the batch (looked up once per connection and recorded variable)
+        self.index = {name: i for i, name in enumerate(self.names)}
         n = len(self.names)
         self.size = n
         self._vrs = (ctypes.c_uint * max(n, 1))(*[instance.info.variable(x).vr for x in self.names])

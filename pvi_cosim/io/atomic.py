@@ -5,11 +5,12 @@ that writes a file (figures in analysis, a design study's JSON) uses the same on
 
 from __future__ import annotations
 
+import csv
 import json
 import tempfile
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 import numpy as np
 
@@ -17,8 +18,8 @@ from pvi_cosim.core.atomic import atomic_write, check_target, copy_file, save_fi
 from pvi_cosim.core.errors import BadInput
 from pvi_cosim.core.results import RunResult
 
-__all__ = ["atomic_write", "check_output_dir", "check_target", "copy_file", "read_csv", "save_figure",
-           "write_bytes", "write_csv", "write_json", "write_text"]
+__all__ = ["atomic_write", "check_output_dir", "check_target", "copy_file", "csv_header", "csv_writer", "read_csv",
+           "save_figure", "write_bytes", "write_csv", "write_json", "write_text"]
 
 
 def check_output_dir(out_dir: Path, files: Iterable[str] = ()) -> None:
@@ -34,26 +35,51 @@ def check_output_dir(out_dir: Path, files: Iterable[str] = ()) -> None:
         check_target(out_dir / name)
 
 
-def write_csv(path: Path, result: RunResult) -> Path:
-    """Write time + columns atomically (a reader never sees a half-written file).
+#: First characters that make a spreadsheet read a cell as a formula (OWASP's CSV injection list).
+_FORMULA = ("=", "+", "-", "@", "\t", "\r")
 
-    Float columns are written with 17 significant digits (they read back to the same bits);
-    integer and Boolean columns keep their type (integers as integers, Booleans as 0/1)."""
+
+def csv_field(name: str) -> str:
+    """One header field, per RFC 4180: quoted (inner quotes doubled) when it holds a comma, a quote,
+    CR or LF. A name a spreadsheet would run as a formula (first character = + - @ TAB CR) gets a
+    leading apostrophe and quotes, which every spreadsheet shows as text; `read_csv` strips it."""
+    if name.startswith((*_FORMULA, "'")):  # a name's own leading apostrophe is kept the same way
+        name = "'" + name
+    elif not any(c in name for c in ',"\r\n'):
+        return name
+    return '"' + name.replace('"', '""') + '"'
+
+
+def csv_header(names: Iterable[str]) -> str:
+    return ",".join(csv_field(n) for n in names)
+
+
+def csv_writer(result: RunResult) -> Callable[[IO[Any]], None]:
+    """`write(fh)` putting time + columns on `fh` as `write_csv` documents."""
     names = ["time", *result.columns]
+    header = csv_header(names)
     columns = [result.time, *result.columns.values()]
     if all(np.asarray(c).dtype.kind == "f" for c in columns):
         data = np.column_stack(columns) if len(result.time) else np.zeros((0, len(names)))
-        return atomic_write(path, lambda fh: np.savetxt(fh, data, delimiter=",", header=",".join(names),
-                                                        comments="", fmt="%.17g"))
+        return lambda fh: np.savetxt(fh, data, delimiter=",", header=header, comments="", fmt="%.17g")
     row_fmt = ",".join("%.17g" if np.asarray(c).dtype.kind == "f" else "%d" for c in columns) + "\n"
     lists = [np.asarray(c).tolist() for c in columns]  # Python ints: exact for int64 and uint64
 
     def write(fh: Any) -> None:
-        fh.write(",".join(names) + "\n")
+        fh.write(header + "\n")
         for row in zip(*lists, strict=True):
             fh.write(row_fmt % row)
 
-    return atomic_write(path, write)
+    return write
+
+
+def write_csv(path: Path, result: RunResult) -> Path:
+    """Write time + columns atomically (a reader never sees a half-written file).
+
+    Float columns are written with 17 significant digits (they read back to the same bits);
+    integer and Boolean columns keep their type (integers as integers, Booleans as 0/1). Header
+    names are quoted as `csv_field` says."""
+    return atomic_write(path, csv_writer(result))
 
 
 def write_json(path: Path, doc: dict[str, Any]) -> Path:
@@ -62,7 +88,7 @@ def write_json(path: Path, doc: dict[str, Any]) -> Path:
 
 def read_csv(path: Path) -> dict[str, np.ndarray]:
     """Read a case CSV written by `write_csv` back into {column name: values}."""
-    with open(path) as fh:
-        names = fh.readline().strip().split(",")
-    data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    with open(path, newline="") as fh:
+        names = [n[1:] if n.startswith("'") else n for n in next(csv.reader(fh))]
+        data = np.loadtxt(fh, delimiter=",", ndmin=2)
     return {n: data[:, i] for i, n in enumerate(names)}

@@ -310,6 +310,29 @@ _UniqueKeyLoader.add_implicit_resolver(
     list("-+.0123456789"))
 
 
+def _without_sexagesimal(rx: re.Pattern[str]) -> re.Pattern[str]:
+    # PyYAML writes one alternative a line (verbose pattern); the last one also closes the group
+    lines = [(")$" if line.endswith(")$") else "") if "(?::" in line else line for line in rx.pattern.split("\n")]
+    return re.compile("\n".join(lines), rx.flags)
+
+
+# YAML 1.1 also reads `1:30` as 90 (base 60), so `--set experiment.stop=1:30` would run for 90 s:
+# the int and float resolvers lose their sexagesimal forms (YAML 1.2 has none); `1:30` is text.
+_UniqueKeyLoader.yaml_implicit_resolvers = {
+    first: [(tag, _without_sexagesimal(rx) if tag in ("tag:yaml.org,2002:int", "tag:yaml.org,2002:float") else rx)
+            for tag, rx in resolvers]
+    for first, resolvers in _UniqueKeyLoader.yaml_implicit_resolvers.items()}
+
+
+def parse_value(text: str) -> Any:
+    """One value as the scenario reader reads it (`--set`; YAML 1.2 numbers, no base 60); the text
+    itself when it is not YAML."""
+    try:
+        return _parse(text) if text.strip() else ""
+    except yaml.YAMLError:
+        return text
+
+
 class RefusedYaml(yaml.YAMLError):
     """Well-formed YAML that pvi-cosim will not expand or walk (too large, recursive, too deep)."""
 

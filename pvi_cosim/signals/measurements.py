@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from pvi_cosim.core.errors import BadInput
-from pvi_cosim.signals.tables import Table, read_mat, register_reader
+from pvi_cosim.signals.tables import Table, check_mat_sizes, read_mat, register_reader
 
 TIME_NAMES = ("time", "Time", "t")  # what a result layout or a Parquet table calls its time
 
@@ -81,6 +81,9 @@ def _mat_result(path: Path, d: dict, columns: Sequence[str] | None) -> Table:
     if info.shape[0] != len(names):
         raise BadInput(f"{path}: dataInfo: {info.shape[0]} rows for {len(names)} names")
     index = {n: i for i, n in enumerate(names)}
+    if len(index) != len(names):
+        twice = next(n for i, n in enumerate(names) if index[n] != i)
+        raise BadInput(f"{path}: {twice}: the name appears twice in the result file; give each variable its own")
     time_name = next((n for n in names if n in TIME_NAMES), names[0])
 
     def column(name: str) -> np.ndarray:
@@ -88,6 +91,8 @@ def _mat_result(path: Path, d: dict, columns: Sequence[str] | None) -> Table:
         m = data["data_2"] if which in (0, 2) else data.get("data_1")
         if m is None or not 1 <= abs(col) <= m.shape[1]:
             raise BadInput(f"{path}: {name}: dataInfo points at column {col} of data_{which or 2}, which is not there")
+        if m.dtype.kind not in "biuf":
+            raise BadInput(f"{path}: {name}: data_{which or 2} holds {m.dtype} values; a table column is real numbers")
         values = np.sign(col) * m[:, abs(col) - 1].astype(np.float64)
         # A data_1 (constant) variable holds its first/last value only: spread it over the time vector.
         return values if which != 1 else np.full(data["data_2"].shape[0], values[0])
@@ -97,11 +102,12 @@ def _mat_result(path: Path, d: dict, columns: Sequence[str] | None) -> Table:
         if n not in index:
             raise _missing(path, n, names)
     units = {}
-    for n in wanted:
+    for n in [*wanted, time_name]:
         m = _UNIT.search(descs[index[n]])
         units[n] = m.group(1).strip() or None if m else None
+    time_unit = units.pop(time_name)
     return check_table(path, Table(path, column(time_name), {n: column(n) for n in wanted}, units,
-                                   available=[n for n in names if n != time_name]))
+                                   available=[n for n in names if n != time_name], time_unit=time_unit))
 
 
 def load_mat(path: Path, columns: Sequence[str] | None = None) -> Table:
@@ -111,6 +117,7 @@ def load_mat(path: Path, columns: Sequence[str] | None = None) -> Table:
     import scipy.io
 
     path = Path(path)
+    check_mat_sizes(path)  # from the headers, before anything is inflated
     try:
         d = scipy.io.loadmat(str(path), chars_as_strings=False)
     except (ValueError, TypeError, OSError, EOFError, IndexError) as exc:
@@ -160,6 +167,7 @@ def load_mf4(path: Path, columns: Sequence[str] | None = None) -> Table:
         present = [n for n in mdf.channels_db if n not in masters]
         wanted = present if columns is None else list(columns)
         signals = {}
+        declared = 0
         for name in wanted:
             where = mdf.channels_db.get(name)
             if not where:
@@ -167,6 +175,11 @@ def load_mf4(path: Path, columns: Sequence[str] | None = None) -> Table:
             if len({g for g, _ in where}) > 1:
                 raise BadInput(f"{path}: {name}: channel is in {len(where)} channel groups; "
                                "keep one group per record")
+            # the channel and its time stamps, 8 bytes a sample, from the group's declared sample count
+            declared += 16 * int(mdf.groups[where[0][0]].channel_group.cycles_nr)
+            if declared > MAX_DECODED_BYTES:
+                raise BadInput(f"{path}: {name}: the channels asked for declare more than "
+                               f"{MAX_DECODED_BYTES >> 20} MiB of samples (the most a table may take)")
             try:
                 signals[name] = mdf.get(name, *where[0])
             except Exception as exc:  # noqa: BLE001 - a truncated data block fails inside asammdf
@@ -220,6 +233,25 @@ def _parquet_schema(path: Path) -> Any:
         raise BadInput(f"{path}: not a readable Parquet file ({' '.join(str(exc).split())[:200]})") from None
 
 
+#: Most bytes the decoded columns of a Parquet or MF4 record may take (8 bytes per value), checked
+#: from the file's metadata (row counts) before any page is decompressed or decoded: a few MB of
+#: run-length encoded or deflated pages can declare gigabytes.
+MAX_DECODED_BYTES = 1 << 30
+
+
+def _check_parquet_size(path: Path, n_columns: int) -> None:
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    try:
+        rows = pq.ParquetFile(str(path)).metadata.num_rows
+    except (pa.ArrowException, OSError) as exc:
+        raise BadInput(f"{path}: not a readable Parquet file ({' '.join(str(exc).split())[:200]})") from None
+    if rows * n_columns * 8 > MAX_DECODED_BYTES:
+        raise BadInput(f"{path}: declares {rows} rows; {n_columns} columns of them would take more than "
+                       f"{MAX_DECODED_BYTES >> 20} MiB (the most a table may take)")
+
+
 def load_parquet(path: Path, columns: Sequence[str] | None = None) -> Table:
     """A Parquet table: a `time` column (else the first column) and the columns asked for; units
     from each field's `unit` metadata (as `pvi-cosim run --format parquet` writes them)."""
@@ -236,9 +268,10 @@ def load_parquet(path: Path, columns: Sequence[str] | None = None) -> Table:
     for n in wanted:
         if n not in names:
             raise _missing(path, n, [x for x in names if x != time_name])
+    _check_parquet_size(path, len(wanted) + 1)
     try:
         table = pq.read_table(str(path), columns=[time_name, *wanted])
-    except (pa.ArrowException, OSError) as exc:
+    except (pa.ArrowException, OSError, MemoryError) as exc:
         raise BadInput(f"{path}: cannot read its columns ({' '.join(str(exc).split())[:200]})") from None
 
     def values(name: str) -> np.ndarray:
@@ -251,10 +284,14 @@ def load_parquet(path: Path, columns: Sequence[str] | None = None) -> Table:
 
     def unit(name: str) -> str | None:
         meta = schema.field(name).metadata or {}
-        return meta.get(b"unit", b"").decode() or None
+        try:
+            return meta.get(b"unit", b"").decode() or None
+        except UnicodeDecodeError:
+            raise BadInput(f"{path}: {name}: its 'unit' metadata is not UTF-8 text") from None
 
     return check_table(path, Table(path, values(time_name), {n: values(n) for n in wanted},
-                                   {n: unit(n) for n in wanted}, available=[n for n in names if n != time_name]))
+                                   {n: unit(n) for n in wanted}, available=[n for n in names if n != time_name],
+                                   time_unit=unit(time_name)))
 
 
 def available_columns(path: Path) -> list[str] | None:
