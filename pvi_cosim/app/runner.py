@@ -19,7 +19,8 @@ from pvi_cosim.core.errors import BadInput
 from pvi_cosim.core.results import CaseRun, RunResult, ScenarioRun
 from pvi_cosim.core.system import System
 from pvi_cosim.core.timegrid import TimeGrid, stride
-from pvi_cosim.io.atomic import check_output_dir, write_csv, write_json
+from pvi_cosim.cosim.case_files import case_files, remove_rows
+from pvi_cosim.io.atomic import OutputLock, check_output_dir, refuse_inputs, write_csv, write_json
 from pvi_cosim.io.result_formats import ResultFiles
 from pvi_cosim.scenario.prepare import case_signals, param_value, prepare, routed_signals
 from pvi_cosim.scenario.schema import Scenario
@@ -42,7 +43,7 @@ def run_scenario(scenario: Scenario, out_dir: Path | str, *, cases: list[str] | 
     if not engines.get(engine).capabilities.watchdog and (
             step_timeout is not None or scenario.model.experiment.step_timeout is not None):
         raise BadInput(f"{scenario.where}: step timeout: only our master has a step watchdog, not --engine {engine}")
-    out_dir = Path(out_dir)
+    out_dir = Path(out_dir).absolute()  # before any FMU is loaded: an FMU's chdir() moves nothing
     interrupts.checkpoint("setup")
     systems = prepare(scenario, cases)
     m = scenario.model
@@ -51,6 +52,23 @@ def run_scenario(scenario: Scenario, out_dir: Path | str, *, cases: list[str] | 
     for system in systems.values():  # table columns against their inputs, for every case up front
         routed_signals(scenario, system, sources, sigs)
     check_output_dir(out_dir, [*(f"{case}.csv" for case in systems), "metrics.json"])
+    refuse_inputs([out_dir / f"{case}.csv" for case in systems] + [out_dir / "metrics.json"],
+                  [scenario.path, *(c.fmu for s in systems.values() for c in s.components),
+                   *(getattr(src, "path", None) for src in sources.values())])
+    lock = OutputLock(out_dir)  # held until the run ends: a second run into this folder is refused
+    try:
+        return _run_cases(scenario, out_dir, systems, sources, sigs, cases=cases, progress=progress, plots=plots,
+                          on_case=on_case, step_timeout=step_timeout, engine=engine, fmu_log=fmu_log,
+                          formats=formats)
+    finally:
+        lock.release()
+
+
+def _run_cases(scenario: Scenario, out_dir: Path, systems: dict[str, System], sources: dict[str, object],
+               sigs: dict[str, Any], *, cases: list[str] | None, progress: bool, plots: bool,
+               on_case: Callable[[CaseRun], None] | None, step_timeout: float | None, engine: str,
+               fmu_log: bool, formats: tuple[str, ...] | None) -> ScenarioRun:
+    m = scenario.model
     run = ScenarioRun(scenario.name, out_dir)
     timeout = step_timeout if step_timeout is not None else m.experiment.step_timeout
     formats = formats or tuple(m.record.formats or ("csv",))
@@ -79,11 +97,27 @@ def run_scenario(scenario: Scenario, out_dir: Path | str, *, cases: list[str] | 
                     # Runs on the watchdog thread just before the process exits: keep it to writing files.
                     finish(case, partial, result_metrics(scenario, system, sources, partial))
 
-                result, metrics = run_case(scenario, system, sources, sigs, progress=progress,
-                                           record=scenario.record_variables(case), step_timeout=timeout,
-                                           on_timeout=timed_out, engine=engine, fmu_log=fmu_log)
-                interrupts.checkpoint("case-end")
-                cr = finish(case, result, metrics)
+                done: list[CaseRun] = []
+
+                def early(result: RunResult, case: str = case, system: System = system,
+                          done: list[CaseRun] = done) -> None:
+                    # The master's last step is done, its FMUs not yet terminated (cosim.case_files).
+                    result = saturation.check(result, m.saturation)
+                    interrupts.checkpoint("case-end")
+                    done.append(finish(case, result, result_metrics(scenario, system, sources, result)))
+
+                rows = out_dir / f"{case}.partial.npy"
+                try:
+                    with case_files(rows, early):
+                        result, metrics = run_case(scenario, system, sources, sigs, progress=progress,
+                                                   record=scenario.record_variables(case), step_timeout=timeout,
+                                                   on_timeout=timed_out, engine=engine, fmu_log=fmu_log)
+                    if not done:  # the engine did not deliver early (set-up failed, another master)
+                        interrupts.checkpoint("case-end")
+                        done.append(finish(case, result, metrics))
+                finally:
+                    remove_rows(rows)
+                cr = done[0]
                 interrupts.checkpoint("case-written")
                 if on_case:
                     on_case(cr)

@@ -15,14 +15,17 @@ import sys
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from pvi_cosim.core.errors import EXIT_INTERRUPTED, EXIT_OK, EXIT_SIMULATION_FAILED, BadInput
 from pvi_cosim.core.results import RunResult
 from pvi_cosim.core.system import Component, System, VarRef
 from pvi_cosim.core.timegrid import TimeGrid
+from pvi_cosim.cosim.case_files import case_files
 from pvi_cosim.cosim.master import simulate
 from pvi_cosim.fmi.checks import fmu_info
 from pvi_cosim.fmi.fmu import FmuInfo
-from pvi_cosim.io.atomic import check_target, write_csv
+from pvi_cosim.io.atomic import check_target, csv_writer, refuse_inputs, write_csv
 from pvi_cosim.io.result_formats import describe_columns, parse_formats, write_files
 from pvi_cosim.scenario.schema import parse_value
 from pvi_cosim.signals.table_kind import TableSource, table_signals
@@ -85,7 +88,7 @@ def _parameters(info: FmuInfo, items: list[str]) -> dict[str, Any]:
 
 
 def run(args: argparse.Namespace) -> int:
-    path = Path(args.fmu)
+    path = Path(args.fmu).absolute()
     info = fmu_info(path)
     comp = _component_name(path)
     start, stop, step, interval = _grid(info, args)
@@ -120,19 +123,40 @@ def run(args: argparse.Namespace) -> int:
     logging: Any = False
     if args.fmu_log:
         logging = True if args.fmu_log == "on" else [c.strip() for c in args.fmu_log.split(",") if c.strip()]
-    out = Path(args.output) if args.output else Path(f"{path.stem}_out.csv")
-    check_target(out)  # a folder, FIFO or device there: refused before the run
-    result = simulate(system, start=start, stop=stop, step=step, signals=signals,
-                      record=[f"{comp}.{n}" for n in record], output_interval=interval,
-                      tolerance=args.tolerance, fmu_logging={comp: logging}, progress=not args.quiet)
-    own = RunResult(time=result.time, columns={n: result.columns[f"{comp}.{n}"] for n in record})
-    if formats is None:
-        write_csv(out, own)
-    else:
-        described = describe_columns(system, [f"{comp}.{n}" for n in record])
-        named = [dataclasses.replace(c, name=n) for n, c in zip(record, described, strict=True)]
-        written = write_files(out, formats, comp, own.time, own.columns, named)
-        out = written[0] if len(written) == 1 else out.with_suffix(".*")
+    to_stdout = args.output == "-"
+    if to_stdout and formats not in (None, ("csv",)):
+        raise BadInput("-o -: standard output takes the CSV only; give a file name for --format")
+    # absolute before the FMU is loaded: an FMU's chdir() must not move the result
+    out = Path(args.output if args.output else f"{path.stem}_out.csv").absolute()
+    if not to_stdout:
+        check_target(out)  # a folder, FIFO, link there: refused before the run
+        refuse_inputs([out], [path, args.input_file])
+    written: list[Path] = []
+
+    def save(result: RunResult) -> None:
+        # called by the master before it terminates and frees the FMU (cosim.case_files)
+        columns = {n: result.columns.get(f"{comp}.{n}", np.zeros(0)) for n in record}
+        own = RunResult(time=result.time, columns=columns)
+        if to_stdout:
+            csv_writer(own)(sys.stdout)
+            sys.stdout.flush()
+        elif formats is None:
+            written.append(write_csv(out, own))
+        else:
+            described = describe_columns(system, [f"{comp}.{n}" for n in record])
+            named = [dataclasses.replace(c, name=n) for n, c in zip(record, described, strict=True)]
+            written.extend(write_files(out, formats, comp, own.time, own.columns, named))
+
+    with case_files(None, save):
+        result = simulate(system, start=start, stop=stop, step=step, signals=signals,
+                          record=[f"{comp}.{n}" for n in record], output_interval=interval,
+                          tolerance=args.tolerance, fmu_logging={comp: logging}, progress=not args.quiet)
+    if len(result.time) == 0 and not result.ok and result.status != "interrupted":
+        raise BadInput(f"{path}: {result.message}")  # nothing ran: the FMU cannot be instantiated here
+    if not written and not to_stdout:
+        save(result)
+    shown = "standard output" if to_stdout else (written[0] if len(written) == 1 else out.with_suffix(".*"))
+    out = shown  # type: ignore[assignment]
     if result.status == "interrupted":
         print(f"pvi-cosim: interrupted: {result.message} (partial results in {out})", file=sys.stderr)
         return EXIT_INTERRUPTED
@@ -140,5 +164,6 @@ def run(args: argparse.Namespace) -> int:
         print(f"pvi-cosim: error: {path}: {result.message} (partial results in {out})", file=sys.stderr)
         return EXIT_SIMULATION_FAILED
     if not args.quiet:
-        print(f"{path.name}: {len(result.time)} rows, {result.wall_time_s:.3g} s -> {out}")
+        print(f"{path.name}: {len(result.time)} rows, {result.wall_time_s:.3g} s -> {out}",
+              file=sys.stderr if to_stdout else sys.stdout)
     return EXIT_OK

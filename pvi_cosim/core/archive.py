@@ -52,10 +52,14 @@ def open_archive(path: Path, what: str = "archive") -> Iterator[zipfile.ZipFile]
         if total > MAX_UNPACKED_BYTES:
             raise BadInput(f"{path}: unpacks to {total} bytes, more than the {MAX_UNPACKED_BYTES} {label} archive "
                            "may (docs/reliability.md)")
+        seen: set[str] = set()
         for info in infos:
             problem = _member_problem(info.filename)
             if problem:
                 raise BadInput(f"{path}: member {info.filename!r} {problem}; refused")
+            if info.filename in seen:  # which copy a reader takes differs between tools: refuse both
+                raise BadInput(f"{path}: member {info.filename!r} appears twice in the archive; refused")
+            seen.add(info.filename)
         yield zf
 
 

@@ -30,6 +30,7 @@ from pvi_cosim.core import interrupts
 from pvi_cosim.core.errors import SimulationError
 from pvi_cosim.core.results import RunResult
 from pvi_cosim.core.system import System, VarRef
+from pvi_cosim.cosim import case_files, exit_guard
 from pvi_cosim.cosim import kernel as _kernel
 from pvi_cosim.cosim.loop import run_loop
 from pvi_cosim.cosim.observers import Observer
@@ -113,6 +114,7 @@ def execute(checked: Checked, *, progress: bool | Callable[[int, int], None] = F
     with contextlib.ExitStack() as stack:
         inst: dict[str, FmuInstance] = {}
         phase = _Phase()
+        stack.enter_context(exit_guard.armed())  # an FMU's exit(0) must not end the process with 0
         if checked.spec.step_timeout is not None:  # armed first: fmi2Instantiate runs the FMU's own code too
             stack.enter_context(_watchdog(checked.spec.step_timeout, on_timeout, phase, inst, order,
                                           grid.start, grid.step))
@@ -178,9 +180,14 @@ def execute(checked: Checked, *, progress: bool | Callable[[int, int], None] = F
             if bar is not None:
                 bar(-1, grid.n_steps)
         times, columns = plan.recorder.result_columns()
-        return RunResult(time=times, columns=columns, status=status, message=message, error=error,
-                         failed_at=failed_at, wall_time_s=_time.perf_counter() - wall0, steps=done,
-                         log={c: list(i.log) for c, i in inst.items()})
+        result = RunResult(time=times, columns=columns, status=status, message=message, error=error,
+                           failed_at=failed_at, wall_time_s=_time.perf_counter() - wall0, steps=done,
+                           log={c: list(i.log) for c, i in inst.items()})
+        # The caller's files before fmi2Terminate/FreeInstance (case_files): a crash or a hang in
+        # them, which the stack runs next, loses no row; the watchdog then names the call.
+        phase.what, phase.result = "ending", result
+        phase.delivered = case_files.deliver(result)
+        return result
 
 
 class _Phase:
@@ -192,6 +199,9 @@ class _Phase:
         self.component: str | None = None
         self.recorder: Recorder | None = None
         self.watchdog: StepWatchdog | None = None
+        #: the result once the last step is done (then the FMUs are terminated and freed)
+        self.result: RunResult | None = None
+        self.delivered = False
         #: while the C kernel runs: which component is inside doStep (its counter replaces in_step)
         self.in_step: Callable[[], str | None] | None = None
 
@@ -209,6 +219,12 @@ def _watchdog(timeout: float, on_timeout: Callable[[RunResult], None] | None, ph
     def describe() -> str:
         comp, t = where()
         limit = f"within the step timeout of {timeout:g} s"
+        if phase.result is not None:
+            calls = [(c, inst[c].in_call) for c in order if c in inst and inst[c].in_call]
+            who = f"{calls[0][0]}: {calls[0][1]}" if calls else "fmi2Terminate/fmi2FreeInstance"
+            kept = "written" if phase.delivered else "kept"
+            return (f"{who} did not return {limit} after the last row; the case's "
+                    f"{len(phase.result.time)} rows are {kept} (status {phase.result.status})")
         if comp is None:
             return f"the step from t = {t:.6g} s did not complete {limit}"
         version = inst[comp].version[0] if comp in inst else "2"
@@ -221,7 +237,10 @@ def _watchdog(timeout: float, on_timeout: Callable[[RunResult], None] | None, ph
         # The process exits next without unwinding the stuck call: remove the extracted FMUs here.
         for i in list(inst.values()):
             i.remove_files()
-        if on_timeout is None:
+        if on_timeout is None or phase.delivered:
+            return
+        if phase.result is not None:  # stuck ending a case whose rows are all there: not a failed step
+            on_timeout(phase.result)
             return
         comp, t = where()
         times, columns = phase.recorder.result_columns() if phase.recorder else (np.zeros(0), {})

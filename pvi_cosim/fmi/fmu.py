@@ -17,11 +17,14 @@ from __future__ import annotations
 import contextlib
 import ctypes
 import io
+import math
+import os
+import re
 import shutil
 import tempfile
 import zipfile
 from collections import deque
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -76,6 +79,60 @@ class Variable:
         return fmi_type(self.version, self.type)
 
 
+#: DefaultExperiment attributes, all numbers (fmpy keeps them as text; float() of "abc" came later)
+_EXPERIMENT = ("startTime", "stopTime", "tolerance", "stepSize")
+
+
+def _precheck(xml: bytes, path: Path) -> None:
+    """What fmpy's reader turns into a traceback, refused first with the element and attribute:
+    another FMI version, no ModelVariables, a DefaultExperiment value that is not a number, an
+    Outputs/Unknown index that names no variable."""
+    import xml.etree.ElementTree as ET
+
+    where = f"{path}: modelDescription.xml"
+    try:
+        root = ET.fromstring(xml)
+    except ET.ParseError as exc:
+        raise BadInput(f"{where}: not well-formed XML ({exc})") from None
+    version = root.get("fmiVersion")
+    if version is None or not (version.startswith("2.") or version.startswith("3.")):
+        raise BadInput(f"{where}: fmiVersion={version!r}; pvi-cosim runs FMI 2.0 and 3.0 co-simulation FMUs")
+    variables = root.find("ModelVariables")
+    if variables is None:
+        raise BadInput(f"{where}: no <ModelVariables> element; an FMU declares its variables there")
+    experiment = root.find("DefaultExperiment")
+    for attr in _EXPERIMENT if experiment is not None else ():
+        text = experiment.get(attr)  # type: ignore[union-attr]
+        if text is not None:
+            try:
+                value = float(text)
+            except ValueError:
+                value = math.nan
+            if not math.isfinite(value):
+                raise BadInput(f"{where}: DefaultExperiment {attr}={text[:40]!r}: not a finite number")
+    if version.startswith("2."):
+        n = len(variables)
+        structure = root.find("ModelStructure")
+        for unknown in structure.iter("Unknown") if structure is not None else ():
+            index = unknown.get("index", "")
+            if not index.isdigit() or not 1 <= int(index) <= n:
+                raise BadInput(f"{where}: ModelStructure Unknown index={index[:20]!r}: not the index of one of "
+                               f"the {n} ScalarVariables (1..{n})")
+
+
+def _items(path: Path, sv: Any) -> tuple[tuple[str, int], ...]:
+    if sv.type != "Enumeration" or sv.declaredType is None:
+        return ()
+    out = []
+    for item in sv.declaredType.items:
+        try:
+            out.append((item.name, int(item.value)))
+        except (TypeError, ValueError):
+            raise BadInput(f"{path}: modelDescription.xml: Enumeration {sv.declaredType.name!r} item "
+                           f"{item.name!r}: value={str(item.value)[:20]!r} is not an integer") from None
+    return tuple(out)
+
+
 class FmuInfo:
     """The model description of an FMU file: its variables, by name. Loads no binary."""
 
@@ -86,6 +143,7 @@ class FmuInfo:
         with archive.open_archive(self.path, "FMU") as zf:
             xml = archive.read_member(zf, "modelDescription.xml", str(self.path))
             archive.verify(zf, str(self.path))  # CRCs and real sizes: refused now, not at instantiation
+        _precheck(xml, self.path)
         staged = io.BytesIO()  # fmpy reads the XML from a zip: hand it one holding only the checked bytes
         with zipfile.ZipFile(staged, "w") as one:
             one.writestr("modelDescription.xml", xml)
@@ -106,8 +164,10 @@ class FmuInfo:
         self.variables: dict[str, Variable] = {}
         for sv in md.modelVariables:
             unit = sv.unit if sv.unit is not None else (sv.declaredType.unit if sv.declaredType else None)
-            items = tuple((i.name, int(i.value)) for i in sv.declaredType.items) \
-                if sv.type == "Enumeration" and sv.declaredType is not None else ()
+            items = _items(self.path, sv)
+            if sv.name in self.variables:
+                raise BadInput(f"{self.path}: modelDescription.xml: variable {sv.name!r} is declared twice; "
+                               "variable names must be unique (FMI 2.0 2.2.7, FMI 3.0 2.4.7)")
             self.variables[sv.name] = Variable(
                 name=sv.name, vr=sv.valueReference, type=sv.type, causality=sv.causality,
                 variability=sv.variability, unit=unit or None, start=sv.start, description=sv.description,
@@ -150,8 +210,21 @@ def _route_log(env: Any, _instance: bytes, status: int, _category: bytes, messag
     if log is None:
         return
     label = _STATUS[status] if 0 <= status < len(_STATUS) else str(status)
+    log.append(f"[{label}] {log_text(message)}")
+
+
+#: ANSI escape sequences (CSI, OSC, single-character escapes) and the other control characters
+_CONTROL = re.compile(r"\x1b\[[0-?]*[ -/]*[@-~]|\x1b\][^\x07\x1b]*(?:\x07|\x1b\\)?|\x1b.?"
+                      r"|[\x00-\x08\x0b-\x1f\x7f-\x9f]")
+
+
+def log_text(message: bytes | None) -> str:
+    """An FMU's log message as text safe for a terminal: escape sequences removed (an FMU must not
+    recolour, retitle or clear the user's terminal, or hide text), other control characters shown
+    as `?`, line breaks as spaces."""
     text = message.decode("utf-8", "replace") if message else ""
-    log.append(f"[{label}] {text}")
+    text = _CONTROL.sub(lambda m: "?" if len(m.group()) == 1 and m.group() != "\x1b" else "", text)
+    return text.replace("\r", " ").replace("\n", " ")
 
 
 _SHARED_LOGGER = fmi2CallbackLoggerTYPE(_route_log)  # module-level: C holds only the pointer
@@ -195,6 +268,28 @@ class FastPath:
         return True
 
 
+@contextlib.contextmanager
+def same_cwd() -> Iterator[None]:
+    """Restore the working directory after FMU code ran: fmpy changes into binaries/<platform> to
+    load a library and stays there when loading fails, and an FMU may call chdir() itself. (Every
+    path a run writes is absolute before an FMU is loaded, so a chdir during the steps moves nothing.)"""
+    try:
+        before = os.getcwd()
+    except OSError:
+        before = None
+    try:
+        yield
+    finally:
+        if before is not None:
+            try:
+                moved = os.getcwd() != before
+            except OSError:  # the folder we were moved into is gone
+                moved = True
+            if moved:
+                with contextlib.suppress(OSError):
+                    os.chdir(before)
+
+
 class RealPort:
     """A preallocated batch of Real value references for fast repeated get/set."""
 
@@ -234,28 +329,13 @@ class FmuInstance:
         self._route: int | None = None
         #: True while a doStep call is in progress (read by the master's step watchdog).
         self.in_step = False
+        #: the FMI call ending the instance while it runs (fmi2Terminate, fmi2FreeInstance), for the watchdog
+        self.in_call: str | None = None
         #: the Real fast path of the C kernel and the Python loop (FMI 2.0 only)
         self.fast: FastPath | None = None
         try:
-            archive.extract(info.path, Path(self._unzipdir), "FMU")
-            md = info.model_description
-            ident = md.coSimulation.modelIdentifier
-            if self.version == "2.0":
-                self._fmu = FMU2Slave(guid=md.guid, unzipDirectory=self._unzipdir, modelIdentifier=ident,
-                                      instanceName=instance_name)
-                self._callbacks = self._make_callbacks()
-                self._fmu.instantiate(callbacks=self._callbacks, loggingOn=self.logging_on)
-            else:
-                self._fmu = FMU3Slave(guid=md.guid, unzipDirectory=self._unzipdir, modelIdentifier=ident,
-                                      instanceName=instance_name)
-                # No event mode, no early return, no intermediate update: the FMU handles its
-                # events inside doStep (FMI 3.0, co-simulation without event mode).
-                self._fmu.instantiate(loggingOn=self.logging_on, eventModeUsed=False, earlyReturnAllowed=False,
-                                      logMessage=self._log3)
-            self._instantiated = True
-            if not isinstance(logging_on, bool) and list(logging_on):
-                self._call(f"fmi{self.version[0]}SetDebugLogging", self._fmu.setDebugLogging, True,
-                           list(logging_on))
+            with same_cwd():
+                self._load(info, instance_name, logging_on)
         except SimulationError:
             self.close()
             raise
@@ -263,6 +343,33 @@ class FmuInstance:
             self.close()
             raise SimulationError(f"{instance_name}: cannot instantiate {info.path.name}: {exc}",
                                   component=instance_name, time=None, log=list(self.log)) from None
+        self._bind()
+
+    def _load(self, info: FmuInfo, instance_name: str, logging_on: bool | Sequence[str]) -> None:
+        """Extract, load and instantiate (fmpy changes into binaries/<platform> to load the library)."""
+        assert self._unzipdir is not None
+        archive.extract(info.path, Path(self._unzipdir), "FMU")
+        md = info.model_description
+        ident = md.coSimulation.modelIdentifier
+        if self.version == "2.0":
+            self._fmu = FMU2Slave(guid=md.guid, unzipDirectory=self._unzipdir, modelIdentifier=ident,
+                                  instanceName=instance_name)
+            self._callbacks = self._make_callbacks()
+            self._fmu.instantiate(callbacks=self._callbacks, loggingOn=self.logging_on)
+        else:
+            self._fmu = FMU3Slave(guid=md.guid, unzipDirectory=self._unzipdir, modelIdentifier=ident,
+                                  instanceName=instance_name)
+            # No event mode, no early return, no intermediate update: the FMU handles its
+            # events inside doStep (FMI 3.0, co-simulation without event mode).
+            self._fmu.instantiate(loggingOn=self.logging_on, eventModeUsed=False, earlyReturnAllowed=False,
+                                  logMessage=self._log3)
+        self._instantiated = True
+        if not isinstance(logging_on, bool) and list(logging_on):
+            self._call(f"fmi{self.version[0]}SetDebugLogging", self._fmu.setDebugLogging, True,
+                       list(logging_on))
+
+    def _bind(self) -> None:
+        assert self._fmu is not None
         fn = self._fmu._functions
         self._fn = fn
         self._c_obj = ctypes.c_void_p(self._fmu.component)
@@ -286,7 +393,7 @@ class FmuInstance:
     def _log3(self, _env: Any, status: int, _category: bytes, message: bytes) -> None:
         # FMI 3.0's logger takes a finished string (no varargs), so a per-instance callback is safe.
         label = _STATUS[status] if 0 <= status < len(_STATUS) else str(status)
-        self.log.append(f"[{label}] {message.decode('utf-8', 'replace') if message else ''}")
+        self.log.append(f"[{label}] {log_text(message)}")
 
     # -- logging -------------------------------------------------------------------------------
 
@@ -361,6 +468,11 @@ class FmuInstance:
                    inputs: dict[str, Any] | None = None, tolerance: float | None = None) -> None:
         """As the standard orders it: the experiment, parameters and start values, enter
         initialization mode, the inputs at the start time, exit initialization mode."""
+        with same_cwd():
+            self._initialize(start, stop, parameters, inputs, tolerance)
+
+    def _initialize(self, start: float, stop: float | None, parameters: dict[str, Any],
+                    inputs: dict[str, Any] | None, tolerance: float | None) -> None:
         assert self._fmu is not None
         self.time = start
         v = f"fmi{self.version[0]}"
@@ -436,20 +548,25 @@ class FmuInstance:
         The folder and the log route are released in `finally`, so even a Ctrl-C arriving inside
         fmi2FreeInstance leaves nothing behind."""
         fmu, self._fmu = self._fmu, None
+        v = f"fmi{self.version[0]}"
         try:
-            if fmu is not None and self._fatal:
-                _ABANDONED.append(fmu)
-            elif fmu is not None:
-                if self._initialized and not self._failed:
-                    with contextlib.suppress(Exception):  # a failing FMU must still be freed
-                        fmu.terminate()
-                if self._instantiated:
-                    with contextlib.suppress(Exception):
-                        fmu.freeInstance()
-                else:
-                    with contextlib.suppress(Exception):
-                        fmu.freeLibrary()
+            with same_cwd():
+                if fmu is not None and self._fatal:
+                    _ABANDONED.append(fmu)
+                elif fmu is not None:
+                    if self._initialized and not self._failed:
+                        self.in_call = f"{v}Terminate"
+                        with contextlib.suppress(Exception):  # a failing FMU must still be freed
+                            fmu.terminate()
+                    self.in_call = f"{v}FreeInstance"
+                    if self._instantiated:
+                        with contextlib.suppress(Exception):
+                            fmu.freeInstance()
+                    else:
+                        with contextlib.suppress(Exception):
+                            fmu.freeLibrary()
         finally:
+            self.in_call = None
             if self._route is not None:
                 _LOG_ROUTES.pop(self._route, None)
                 self._route = None

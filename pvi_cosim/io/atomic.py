@@ -6,7 +6,9 @@ that writes a file (figures in analysis, a design study's JSON) uses the same on
 from __future__ import annotations
 
 import csv
+import fcntl
 import json
+import os
 import tempfile
 from collections.abc import Callable, Iterable
 from pathlib import Path
@@ -18,8 +20,52 @@ from pvi_cosim.core.atomic import atomic_write, check_target, copy_file, save_fi
 from pvi_cosim.core.errors import BadInput
 from pvi_cosim.core.results import RunResult
 
-__all__ = ["atomic_write", "check_output_dir", "check_target", "copy_file", "csv_header", "csv_writer", "read_csv",
+__all__ = ["OutputLock", "refuse_inputs",
+           "atomic_write", "check_output_dir", "check_target", "copy_file", "csv_header", "csv_writer", "read_csv",
            "save_figure", "write_bytes", "write_csv", "write_json", "write_text"]
+
+
+def refuse_inputs(outputs: Iterable[Path], inputs: Iterable[Path | str | None], what: str = "output") -> None:
+    """BadInput when an output would overwrite one of the run's inputs (an FMU, a table, the
+    scenario): compared by the file they are (links and `..` resolved), not by spelling."""
+    real = {}
+    for i in inputs:
+        if i is not None and os.path.exists(i):
+            real[os.path.realpath(i)] = i
+    for out in outputs:
+        hit = real.get(os.path.realpath(out))
+        if hit is not None:
+            raise BadInput(f"{out}: is the input {hit}; writing the {what} there would destroy it; "
+                           "give another output path")
+
+
+class OutputLock:
+    """An exclusive lock on an output folder (`flock` on its `.pvi-cosim.lock`), held while a run
+    writes there: a second run into the same folder is refused instead of interleaving metrics."""
+
+    def __init__(self, out_dir: Path) -> None:
+        path = out_dir / ".pvi-cosim.lock"
+        try:
+            self._fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_CLOEXEC, 0o644)
+        except OSError as exc:
+            raise BadInput(f"--out {out_dir}: cannot lock it for this run ({exc.strerror or exc})") from None
+        try:
+            fcntl.flock(self._fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            os.close(self._fd)
+            raise BadInput(f"--out {out_dir}: another pvi-cosim run is writing there; wait for it to end "
+                           "or give another --out") from None
+
+    def release(self) -> None:
+        if self._fd >= 0:
+            os.close(self._fd)  # closing the descriptor releases the lock
+            self._fd = -1
+
+    def __enter__(self) -> OutputLock:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.release()
 
 
 def check_output_dir(out_dir: Path, files: Iterable[str] = ()) -> None:

@@ -198,8 +198,13 @@ class _Ssd:
                 sets = b.findall(f"{_q('ssd', 'ParameterValues')}/{_q('ssv', 'ParameterSet')}")
             prefix = b.get("prefix", "")
             for pset in sets:
+                seen: set[str] = set()
                 for p in pset.findall(f"{_q('ssv', 'Parameters')}/{_q('ssv', 'Parameter')}"):
                     name = prefix + p.get("name", "")
+                    if name in seen:  # which value wins differs between tools: refuse, do not pick one
+                        raise BadInput(f"{key}: Parameter {name!r} appears twice in one parameter set; "
+                                       "give each parameter once")
+                    seen.add(name)
                     comp, var = (owner, name) if owner else self._split(name, key)
                     out[comp][var] = self._value(p, f"{key}: Parameter {name!r}")
         return out

@@ -2,11 +2,30 @@
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
+import os
 
 import numpy as np
 
+from pvi_cosim.core.atomic import check_target
+from pvi_cosim.cosim import case_files
 from pvi_cosim.fmi.fmu import RealPort, doubles
+
+
+def _record(rows: int, width: int, columns: dict[str, int], start: float, dt: float) -> np.ndarray:
+    """The record, NaN until written: in memory, or memory-mapped to the case's rows file when the
+    caller asked for one (`pvi_cosim.cosim.case_files`), so that every row is on disk as it comes."""
+    path = case_files.rows_file()
+    if path is None or rows * width == 0:
+        return np.full((rows, width), np.nan)
+    check_target(path)  # never through a link someone put there
+    with contextlib.suppress(FileNotFoundError):
+        os.unlink(path)  # a rows file left by a run that was killed
+    data = np.lib.format.open_memmap(path, mode="w+", dtype=np.float64, shape=(rows, width))
+    data[:] = np.nan
+    case_files.describe_rows(path, columns, start, dt)
+    return data
 
 
 class Recorder:
@@ -37,7 +56,8 @@ class Recorder:
                 width += port.size
         self._cols = [offsets[id(port)] + idx for _, port, idx in sources]
         self.width = width
-        self.data = np.full((rows, width), np.nan)
+        self.data = _record(rows, width, {name: col for (name, _, _), col in zip(sources, self._cols, strict=True)},
+                            start, step * stride)
         self._flat = memoryview(self.data.reshape(-1))
         self._rows = 0
         self._shared: ctypes.c_int64 | None = None
