@@ -21,7 +21,7 @@ from pvi_cosim.core.errors import EXIT_INTERRUPTED, EXIT_OK, EXIT_SIMULATION_FAI
 from pvi_cosim.core.results import RunResult
 from pvi_cosim.core.system import Component, System, VarRef
 from pvi_cosim.core.timegrid import TimeGrid
-from pvi_cosim.cosim.case_files import case_files
+from pvi_cosim.cosim.case_files import case_files, remove_rows
 from pvi_cosim.cosim.master import simulate
 from pvi_cosim.fmi.checks import fmu_info
 from pvi_cosim.fmi.fmu import FmuInfo
@@ -147,10 +147,15 @@ def run(args: argparse.Namespace) -> int:
             named = [dataclasses.replace(c, name=n) for n, c in zip(record, described, strict=True)]
             written.extend(write_files(out, formats, comp, own.time, own.columns, named))
 
-    with case_files(None, save):
-        result = simulate(system, start=start, stop=stop, step=step, signals=signals,
-                          record=[f"{comp}.{n}" for n in record], output_interval=interval,
-                          tolerance=args.tolerance, fmu_logging={comp: logging}, progress=not args.quiet)
+    rows = None if to_stdout else out.with_name(f"{out.stem}.partial.npy")  # every row on disk as it comes
+    try:
+        with case_files(rows, save):
+            result = simulate(system, start=start, stop=stop, step=step, signals=signals,
+                              record=[f"{comp}.{n}" for n in record], output_interval=interval,
+                              tolerance=args.tolerance, fmu_logging={comp: logging}, progress=not args.quiet)
+    finally:
+        if rows is not None:
+            remove_rows(rows)
     if len(result.time) == 0 and not result.ok and result.status != "interrupted":
         raise BadInput(f"{path}: {result.message}")  # nothing ran: the FMU cannot be instantiated here
     if not written and not to_stdout:

@@ -135,6 +135,8 @@ def execute(checked: Checked, *, progress: bool | Callable[[int, int], None] = F
         plan: StepPlan | TypedPlan = build_typed_plan(checked, inst) if typed else \
             build_plan(checked, inst, streams=step_kernel is not None)
         phase.recorder = plan.recorder  # type: ignore[assignment]
+        if hasattr(plan.recorder, "close"):
+            stack.callback(plan.recorder.close)  # before the FMUs are freed (the stack unwinds in reverse)
         # After the recorder and the guards (which the loop runs inline), in this order.
         extra_observers: list[Observer] = [*observers, InterruptCheck(sigint)]
         if phase.watchdog is not None:

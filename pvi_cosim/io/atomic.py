@@ -40,13 +40,13 @@ def refuse_inputs(outputs: Iterable[Path], inputs: Iterable[Path | str | None], 
 
 
 class OutputLock:
-    """An exclusive lock on an output folder (`flock` on its `.pvi-cosim.lock`), held while a run
-    writes there: a second run into the same folder is refused instead of interleaving metrics."""
+    """An exclusive lock on an output folder (`flock` on the folder itself, so no lock file is left
+    behind), held while a run writes there: a second run into the same folder is refused instead of
+    interleaving its metrics.json with the first's."""
 
     def __init__(self, out_dir: Path) -> None:
-        path = out_dir / ".pvi-cosim.lock"
         try:
-            self._fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_CLOEXEC, 0o644)
+            self._fd = os.open(out_dir, os.O_RDONLY | os.O_DIRECTORY | os.O_CLOEXEC)
         except OSError as exc:
             raise BadInput(f"--out {out_dir}: cannot lock it for this run ({exc.strerror or exc})") from None
         try:

@@ -399,7 +399,7 @@ def check_mat_sizes(path: Path) -> None:
         total += math.prod(shape) * _MAT_CLASSES[cls]
         if total > MAX_MAT_BYTES:
             raise BadInput(f"{path}: its variables declare more than {MAX_MAT_BYTES >> 20} MiB of data "
-                           f"(at '{name}', {'x'.join(map(str, shape))} {cls}); a table may hold that much")
+                           f"(at '{name}', {'x'.join(map(str, shape))} {cls}), more than a table may hold")
 
 
 def _mat_problem(v: object) -> str | None:

@@ -242,28 +242,28 @@ def test_memory_estimate_matches_the_record():
     assert limits.run_bytes(1000, 1, 3, False) == 2 * 1001 * 4 * 8
 
 
-# -- 5, 6. one atomic writer: symlinks replaced, never followed; devices refused -------------------
+# -- 5, 6. one atomic writer: links and FIFOs refused, never replaced or followed; devices written through
 
 
-def test_symlinks_in_out_are_replaced_not_written_through(tmp_path, capsys):
+def test_symlinks_in_out_are_refused_not_replaced_nor_written_through(tmp_path, capsys):
     out = tmp_path / "out"
     out.mkdir()
     victims = {}
-    for name in ("response.png", "tdc.csv", "metrics.json"):
+    for name in ("tdc.csv", "metrics.json"):
         victim = tmp_path / f"victim-{name}"
         victim.write_text("precious")
         (out / name).symlink_to(victim)
         victims[name] = victim
-    assert main(["run", str(scenario_file(tmp_path)), "--out", str(out), "--quiet"]) == 0
+    assert main(["run", str(scenario_file(tmp_path)), "--out", str(out), "--quiet"]) == 2
+    assert "tdc.csv: exists and is a symbolic link" in one_error_line(capsys)  # before the run
     for name, victim in victims.items():
         assert victim.read_text() == "precious", name
-        assert (out / name).is_file() and not (out / name).is_symlink()
-    assert (out / "response.png").read_bytes()[:4] == b"\x89PNG"
+        assert (out / name).is_symlink()
     assert not list(out.glob(".*partial"))
 
 
 @pytest.mark.parametrize("command", ["export-ssp", "export-fmu"])
-@pytest.mark.parametrize("kind", ["fifo", "folder", "device"])
+@pytest.mark.parametrize("kind", ["fifo", "folder", "link"])
 def test_output_that_is_not_a_regular_file_is_refused(tmp_path, capsys, command, kind):
     target = tmp_path / "target"
     if kind == "fifo":
@@ -271,13 +271,19 @@ def test_output_that_is_not_a_regular_file_is_refused(tmp_path, capsys, command,
     elif kind == "folder":
         target.mkdir()
     else:
-        target = Path("/dev/null")  # /dev/full as in the probe: the same check, harmless if it failed
+        target.symlink_to(tmp_path / "elsewhere")
     rc = main([command, "scenarios/hammer.yaml", "--case", "tdc", "-o", str(target)])
     assert rc == 2
     line = one_error_line(capsys)
     assert str(target) in line and "exists and is" in line
-    assert target.is_char_device() if kind == "device" else True
     assert target.is_fifo() if kind == "fifo" else True
+    assert target.is_symlink() and not (tmp_path / "elsewhere").exists() if kind == "link" else True
+
+
+@pytest.mark.parametrize("command", ["export-ssp", "export-fmu"])
+def test_output_to_a_character_device_is_written_through(capsys, command):
+    assert main([command, "scenarios/hammer.yaml", "--case", "tdc", "-o", "/dev/null"]) == 0
+    assert Path("/dev/null").is_char_device()  # written to, not replaced by a file
 
 
 def test_fifo_in_out_is_refused_before_the_run(tmp_path, capsys):

@@ -94,13 +94,26 @@ class Recorder:
         if (k + 1) % self.stride == 0:
             self.record(k + 1)
 
+    def close(self) -> None:
+        """Unmap a memory-mapped record (its descriptor closes now, not whenever the GC gets to it)."""
+        if isinstance(self.data, np.memmap):
+            self._flat.release()
+            mm = self.data._mmap
+            self.data = np.zeros((0, self.width))
+            self._flat = memoryview(self.data.reshape(-1))
+            if mm is not None:
+                with contextlib.suppress(BufferError):  # a view still alive: its GC closes it instead
+                    mm.close()
+
     def result_columns(self) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         """Recorded columns as views on the record (no second copy of a long run's data; the record
-        belongs to this result alone); signal columns as copies, so that a change to a result never
-        reaches the caller's signals, which the next case of a scenario reuses."""
+        belongs to this result alone; a memory-mapped record is copied once); signal columns as copies,
+        so that a change to a result never reaches the caller's signals, which the next case of a scenario reuses."""
         n = self.rows
         times = self.start + np.arange(n) * self.stride * self.step
-        columns = {name: self.data[:n, col] for (name, _, _), col in zip(self.sources, self._cols, strict=True)}
+        # a memory-mapped record (case_files) is copied out, so that the result does not hold its file
+        data = np.array(self.data[:n]) if isinstance(self.data, np.memmap) else self.data
+        columns = {name: data[:n, col] for (name, _, _), col in zip(self.sources, self._cols, strict=True)}
         for name, values in self.signals:
             if isinstance(values, np.ndarray):
                 columns[name] = values[: n * self.stride: self.stride].copy()

@@ -26,6 +26,13 @@ typedef struct {
 static void model_start(Inst *m);
 static void model_calc(Inst *m);
 static int model_step(Inst *m, double t, double h);
+#ifdef MODEL_END_HOOKS  /* a model that misbehaves when it is ended defines model_terminate/model_free */
+static void model_terminate(Inst *m);
+static void model_free(Inst *m);
+#else
+static void model_terminate(Inst *m) { (void)m; }
+static void model_free(Inst *m) { (void)m; }
+#endif
 
 static void flog(Inst *m, fmi2Status st, const char *cat, const char *fmt, ...) {
     char buf[512];
@@ -69,6 +76,7 @@ void fmi2FreeInstance(fmi2Component c) {
     Inst *m = c;
     int k;
     if (!m) return;
+    model_free(m);
     for (k = 0; k < NVR; k++) free(m->s[k]);
     free(m->name);
     free(m);
@@ -85,7 +93,7 @@ fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean tolDef, fmi2Real tol
 
 fmi2Status fmi2EnterInitializationMode(fmi2Component c) { (void)c; return fmi2OK; }
 fmi2Status fmi2ExitInitializationMode(fmi2Component c) { model_calc(c); return fmi2OK; }
-fmi2Status fmi2Terminate(fmi2Component c) { (void)c; return fmi2OK; }
+fmi2Status fmi2Terminate(fmi2Component c) { model_terminate(c); return fmi2OK; }
 fmi2Status fmi2Reset(fmi2Component c) { model_start(c); return fmi2OK; }
 
 #define CHECK_VR(k) if (vr[k] >= NVR) return fmi2Error
