@@ -432,11 +432,21 @@ def test_port_names_are_linear_in_the_recorded_outputs():
     from pvi_cosim.core.system import VarRef
     from pvi_cosim.cosim.plan import port_names
 
-    n = 300_000  # the probe's 300 000 outputs: a list's `in` per name never finished
-    refs = [VarRef("c", f"y{i}") for i in range(n)] + [VarRef("c", "y0")]
+    compared = [0]
+
+    class Name(str):  # counts the comparisons a lookup makes (a list's `in` compares with every entry)
+        __hash__ = str.__hash__
+
+        def __eq__(self, other: object) -> bool:
+            compared[0] += 1
+            return str.__eq__(self, other)
+
+    n = 3000
+    refs = [VarRef("c", Name(f"y{i}")) for i in range(n)] + [VarRef("c", Name("y0"))]
     checked = SimpleNamespace(connections=[], inputs={}, record=refs, limits={})
     _, out = port_names(checked, ["c"])
-    assert len(out["c"]) == n and out["c"][:2] == ["y0", "y1"]
+    assert out["c"][:2] == ["y0", "y1"] and len(out["c"]) == n  # first-use order, each once
+    assert compared[0] <= 2 * n, compared[0]  # a list's `in` made n * n / 2 = 4.5 million
 
 
 # -- YAML 1.1's base 60, duplicate SSV parameters -------------------------------------------------------
