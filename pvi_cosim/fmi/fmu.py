@@ -83,7 +83,7 @@ class Variable:
 _EXPERIMENT = ("startTime", "stopTime", "tolerance", "stepSize")
 
 
-def _precheck(xml: bytes, path: Path) -> None:
+def _precheck(xml: bytes, path: Path, runnable: bool = True) -> None:
     """What fmpy's reader turns into a traceback, refused first with the element and attribute:
     another FMI version, no ModelVariables, a DefaultExperiment value that is not a number, an
     Outputs/Unknown index that names no variable."""
@@ -94,8 +94,8 @@ def _precheck(xml: bytes, path: Path) -> None:
         root = ET.fromstring(xml)
     except ET.ParseError as exc:
         raise BadInput(f"{where}: not well-formed XML ({exc})") from None
-    version = root.get("fmiVersion")
-    if version is None or not (version.startswith("2.") or version.startswith("3.")):
+    version = root.get("fmiVersion") or ""
+    if runnable and not (version.startswith("2.") or version.startswith("3.")):
         raise BadInput(f"{where}: fmiVersion={version!r}; pvi-cosim runs FMI 2.0 and 3.0 co-simulation FMUs")
     variables = root.find("ModelVariables")
     if variables is None:
@@ -131,6 +131,24 @@ def _items(path: Path, sv: Any) -> tuple[tuple[str, int], ...]:
             raise BadInput(f"{path}: modelDescription.xml: Enumeration {sv.declaredType.name!r} item "
                            f"{item.name!r}: value={str(item.value)[:20]!r} is not an integer") from None
     return tuple(out)
+def read_description(path: Path, runnable: bool = False) -> ModelDescription:
+    """fmpy's reading of the model description of the FMU file `path`, any FMI version and interface,
+    after the archive's limits and CRCs are checked (pvi_cosim.core.archive) and what fmpy's reader
+    turns into a traceback is refused (`_precheck`; `runnable`: also an FMI version pvi-cosim cannot
+    run); BadInput naming the file."""
+    if not path.is_file():
+        raise BadInput(f"{path}: FMU file not found")
+    with archive.open_archive(path, "FMU") as zf:
+        xml = archive.read_member(zf, "modelDescription.xml", str(path))
+        archive.verify(zf, str(path))  # CRCs and real sizes: refused now, not at instantiation
+    _precheck(xml, path, runnable)
+    staged = io.BytesIO()  # fmpy reads the XML from a zip: hand it one holding only the checked bytes
+    with zipfile.ZipFile(staged, "w") as one:
+        one.writestr("modelDescription.xml", xml)
+    try:
+        return read_model_description(staged, validate=False)
+    except Exception as exc:  # fmpy raises bare Exceptions for malformed archives
+        raise BadInput(f"{path}: not a readable FMU ({exc})") from None
 
 
 class FmuInfo:
@@ -138,19 +156,7 @@ class FmuInfo:
 
     def __init__(self, path: Path | str) -> None:
         self.path = Path(path)
-        if not self.path.is_file():
-            raise BadInput(f"{self.path}: FMU file not found")
-        with archive.open_archive(self.path, "FMU") as zf:
-            xml = archive.read_member(zf, "modelDescription.xml", str(self.path))
-            archive.verify(zf, str(self.path))  # CRCs and real sizes: refused now, not at instantiation
-        _precheck(xml, self.path)
-        staged = io.BytesIO()  # fmpy reads the XML from a zip: hand it one holding only the checked bytes
-        with zipfile.ZipFile(staged, "w") as one:
-            one.writestr("modelDescription.xml", xml)
-        try:
-            md: ModelDescription = read_model_description(staged, validate=False)
-        except Exception as exc:  # fmpy raises bare Exceptions for malformed archives
-            raise BadInput(f"{self.path}: not a readable FMU ({exc})") from None
+        md = read_description(self.path, runnable=True)
         if md.fmiVersion not in ("2.0", "3.0"):
             raise BadInput(f"{self.path}: FMI {md.fmiVersion} FMU; pvi-cosim runs FMI 2.0 and 3.0 co-simulation FMUs")
         if md.coSimulation is None:
