@@ -41,3 +41,11 @@ class OutputError(PviCosimError):
     """Results could not be written (output folder missing or not writable, disk full); exit code 1."""
 
     exit_code = EXIT_SIMULATION_FAILED
+
+
+class FinishedEarly(SimulationError):
+    """A unit ended the simulation as the FMI standard lets it (FMI 2.0: fmi2Discard with
+    fmi2Terminated; FMI 3.0: terminateSimulation). Not a failure: the run ends as "finished_early",
+    exit code 0, with the rows so far and this message as its note."""
+
+    exit_code = EXIT_OK

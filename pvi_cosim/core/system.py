@@ -31,11 +31,13 @@ class VarRef:
 
 @dataclass
 class Component:
-    """One FMU in the system: its instance name, file and parameter values (by variable name)."""
+    """One FMU in the system: its instance name, file, parameter values (by variable name) and rate."""
 
     name: str
     fmu: Path
     parameters: dict[str, Any] = field(default_factory=dict)
+    #: its communication step [s], a whole multiple of the run's base step (None: the base step)
+    step: float | None = None
 
 
 @dataclass(frozen=True)

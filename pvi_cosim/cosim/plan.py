@@ -2,7 +2,7 @@
 works through — ports, connection copies, signal feeds, the recorder and the guards.
 
 Both executors (the Python loop in `loop.py`, the C kernel in `kernel/`) take a `StepPlan` and make
-the same FMI calls in the same order.
+the same FMI calls in the same order: the algorithm's schedule (`algorithms.py`).
 """
 
 from __future__ import annotations
@@ -14,6 +14,7 @@ import numpy as np
 
 from pvi_cosim.core.system import VarRef
 from pvi_cosim.core.timegrid import TimeGrid
+from pvi_cosim.cosim.algorithms import Action
 from pvi_cosim.cosim.manipulators import SignalFeed, is_stream
 from pvi_cosim.cosim.observers import Observer
 from pvi_cosim.cosim.observers.guards import FiniteGuard, RangeGuard
@@ -27,7 +28,8 @@ Copy = tuple[object, int, object, int]
 
 @dataclass
 class StepPlan:
-    algorithm: str
+    #: one base step: the algorithm's actions (op, index into `order`), `pvi_cosim.cosim.algorithms`
+    schedule: list[Action]
     order: list[str]
     grid: TimeGrid
     inst: dict[str, FmuInstance]
@@ -38,6 +40,8 @@ class StepPlan:
     recorder: Recorder
     finite: FiniteGuard
     ranges: RangeGuard | None
+    #: per component: base steps per communication step (multi-rate)
+    every: dict[str, int]
 
     @property
     def guards(self) -> list[Observer]:
@@ -97,5 +101,5 @@ def build_plan(checked: Checked, inst: dict[str, FmuInstance], *, streams: bool)
     finite = FiniteGuard([(c, out_port[c]) for c in checked.order])
     ranges = RangeGuard([(str(r), *slot(out_port, r), lo, hi) for r, (lo, hi) in checked.limits.items()]) \
         if checked.limits else None
-    return StepPlan(checked.spec.algorithm, checked.order, grid, inst, in_port, out_port, copies, feeds,
-                    recorder, finite, ranges)
+    return StepPlan(checked.algorithm.schedule(len(checked.order)), checked.order, grid, inst, in_port, out_port,
+                    copies, feeds, recorder, finite, ranges, checked.every)

@@ -15,6 +15,7 @@ import numpy as np
 
 from pvi_cosim.core.system import VarRef
 from pvi_cosim.core.timegrid import TimeGrid
+from pvi_cosim.cosim.algorithms import Action
 from pvi_cosim.cosim.observers.typed_recorder import TypedRecorder
 from pvi_cosim.cosim.plan import port_names
 from pvi_cosim.cosim.validate import Checked
@@ -30,7 +31,8 @@ TypedFeed = tuple[memoryview, memoryview, int]
 
 @dataclass
 class TypedPlan:
-    algorithm: str
+    #: one base step: the algorithm's actions (op, index into `order`), `pvi_cosim.cosim.algorithms`
+    schedule: list[Action]
     order: list[str]
     grid: TimeGrid
     inst: dict[str, FmuInstance]
@@ -43,6 +45,8 @@ class TypedPlan:
     finite: list[tuple[str, memoryview, int]]
     #: limited outputs: (name, view, index, low, high)
     ranges: list[tuple[str, memoryview, int, float, float]]
+    #: per component: base steps per communication step (multi-rate)
+    every: dict[str, int]
 
 
 def needs_typed(checked: Checked) -> bool:
@@ -97,5 +101,5 @@ def build_typed_plan(checked: Checked, inst: dict[str, FmuInstance]) -> TypedPla
             if t.kind == "float":
                 finite.append((f"{c}.{name}", v, i))
     ranges = [(str(r), *slot(out_port, r)[:2], lo, hi) for r, (lo, hi) in checked.limits.items()]
-    return TypedPlan(checked.spec.algorithm, checked.order, grid, inst, in_port, out_port, copies, feeds,
-                     recorder, finite, ranges)
+    return TypedPlan(checked.algorithm.schedule(len(checked.order)), checked.order, grid, inst, in_port, out_port,
+                     copies, feeds, recorder, finite, ranges, checked.every)

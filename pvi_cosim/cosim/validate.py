@@ -9,49 +9,33 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from pvi_cosim.core.errors import BadInput
 from pvi_cosim.core.limits import run_memory_problem
-from pvi_cosim.core.system import System, VarRef
+from pvi_cosim.core.system import Component, System, VarRef
 from pvi_cosim.core.timegrid import TimeGrid, stride
+from pvi_cosim.cosim.algorithms import ALGORITHMS as _ALGORITHMS
+from pvi_cosim.cosim.algorithms import Algorithm
+from pvi_cosim.cosim.options import RunOptions
 from pvi_cosim.fmi.checks import check_system, load_infos
 from pvi_cosim.fmi.fmu import FmuInfo
 
-ALGORITHMS = ("sampled", "jacobi")
+ALGORITHMS = tuple(_ALGORITHMS)
 
 
-@dataclass(frozen=True)
-class RunSpec:
-    """How to run a system: the grid [s], the coupling algorithm, what to record and watch."""
-
-    stop: float
-    start: float = 0.0
-    step: float = 1e-3
-    algorithm: str = "sampled"
-    #: seconds between recorded rows; a whole multiple of `step` (None: every step)
-    output_interval: float | None = None
-    #: "component.variable" -> (low, high): leaving the range ends the run as "unstable"
-    limits: dict[str, tuple[float, float]] = field(default_factory=dict)
-    #: seconds a macro step may take before the watchdog ends the process (None: no watchdog)
-    step_timeout: float | None = None
-    #: relative tolerance given to every FMU (None: each FMU's DefaultExperiment tolerance, else none)
-    tolerance: float | None = None
-    #: FMU logging: False (default), True, or categories; a mapping gives it per component
-    fmu_logging: Any = False
-    #: set the signals' values at `start` before exitInitializationMode (the standard's order); False
-    #: reproduces masters that set them only before the first step (fmpy's container FMU, libcosim)
-    start_inputs: bool = True
+#: the options of a run (the name the engines used before `RunOptions`)
+RunSpec = RunOptions
 
 
 @dataclass
 class Checked:
     """A validated run: everything later stages need, computed once."""
 
-    spec: RunSpec
+    spec: RunOptions
     grid: TimeGrid
     stride: int
     infos: dict[str, FmuInfo]
@@ -60,6 +44,16 @@ class Checked:
     record: list[VarRef]
     limits: dict[VarRef, tuple[float, float]]
     system: System
+    #: per component: base steps per communication step (1 unless `Component.step` says otherwise)
+    every: dict[str, int]
+
+    @property
+    def algorithm(self) -> Algorithm:
+        return _ALGORITHMS[self.spec.algorithm]
+
+    @property
+    def multirate(self) -> bool:
+        return any(n != 1 for n in self.every.values())
 
     @property
     def connections(self) -> list:
@@ -109,9 +103,12 @@ def _check_refs(refs: Sequence[VarRef], infos: dict[str, FmuInfo], key: str) -> 
         infos[ref.component].variable(ref.variable)
 
 
-def validate(system: System, spec: RunSpec, signals: dict[str, Any] | None = None,
-             record: Sequence[VarRef | str] = ()) -> Checked:
-    """Check `system` and `spec` against the FMUs' model descriptions; BadInput on the first problem."""
+def validate(system: System, spec: RunOptions, signals: dict[str, Any] | None = None,
+             record: Sequence[VarRef | str] | None = None) -> Checked:
+    """Check `system` and `spec` against the FMUs' model descriptions; BadInput on the first problem.
+    `signals` and `record` default to the options' own."""
+    signals = spec.signals if signals is None else signals
+    record = spec.record if record is None else record
     if spec.step_timeout is not None and not (math.isfinite(spec.step_timeout) and spec.step_timeout > 0):
         raise BadInput(f"experiment.step_timeout: must be a positive number of seconds, got {spec.step_timeout!r}")
     if spec.algorithm not in ALGORITHMS:
@@ -148,4 +145,23 @@ def validate(system: System, spec: RunSpec, signals: dict[str, Any] | None = Non
             if comp not in infos:
                 raise BadInput(f"fmu_logging.{comp}: no component named {comp!r} (components: {', '.join(infos)})")
     order = system.order or [c.name for c in system.components]
-    return Checked(spec, grid, rows_stride, infos, order, signals, record_refs, limit_refs, system)
+    every = {c.name: _rate(c, grid) for c in system.components}
+    return Checked(spec, grid, rows_stride, infos, order, signals, record_refs, limit_refs, system, every)
+
+
+def _rate(comp: Component, grid: TimeGrid) -> int:
+    """Base steps per communication step of `comp`; BadInput unless its step is a whole multiple of
+    the base step that divides the run."""
+    if comp.step is None:
+        return 1
+    key = f"components.{comp.name}.step"
+    if not (isinstance(comp.step, (int, float)) and math.isfinite(comp.step) and comp.step > 0):
+        raise BadInput(f"{key}: must be a positive number of seconds, got {comp.step!r}")
+    n = round(comp.step / grid.step)
+    if n < 1 or abs(n * grid.step - comp.step) > 1e-9 * comp.step:
+        raise BadInput(f"{key}: {comp.step:g} s is not a whole multiple of the base step experiment.step = "
+                       f"{grid.step:g} s")
+    if grid.n_steps % n:
+        raise BadInput(f"{key}: {comp.step:g} s does not divide the run [{grid.start:g}, {grid.stop:g}] into "
+                       "whole steps; make experiment.stop a multiple of it")
+    return n

@@ -39,13 +39,14 @@ from fmpy.fmi3 import FMU3Slave
 from fmpy.model_description import ModelDescription, read_model_description
 
 from pvi_cosim.core import archive, si_units
-from pvi_cosim.core.errors import BadInput, SimulationError
+from pvi_cosim.core.errors import BadInput, FinishedEarly, SimulationError
 from pvi_cosim.fmi import types
 from pvi_cosim.fmi.typed_port import TypedPort
 from pvi_cosim.fmi.types import FmiType, fmi_type
 
 _STATUS = ["ok", "warning", "discard", "error", "fatal", "pending"]
-_OK, _WARNING, _FATAL = 0, 1, 4
+_OK, _WARNING, _DISCARD, _FATAL = 0, 1, 2, 4
+_FMI2_TERMINATED = 3  # fmi2StatusKind fmi2Terminated
 #: FMUs that reported fmi2Fatal: never freed (the standard forbids any further call, and
 #: pythonfmu's fmi2FreeInstance after a fatal doStep crashed the process in about one run in
 #: ten); kept referenced so their library is not unloaded under them.
@@ -403,12 +404,34 @@ class FmuInstance:
         else:
             status = self._do_step3(self._c_obj, ctypes.c_double(t), ctypes.c_double(h), _TRUE3, *self._step3_refs)
         self.in_step = False
-        call = f"fmi{self.version[0]}DoStep({t:.6g}, {h:.6g})"
         if status > _WARNING:
-            raise self.fail(call, status)
-        if self.fast is None and self._step3_flags[1].value:
-            raise self.fail(f"{call} asked to terminate the simulation")
+            raise self.step_error(t, h, status)
         self.time = t + h
+        if self.fast is None and self._step3_flags[1].value:
+            raise FinishedEarly(f"{self.name}: fmi3DoStep({t:.6g}, {h:.6g}) set terminateSimulation: the FMU "
+                                f"ended the simulation at t = {t + h:.6g} s", component=self.name, time=t + h,
+                                log=list(self.log))
+
+    def step_error(self, t: float, h: float, status: int) -> SimulationError:
+        """The error of a doStep from `t` over `h` that returned `status`: `FinishedEarly` for an
+        FMI 2.0 fmi2Discard whose fmi2GetBooleanStatus(fmi2Terminated) is true (the FMU ended the
+        simulation; the step did not complete), else the failure (`fail`)."""
+        self.time = t
+        call = f"fmi{self.version[0]}DoStep({t:.6g}, {h:.6g})"
+        if status == _DISCARD and self.version == "2.0" and self._terminated():
+            return FinishedEarly(f"{self.name}: {call} returned discard with fmi2Terminated: the FMU ended the "
+                                 f"simulation at t = {t:.6g} s", component=self.name, time=t, log=list(self.log))
+        return self.fail(call, status)
+
+    def _terminated(self) -> bool:
+        logged = len(self.log)
+        try:
+            return bool(self._fmu.getBooleanStatus(_FMI2_TERMINATED))  # type: ignore[union-attr]
+        except Exception:  # noqa: BLE001 - an FMU that cannot say has not asked to terminate
+            # pythonfmu logs "Invalid status inquiry": not the FMU's account of the failed step
+            while len(self.log) > logged:
+                self.log.pop()
+            return False
 
     def get_reals(self, names: Sequence[str]) -> list[float]:
         """Convenience read by name (not for the hot path)."""

@@ -41,13 +41,13 @@ pytestmark = [pytest.mark.skipif(native.compiler() is None or not kernel.enabled
 def kernel_runs(monkeypatch: pytest.MonkeyPatch) -> list[int]:
     """Counts the runs that went through the kernel."""
     runs: list[int] = []
-    real = kernel.run
+    real = kernel.KernelLoop
 
     def spy(*args, **kwargs):  # noqa: ANN002, ANN003, ANN202
         runs.append(1)
         return real(*args, **kwargs)
 
-    monkeypatch.setattr(kernel, "run", spy)
+    monkeypatch.setattr(kernel, "KernelLoop", spy)
     return runs
 
 
@@ -211,16 +211,35 @@ def test_native_scenario(kernel_runs, algorithm, passive_hammer):
             passive_hammer(r.time, r.columns["plant.z_payload"], r.columns["plant.vel_payload"])
 
 
-def test_observers_use_the_python_loop(test_fmus, kernel_runs):
-    seen = []
+def test_observers_keep_the_kernel(test_fmus, kernel_runs):
+    """An observer does not switch the kernel off: the kernel returns to Python after each step the
+    observer asks for (every step for a plain `observe`, every 4th for `every = 4`), same bytes."""
+    seen: list[tuple[str, int, float]] = []
 
     class Count:
         def observe(self, k: int, t: float) -> None:
-            seen.append(k)
+            seen.append(("plain", k, t))
 
-    r = simulate(loop(test_fmus), stop=0.1, step=0.01, signals={"kick": np.zeros(11)}, record=["plant.x"],
-                 observers=[Count()])
-    assert r.ok and seen == list(range(10)) and not kernel_runs
+    class Sparse:
+        every = 4
+
+        def started(self, execution) -> None:  # noqa: ANN001
+            seen.append(("started", execution.k, execution.time))
+
+        def stepped(self, k: int, t: float) -> None:
+            seen.append(("sparse", k, t))
+
+        def finished(self, status: str) -> None:
+            seen.append((status, -1, 0.0))
+
+    kw = dict(stop=0.12, step=0.01, signals={"kick": np.zeros(13)}, record=["plant.x"])
+    r, ref = both(kernel_runs, loop(test_fmus), observers=[Count(), Sparse()], **kw)
+    plain = [k for what, k, _ in seen if what == "plain"]
+    assert plain == list(range(12)) * 2  # both runs, kernel and Python loop
+    sparse = [(k, t) for what, k, t in seen if what == "sparse"]
+    assert sparse == [(3, pytest.approx(0.04)), (7, pytest.approx(0.08)), (11, pytest.approx(0.12))] * 2
+    assert [w for w, _, _ in seen if w in ("started", "ok")] == ["started", "ok", "started", "ok"]
+    assert_same(r, simulate(loop(test_fmus), **kw))
 
 
 def test_environment_switch_and_a_missing_compiler_fall_back(test_fmus, kernel_runs, monkeypatch, tmp_path):

@@ -3,10 +3,12 @@
 `library()` compiles the kernel with gcc into the build cache (keyed by a hash of the source, the
 flags and the compiler; under a lock, so concurrent sweep workers build once) and loads it; it
 returns None when the kernel cannot be had (no compiler, a failed build, not Linux, or
-`PVI_COSIM_KERNEL=0`), and the master then uses its Python loop. `run(...)` takes the same plan as
-`pvi_cosim.cosim.loop.run_loop` and gives the same result, bit for bit: the kernel makes the same FMI
-calls in the same order and only moves doubles. It returns to Python after each chunk (at most
-`CHUNK` steps, and at every progress mark), where the progress bar runs and Ctrl-C is looked at;
+`PVI_COSIM_KERNEL=0`), and the master then uses its Python loop. `KernelLoop` takes the same plan
+as `pvi_cosim.cosim.loop.RealLoop` (laid out as a `KernelPlan`: the `kplan` struct, filled by field
+name) and gives the same result, bit for bit: the kernel executes the same schedule of the
+algorithm, makes the same FMI calls in the same order and only moves doubles. It returns to Python
+after each chunk (at most `CHUNK` steps, and wherever the execution asks: progress marks,
+observers), where Ctrl-C is looked at;
 a failure the kernel reports is re-raised here with the Python loop's own code (`FmuInstance._fail`,
 the guards' `observe`), so the messages are the same.
 """
@@ -19,7 +21,6 @@ import os
 import subprocess
 import sys
 import tempfile
-from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -35,6 +36,7 @@ CHUNK = 1000
 
 _FAILED, _NON_FINITE, _OUT_OF_RANGE, _INTERRUPTED = 1, 2, 3, 4
 _CALLS = ("fmi2SetReal", "fmi2DoStep", "fmi2GetReal")
+_CALL_STEP, _CALL_GET = 1, 2
 
 i64, i32, dbl, vp = ctypes.c_int64, ctypes.c_int32, ctypes.c_double, ctypes.c_void_p
 
@@ -43,7 +45,8 @@ class _Fmu(ctypes.Structure):
     _fields_ = [("component", vp), ("set_real", vp), ("do_step", vp), ("get_real", vp),
                 ("in_vr", vp), ("n_in", i64), ("in_values", vp),
                 ("out_vr", vp), ("n_out", i64), ("out_values", vp),
-                ("copy_begin", i64), ("copy_end", i64), ("feed_begin", i64), ("feed_end", i64)]
+                ("copy_begin", i64), ("copy_end", i64), ("feed_begin", i64), ("feed_end", i64),
+                ("every", i64), ("h", dbl)]
 
 
 class _Copy(ctypes.Structure):
@@ -70,11 +73,15 @@ class _Block(ctypes.Structure):
     _fields_ = [("src", vp), ("n", i64), ("offset", i64)]
 
 
+class _Op(ctypes.Structure):
+    _fields_ = [("op", i32), ("fmu", i32)]
+
+
 class _Plan(ctypes.Structure):
     _fields_ = [("n_fmu", i64), ("fmus", vp), ("copies", vp), ("feeds", vp), ("signals", vp),
                 ("n_finite", i64), ("finite", vp), ("n_range", i64), ("ranges", vp),
                 ("n_blocks", i64), ("blocks", vp), ("record", vp), ("width", i64), ("stride", i64),
-                ("start", dbl), ("step", dbl), ("jacobi", i64),
+                ("start", dbl), ("step", dbl), ("n_ops", i64), ("ops", vp),
                 ("interrupt", vp), ("beat", vp), ("in_step", vp), ("rows", vp),
                 ("k", i64), ("left", i64), ("fail_fmu", i64), ("fail_call", i64), ("fail_status", i64)]
 
@@ -164,8 +171,9 @@ def _build(cc: str, key: str) -> Path:
     return target
 
 
-def _addr(obj: Any) -> int:
-    return ctypes.addressof(obj)
+def _slot(buf: ctypes.Array, i: int) -> int:
+    """The address of item `i` of the ctypes double array `buf`."""
+    return ctypes.addressof(buf) + i * ctypes.sizeof(ctypes.c_double)
 
 
 def _array(struct: type, items: list[Any]) -> ctypes.Array:
@@ -173,9 +181,10 @@ def _array(struct: type, items: list[Any]) -> ctypes.Array:
 
 
 def usable(inst: dict[str, Any]) -> bool:
-    """True when every FMU's hot-path functions are still fmpy's C functions. Someone who replaced
-    one with Python (a test injecting a status, the bench's profile) wants it called: Python loop."""
-    return all(fmu.fast.is_native() for fmu in inst.values())
+    """True when every unit has the C fast path and its hot-path functions are still fmpy's C
+    functions. Someone who replaced one with Python (a test injecting a status, the bench's
+    profile) wants it called: Python loop."""
+    return all(getattr(fmu, "fast", None) is not None and fmu.fast.is_native() for fmu in inst.values())
 
 
 def _keeps_gil(inst: dict[str, Any]) -> bool:
@@ -187,117 +196,141 @@ def _keeps_gil(inst: dict[str, Any]) -> bool:
     return False
 
 
-def run(kernel: Kernel, plan: StepPlan, sigint: Any, watchdog: Any, phase: Any,
-        bar: Callable[[int, int], None] | None, at: list[int]) -> int:
-    """Take the plan's macro steps in the kernel; same contract as `pvi_cosim.cosim.loop.run_loop`
-    (returns n_steps; on an exception `at[0]` holds the steps completed)."""
-    algorithm, order, inst = plan.algorithm, plan.order, plan.inst
-    in_port, out_port, copies, feeds, recorder = plan.in_port, plan.out_port, plan.copies, plan.feeds, plan.recorder
-    start, step, n_steps = plan.grid.start, plan.grid.step, plan.grid.n_steps
-    step_plan = plan
-    keep: list[Any] = []  # every buffer the kernel points into stays alive until the run ends
-    signals: list[Any] = []  # per distinct signal: its source (array or stream)
-    signal_index: dict[int, int] = {}
-    sig_structs: list[_Signal] = []
-    fmus, cps, fds = [], [], []
-    for c in order:
-        fmu, ip, op = inst[c], in_port[c], out_port[c]
-        cb = len(cps)
-        for dst, di, src, si in copies[c]:
-            cps.append(_Copy(_addr(dst) + 8 * di, _addr(src) + 8 * si))
-        fb = len(fds)
-        for f in feeds[c]:
-            if id(f.values) not in signal_index:
-                signal_index[id(f.values)] = len(signals)
-                signals.append(f.values)
-            fds.append(_Feed(_addr(f.port.values) + 8 * f.index, signal_index[id(f.values)]))
-        fast = fmu.fast
-        fmus.append(_Fmu(fast.component, fast.set_real_addr, fast.do_step_addr, fast.get_real_addr,
-                         _addr(ip._vrs), ip.size, _addr(ip.values), _addr(op._vrs), op.size, _addr(op.values),
-                         cb, len(cps), fb, len(fds)))
-    # Signals: an array is read in place; a constant stream through one double with stride 0; any
-    # other stream is evaluated into a buffer chunk by chunk.
-    chunked: list[tuple[int, Any, np.ndarray]] = []
-    for i, values in enumerate(signals):
-        const = getattr(values, "constant", None)
-        if const is not None:
-            buf = np.array([const], dtype=float)
-            sig_structs.append(_Signal(buf.ctypes.data, 0, 0))
-        elif isinstance(values, np.ndarray):
-            buf = np.ascontiguousarray(values, dtype=float)
-            sig_structs.append(_Signal(buf.ctypes.data, 0, 1))
-        else:
-            buf = np.zeros(CHUNK)
-            sig_structs.append(_Signal(buf.ctypes.data, 0, 1))
-            chunked.append((i, values, buf))
-        keep.append(buf)
-    sig_array = _array(_Signal, sig_structs)
-    # the structs were copied into the array: the kernel reads the array's elements, so update those
-    streams = [(sig_array[i], v, b) for i, v, b in chunked]
+class _Signals:
+    """The distinct signals the feeds read, as the kernel's `ksignal`s: an array is read in place; a
+    constant stream through one double with stride 0; any other stream is evaluated into a buffer
+    chunk by chunk (`fill`)."""
 
-    finite = [_Span(_addr(p.values), p.size) for p in (out_port[c] for c in order) if p.size]
-    range_guard = step_plan.ranges
-    ranges = [_Range(_addr(port.values) + 8 * idx, lo, hi) for _, port, idx, lo, hi in range_guard.watched] \
-        if range_guard else []
-    blocks = [_Block(_addr(values), size, offset) for values, offset, size in recorder.block_ports]
-    interrupt = sigint.raw
-    beat = ctypes.c_int64(-1 if watchdog is None else watchdog.beat)
-    in_step = ctypes.c_int32(-1)
-    rows = ctypes.c_int64(recorder.rows)
-    arrays = [_array(_Fmu, fmus), _array(_Copy, cps), _array(_Feed, fds), sig_array, _array(_Span, finite),
-              _array(_Range, ranges), _array(_Block, blocks)]
-    keep += arrays
-    plan = _Plan(len(fmus), *(_addr(a) for a in arrays[:4]), len(finite), _addr(arrays[4]), len(ranges),
-                 _addr(arrays[5]), len(blocks), _addr(arrays[6]), recorder.data.ctypes.data, recorder.width,
-                 recorder.stride, start, step, int(algorithm == "jacobi"), _addr(interrupt), _addr(beat),
-                 _addr(in_step), _addr(rows), 0, recorder.stride, -1, -1, 0)
-    chunk_fn = kernel.chunk_gil if _keeps_gil(inst) else kernel.chunk_nogil
-    pointer = ctypes.byref(plan)
+    def __init__(self, plan: StepPlan) -> None:
+        self.index: dict[int, int] = {}
+        sources: list[Any] = []
+        for c in plan.order:
+            for f in plan.feeds[c]:
+                if id(f.values) not in self.index:
+                    self.index[id(f.values)] = len(sources)
+                    sources.append(f.values)
+        structs, self.keep, chunked = [], [], []
+        for i, values in enumerate(sources):
+            const = getattr(values, "constant", None)
+            if const is not None:
+                buf, stride = np.array([const], dtype=float), 0
+            elif isinstance(values, np.ndarray):
+                buf, stride = np.ascontiguousarray(values, dtype=float), 1
+            else:
+                buf, stride = np.zeros(CHUNK), 1
+                chunked.append((i, values, buf))
+            structs.append(_Signal(buf.ctypes.data, 0, stride))
+            self.keep.append(buf)
+        self.array = _array(_Signal, structs)
+        # the structs were copied into the array: the kernel reads the array's elements, so update those
+        self.streams = [(self.array[i], v, b) for i, v, b in chunked]
 
-    # From here the watchdog and the recorder read the kernel's counters.
-    recorder.share_rows(rows)
-    if watchdog is not None:
-        watchdog.follow(beat)
-    phase.in_step = lambda: order[in_step.value] if in_step.value >= 0 else None
-    mark = max(1, n_steps // 200)  # the Python loop's progress marks
-    try:
-        k = 0
-        while k < n_steps:
-            k_end = min(n_steps, k + CHUNK)
-            if bar is not None:
-                k_end = min(k_end, (k // mark + 1) * mark)
-            for struct, stream, buf in streams:
-                buf[: k_end - k] = stream.chunk(k, k_end)
-                struct.k0 = k
-            rc = chunk_fn(pointer, k_end)
-            k = plan.k
+    def fill(self, k: int, k_end: int) -> None:
+        for struct, stream, buf in self.streams:
+            buf[: k_end - k] = stream.chunk(k, k_end)
+            struct.k0 = k
+
+
+class KernelPlan:
+    """A `StepPlan` laid out for the kernel: the `kplan` struct and every array it points into (kept
+    alive here for the run)."""
+
+    def __init__(self, plan: StepPlan, interrupt: Any, beat: int) -> None:
+        order, inst = plan.order, plan.inst
+        fmus, copies, feeds = [], [], []
+        self.signals = _Signals(plan)
+        for c in order:
+            fmu, ip, op = inst[c], plan.in_port[c], plan.out_port[c]
+            copy_begin, feed_begin = len(copies), len(feeds)
+            copies += [_Copy(_slot(dst, di), _slot(src, si)) for dst, di, src, si in plan.copies[c]]
+            feeds += [_Feed(_slot(f.port.values, f.index), self.signals.index[id(f.values)]) for f in plan.feeds[c]]
+            fast = fmu.fast
+            fmus.append(_Fmu(component=fast.component, set_real=fast.set_real_addr, do_step=fast.do_step_addr,
+                             get_real=fast.get_real_addr, in_vr=_addr(ip._vrs), n_in=ip.size,
+                             in_values=_addr(ip.values), out_vr=_addr(op._vrs), n_out=op.size,
+                             out_values=_addr(op.values), copy_begin=copy_begin, copy_end=len(copies),
+                             feed_begin=feed_begin, feed_end=len(feeds), every=plan.every[c],
+                             h=plan.grid.step * plan.every[c]))
+        finite = [_Span(_addr(p.values), p.size) for p in (plan.out_port[c] for c in order) if p.size]
+        ranges = [_Range(_slot(port.values, idx), lo, hi) for _, port, idx, lo, hi in plan.ranges.watched] \
+            if plan.ranges else []
+        rec = plan.recorder
+        blocks = [_Block(_addr(values), size, offset) for values, offset, size in rec.block_ports]
+        ops = [_Op(op, i) for op, i in plan.schedule]
+        self.beat = ctypes.c_int64(beat)
+        self.in_step = ctypes.c_int32(-1)
+        self.rows = ctypes.c_int64(rec.rows)
+        self.arrays = {name: _array(struct, items) for name, struct, items in (
+            ("fmus", _Fmu, fmus), ("copies", _Copy, copies), ("feeds", _Feed, feeds), ("finite", _Span, finite),
+            ("ranges", _Range, ranges), ("blocks", _Block, blocks), ("ops", _Op, ops))}
+        a = {name: _addr(arr) for name, arr in self.arrays.items()}
+        self.struct = _Plan(
+            n_fmu=len(fmus), fmus=a["fmus"], copies=a["copies"], feeds=a["feeds"], signals=_addr(self.signals.array),
+            n_finite=len(finite), finite=a["finite"], n_range=len(ranges), ranges=a["ranges"],
+            n_blocks=len(blocks), blocks=a["blocks"], record=rec.data.ctypes.data, width=rec.width,
+            stride=rec.stride, start=plan.grid.start, step=plan.grid.step, n_ops=len(ops), ops=a["ops"],
+            interrupt=_addr(interrupt), beat=_addr(self.beat), in_step=_addr(self.in_step), rows=_addr(self.rows),
+            k=0, left=rec.stride, fail_fmu=-1, fail_call=-1, fail_status=0)
+
+
+class KernelLoop:
+    """Takes the plan's base steps in the kernel; same contract as `pvi_cosim.cosim.loop.RealLoop`
+    (`advance(k_end)`, `k` the steps completed, `close()` when the run ends). It returns to Python
+    after each chunk of at most `CHUNK` steps, where Ctrl-C is looked at and a reported failure is
+    raised by the Python loop's own code."""
+
+    def __init__(self, kernel: Kernel, plan: StepPlan, sigint: Any, watchdog: Any, phase: Any) -> None:
+        self.plan, self.sigint, self.watchdog = plan, sigint, watchdog
+        self.kp = KernelPlan(plan, sigint.raw, -1 if watchdog is None else watchdog.beat)
+        self.chunk = kernel.chunk_gil if _keeps_gil(plan.inst) else kernel.chunk_nogil
+        self.pointer = ctypes.byref(self.kp.struct)
+        # From here the watchdog and the recorder read the kernel's counters.
+        plan.recorder.share_rows(self.kp.rows)
+        if watchdog is not None:
+            watchdog.follow(self.kp.beat)
+        in_step, order = self.kp.in_step, plan.order
+        phase.in_step = lambda: order[in_step.value] if in_step.value >= 0 else None
+
+    @property
+    def k(self) -> int:
+        return self.kp.struct.k
+
+    def advance(self, k_end: int) -> None:
+        struct, plan = self.kp.struct, self.plan
+        while struct.k < k_end:
+            k = struct.k
+            stop = min(k_end, k + CHUNK)
+            self.kp.signals.fill(k, stop)
+            rc = self.chunk(self.pointer, stop)
             if rc == _FAILED:
-                fmu = inst[order[plan.fail_fmu]]
-                t = start + k * step
-                call = _CALLS[plan.fail_call]
-                fmu.time = t + step if plan.fail_call == 2 else t
-                if plan.fail_call == 1:
-                    call = f"fmi2DoStep({t:.6g}, {step:.6g})"
-                raise fmu.fail(call, plan.fail_status)
+                self._raise_failure()
             if rc == _NON_FINITE or rc == _OUT_OF_RANGE:
-                guard = step_plan.finite if rc == _NON_FINITE else range_guard
-                last = k - 1
-                guard.observe(last, start + last * step + step)
+                guard = plan.finite if rc == _NON_FINITE else plan.ranges
+                last = struct.k - 1
+                guard.observe(last, plan.grid.t(last) + plan.grid.step)  # type: ignore[union-attr]
                 raise RuntimeError(f"step kernel: guard {type(guard).__name__} did not confirm step {last}")
-            if rc == _INTERRUPTED or sigint.set:
+            if rc == _INTERRUPTED or self.sigint.set:
                 raise KeyboardInterrupt
             if rc != 0:
                 raise RuntimeError(f"step kernel returned {rc}")
-            if bar is not None and k % mark == 0:
-                bar(k, n_steps)
-    except BaseException:
-        at[0] = plan.k
-        raise
-    finally:
-        recorder.share_rows(None)
-        if watchdog is not None:
-            watchdog.follow(None)
-            watchdog.beat = beat.value
-    for fmu in inst.values():
-        fmu.time = start + n_steps * step
-    return n_steps
+
+    def _raise_failure(self) -> None:
+        s, plan = self.kp.struct, self.plan
+        c = plan.order[s.fail_fmu]
+        fmu = plan.inst[c]
+        t = plan.grid.t(s.k)
+        h = plan.grid.step * plan.every[c]
+        if s.fail_call == _CALL_STEP:
+            raise fmu.step_error(t, h, s.fail_status)
+        fmu.time = t + h if s.fail_call == _CALL_GET else t
+        raise fmu.fail(_CALLS[s.fail_call], s.fail_status)
+
+    def close(self) -> None:
+        self.plan.recorder.share_rows(None)
+        if self.watchdog is not None:
+            self.watchdog.follow(None)
+            self.watchdog.beat = self.kp.beat.value
+
+
+def _addr(obj: Any) -> int:
+    return ctypes.addressof(obj)

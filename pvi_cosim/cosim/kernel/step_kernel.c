@@ -1,7 +1,8 @@
 /* The master's inner loop in C: a chunk of macro steps without returning to Python.
  *
- * It does exactly what pvi_cosim.cosim.loop.run_loop does per step, in the same order, and nothing
- * else: copy the connections, write the signal samples, fmi2SetReal / fmi2DoStep / fmi2GetReal
+ * It does exactly what pvi_cosim.cosim.loop.RealLoop does per step, in the same order, and nothing
+ * else: the algorithm's schedule of actions (`ops`: set a unit's inputs — copy the connections,
+ * write the signal samples —, step it, read its outputs), fmi2SetReal / fmi2DoStep / fmi2GetReal
  * through the function pointers fmpy resolved, check the statuses, record every `stride` steps,
  * check every output for finiteness and the limited outputs for their ranges, then look at the
  * Ctrl-C flag and bump the watchdog's heartbeat. It only moves doubles and calls FMI functions, so
@@ -32,6 +33,8 @@ typedef struct {
     double *out_values;
     int64_t copy_begin, copy_end; /* connections into this FMU: copies[copy_begin:copy_end] */
     int64_t feed_begin, feed_end; /* signals into this FMU: feeds[feed_begin:feed_end] */
+    int64_t every;                /* steps at base steps k with k % every == 0 (multi-rate) */
+    double h;                     /* its communication step: every * the base step */
 } kfmu;
 
 typedef struct { double *dst; const double *src; } kcopy;
@@ -41,9 +44,12 @@ typedef struct { const double *base; int64_t k0; int64_t stride; } ksignal;
 typedef struct { const double *values; int64_t n; } kspan;
 typedef struct { const double *value; double lo, hi; } krange;
 typedef struct { const double *src; int64_t n; int64_t offset; } kblock;
+/* one action of the algorithm's schedule (pvi_cosim.cosim.algorithms): what, on which FMU */
+typedef struct { int32_t op; int32_t fmu; } kop;
 
 enum { K_DONE = 0, K_FMI_FAILED = 1, K_NON_FINITE = 2, K_OUT_OF_RANGE = 3, K_INTERRUPTED = 4 };
 enum { CALL_SET = 0, CALL_STEP = 1, CALL_GET = 2 };
+enum { OP_INPUTS = 0, OP_STEP = 1, OP_OUTPUTS = 2 };
 
 typedef struct {
     int64_t n_fmu;
@@ -61,7 +67,8 @@ typedef struct {
     int64_t width;
     int64_t stride;
     double start, step;
-    int64_t jacobi;
+    int64_t n_ops;
+    kop *ops;                    /* one base step: the algorithm's actions in order */
     volatile int32_t *interrupt; /* set by the (deferred) Ctrl-C handler */
     volatile int64_t *beat;      /* the watchdog's heartbeat: the last completed step */
     volatile int32_t *in_step;   /* index of the FMU inside fmi2DoStep, -1 otherwise */
@@ -96,7 +103,7 @@ static int set_and_step(kplan *p, int64_t k, int64_t i, double t) {
         if (status > 1) return fail(p, k, i, CALL_SET, status);
     }
     *p->in_step = (int32_t)i;
-    status = f->do_step(f->component, t, p->step, 1);
+    status = f->do_step(f->component, t, f->h, 1);
     *p->in_step = -1;
     if (status > 1) return fail(p, k, i, CALL_STEP, status);
     return K_DONE;
@@ -117,20 +124,16 @@ int pvi_run_chunk(kplan *p, int64_t k_end) {
     int rc;
     for (int64_t k = p->k; k < k_end; k++) {
         double t = p->start + (double)k * p->step;
-        if (!p->jacobi) {
-            /* Gauss-Seidel: each FMU reads what the FMUs before it have just produced. */
-            for (int64_t i = 0; i < p->n_fmu; i++) {
-                feed(p, &p->fmus[i], k);
-                if ((rc = set_and_step(p, k, i, t)) != K_DONE) return rc;
-                if ((rc = get(p, k, i)) != K_DONE) return rc;
+        /* The algorithm's schedule; a unit of a slower rate acts only at its own instants. */
+        for (int64_t j = 0; j < p->n_ops; j++) {
+            int64_t i = p->ops[j].fmu;
+            const kfmu *f = &p->fmus[i];
+            if (f->every != 1 && k % f->every != 0) continue;
+            switch (p->ops[j].op) {
+            case OP_INPUTS: feed(p, f, k); break;
+            case OP_STEP: if ((rc = set_and_step(p, k, i, t)) != K_DONE) return rc; break;
+            default: if ((rc = get(p, k, i)) != K_DONE) return rc; break;
             }
-        } else {
-            /* Jacobi: all inputs come from the outputs at t_k, before any FMU has stepped. */
-            for (int64_t i = 0; i < p->n_fmu; i++) feed(p, &p->fmus[i], k);
-            for (int64_t i = 0; i < p->n_fmu; i++)
-                if ((rc = set_and_step(p, k, i, t)) != K_DONE) return rc;
-            for (int64_t i = 0; i < p->n_fmu; i++)
-                if ((rc = get(p, k, i)) != K_DONE) return rc;
         }
         p->k = k + 1;
         /* Observers, in the order recorder, finite guard, range guard, Ctrl-C, watchdog. */
