@@ -9,6 +9,8 @@ The public API (everything else is internal and may move)::
 - `Scenario.load(path, overrides)`: a checked YAML scenario (`--set`-style overrides).
 - `run_scenario(scenario, out_dir, ...)`: every case; CSVs, metrics.json and figures in `out_dir`.
 - `simulate(system, stop=..., ...)`: one `System` through our master; returns a `RunResult`.
+- `Execution(system, RunOptions(stop=...))`: the master as an object to build, initialize, step
+  (`step`, `simulate_until`), observe and read (`value`, `result`); `RunOptions`: a run's options.
 - `RunResult`, `System`, `Component`, `Connection`, `VarRef`: plain data.
 - `PviCosimError` and its kinds `BadInput` (exit 2), `SimulationError`, `OutputError` (exit 1).
 
@@ -24,6 +26,8 @@ _EXPORTS = {
     "Scenario": "pvi_cosim.scenario.schema",
     "run_scenario": "pvi_cosim.app.runner",
     "simulate": "pvi_cosim.cosim.master",
+    "Execution": "pvi_cosim.cosim.execution",
+    "RunOptions": "pvi_cosim.cosim.options",
     "RunResult": "pvi_cosim.core.results",
     "System": "pvi_cosim.core.system",
     "Component": "pvi_cosim.core.system",
@@ -35,15 +39,17 @@ _EXPORTS = {
     "OutputError": "pvi_cosim.core.errors",
 }
 
-__all__ = ["__version__", "Scenario", "run_scenario", "simulate", "RunResult", "System", "Component", "Connection",
-           "VarRef", "PviCosimError", "BadInput", "SimulationError", "OutputError"]
+__all__ = ["__version__", "Scenario", "run_scenario", "simulate", "Execution", "RunOptions", "RunResult", "System",
+           "Component", "Connection", "VarRef", "PviCosimError", "BadInput", "SimulationError", "OutputError"]
 
 if TYPE_CHECKING:
     from pvi_cosim.app.runner import run_scenario
     from pvi_cosim.core.errors import BadInput, OutputError, PviCosimError, SimulationError
     from pvi_cosim.core.results import RunResult
     from pvi_cosim.core.system import Component, Connection, System, VarRef
+    from pvi_cosim.cosim.execution import Execution
     from pvi_cosim.cosim.master import simulate
+    from pvi_cosim.cosim.options import RunOptions
     from pvi_cosim.scenario.schema import Scenario
 
 

@@ -118,6 +118,15 @@ def _load(scenario: Path, stop: float, overrides: list[str], case: str = "tdc") 
     return sc, systems, case_signals(sc, sources)
 
 
+def _options(m: Any, sigs: dict[str, Any], **kw: Any) -> Any:
+    """The scenario model's run options (as `pvi-cosim run` makes them) with `kw` on top."""
+    from pvi_cosim.cosim.options import RunOptions
+
+    return RunOptions(stop=m.experiment.stop, start=m.experiment.start, step=m.experiment.step,
+                      algorithm=m.experiment.algorithm, signals=sigs, record=list(m.record.variables),
+                      output_interval=m.record.interval, limits=dict(m.limits), **kw)
+
+
 def _run_master(scenario: Path, stop: float, overrides: list[str], engine: str,
                 case: str = "tdc") -> tuple[dict, Any]:
     from pvi_cosim.engines import simulate_with
@@ -127,10 +136,7 @@ def _run_master(scenario: Path, stop: float, overrides: list[str], engine: str,
     m = sc.model
     marks = _Marks()
     t0 = time.perf_counter()
-    result = simulate_with(engine, systems[case], start=m.experiment.start, stop=m.experiment.stop,
-                           step=m.experiment.step, algorithm=m.experiment.algorithm, signals=sigs,
-                           record=list(m.record.variables), output_interval=m.record.interval,
-                           limits=dict(m.limits), progress=marks)
+    result = simulate_with(engine, systems[case], _options(m, sigs, progress=marks))
     total = time.perf_counter() - t0
     if not result.ok:
         raise RuntimeError(f"{engine} run failed: {result.message}")
@@ -407,8 +413,8 @@ def _profile(stop: float) -> list[tuple[str, float, float]]:
 
     The master's loop runs in its C kernel, which cProfile cannot see into: the kernel's own work and
     the FMI calls it makes (ctypes, the FMUs' export layer) are the time of the Python function that
-    calls the kernel (`pvi_cosim.cosim.kernel.run`), less the FMUs' Python, which runs in this interpreter
-    and thread and is profiled as usual. The FMI layer alone is measured separately (`_call_costs`).
+    calls the kernel (`pvi_cosim.cosim.kernel.KernelLoop.advance`), less the FMUs' Python, which runs in this
+    interpreter and thread and is profiled as usual. The FMI layer alone is measured separately (`_call_costs`).
     Time in built-ins (sum, setattr, numpy) goes to the group of the function that called it.
     """
     import cProfile
@@ -418,12 +424,10 @@ def _profile(stop: float) -> list[tuple[str, float, float]]:
 
     sc, systems, sigs = _load(HAMMER, stop, [])
     m = sc.model
-    kw = dict(start=m.experiment.start, stop=m.experiment.stop, step=m.experiment.step,
-              algorithm=m.experiment.algorithm, signals=sigs, record=list(m.record.variables),
-              output_interval=m.record.interval, limits=dict(m.limits))
+    options = _options(m, sigs)
     prof = cProfile.Profile()
     prof.enable()
-    result = simulate_with("ours", systems["tdc"], **kw)
+    result = simulate_with("ours", systems["tdc"], options)
     prof.disable()
     stats = pstats.Stats(prof)
     groups: dict[str, float] = {}
@@ -446,7 +450,7 @@ _SETUP = "set-up (extract, instantiate, initialize)"
 
 def _group(filename: str, func: str) -> str:
     name = Path(filename).name
-    if func == "run" and Path(filename).parent.name == "kernel":
+    if func == "advance" and Path(filename).parent.name == "kernel":
         return "master's C kernel + the FMI calls it makes (ctypes, the FMUs' export layer; not Python)"
     if name in ("pvi_plant_model.py", "tdc_law.py", "sample_clock.py"):
         return "FMU physics and control law (the FMUs' own Python, as in the plain loop)"
@@ -454,7 +458,7 @@ def _group(filename: str, func: str) -> str:
                 "variables.py"):
         return "FMU wrappers: get/set by value reference, do_step checks (Python in the FMU)"
     # the Python loop (kernel off)
-    if name in ("loop.py", "recorder.py", "guards.py") and func in ("run_loop", "record", "observe"):
+    if name in ("loop.py", "recorder.py", "guards.py") and func in ("advance", "record", "observe"):
         return "master: data exchange, recording, guards, loop (Python)"
     if name == "streams.py" and func == "chunk":
         return "master: signal chunks for the kernel (Python)"

@@ -19,6 +19,7 @@ from pvi_cosim.core.errors import BadInput
 from pvi_cosim.core.results import CaseRun, RunResult, ScenarioRun
 from pvi_cosim.core.system import System
 from pvi_cosim.core.timegrid import TimeGrid, stride
+from pvi_cosim.cosim.options import RunOptions
 from pvi_cosim.io.atomic import check_output_dir, write_csv, write_json
 from pvi_cosim.io.result_formats import ResultFiles
 from pvi_cosim.scenario.prepare import case_signals, param_value, prepare, routed_signals
@@ -109,19 +110,19 @@ def run_case(scenario: Scenario, system: System, sources: dict[str, object], sig
     """
     m = scenario.model
     chosen = engines.get(engine)
-    watchdog = {"step_timeout": step_timeout, "on_timeout": on_timeout} if chosen.capabilities.watchdog else {}
     logging = {c.name: True for c in system.components} if fmu_log else scenario.fmu_logging()
-    general = {"tolerance": m.experiment.tolerance, "fmu_logging": logging}
-    if not chosen.capabilities.general:
-        if m.experiment.tolerance is not None or any(logging.values()):
-            raise BadInput(f"{scenario.where}: experiment.tolerance / fmu_logging: only our master passes them "
-                           f"to the FMUs, not --engine {engine}")
-        general = {}
-    result = chosen.simulate(system, start=m.experiment.start, stop=m.experiment.stop, step=m.experiment.step,
-                             algorithm=m.experiment.algorithm, signals=routed_signals(scenario, system, sources, sigs),
-                             record=list(m.record.variables) if record is None else record,
-                             output_interval=m.record.interval, limits=dict(m.limits), progress=progress,
-                             **watchdog, **general)
+    if not chosen.capabilities.general and (m.experiment.tolerance is not None or any(logging.values())):
+        raise BadInput(f"{scenario.where}: experiment.tolerance / fmu_logging: only our master passes them "
+                       f"to the FMUs, not --engine {engine}")
+    options = RunOptions(
+        stop=m.experiment.stop, start=m.experiment.start, step=m.experiment.step, algorithm=m.experiment.algorithm,
+        signals=routed_signals(scenario, system, sources, sigs),
+        record=list(m.record.variables) if record is None else record, output_interval=m.record.interval,
+        limits=dict(m.limits), progress=progress, tolerance=m.experiment.tolerance,
+        fmu_logging=logging if chosen.capabilities.general else False,
+        step_timeout=step_timeout if chosen.capabilities.watchdog else None,
+        on_timeout=on_timeout if chosen.capabilities.watchdog else None)
+    result = chosen.simulate(system, options)
     result = saturation.check(result, m.saturation)
     return result, result_metrics(scenario, system, sources, result)
 

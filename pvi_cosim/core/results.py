@@ -17,7 +17,9 @@ class RunResult:
 
     time: np.ndarray
     columns: dict[str, np.ndarray]
-    status: str = "ok"  # "ok", "failed", "unstable", "interrupted"
+    #: "ok", "finished_early" (a unit ended the simulation as the standard allows: not a failure,
+    #: `message` says who and when), "failed", "unstable", "interrupted"
+    status: str = "ok"
     message: str | None = None
     error: PviCosimError | None = None
     failed_at: float | None = None
@@ -27,7 +29,8 @@ class RunResult:
 
     @property
     def ok(self) -> bool:
-        return self.status == "ok"
+        """True for a run that ended without a failure: at the stop time, or finished early."""
+        return self.status in ("ok", "finished_early")
 
 
 @dataclass

@@ -67,3 +67,19 @@ class TimeGrid:
     def points(self) -> np.ndarray:
         """All N + 1 communication points."""
         return self.start + np.arange(self.n_steps + 1) * self.step
+
+
+def rate(step: float | None, grid: TimeGrid, key: str) -> int:
+    """Base steps per communication step of a component whose own step is `step` [s] (None: 1);
+    BadInput naming `key` unless it is a whole multiple of the base step that divides the run."""
+    if step is None:
+        return 1
+    if not (isinstance(step, (int, float)) and math.isfinite(step) and step > 0):
+        raise BadInput(f"{key}: must be a positive number of seconds, got {step!r}")
+    n = round(step / grid.step)
+    if n < 1 or abs(n * grid.step - step) > _WHOLE * step:
+        raise BadInput(f"{key}: {step:g} s is not a whole multiple of experiment.step ({grid.step:g} s)")
+    if grid.n_steps % n:
+        raise BadInput(f"{key}: {step:g} s does not divide the run [{grid.start:g}, {grid.stop:g}] into whole "
+                       "steps; make experiment.stop - experiment.start a multiple of it")
+    return n

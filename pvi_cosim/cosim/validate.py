@@ -16,8 +16,8 @@ import numpy as np
 
 from pvi_cosim.core.errors import BadInput
 from pvi_cosim.core.limits import run_memory_problem
-from pvi_cosim.core.system import Component, System, VarRef
-from pvi_cosim.core.timegrid import TimeGrid, stride
+from pvi_cosim.core.system import System, VarRef
+from pvi_cosim.core.timegrid import TimeGrid, rate, stride
 from pvi_cosim.cosim.algorithms import ALGORITHMS as _ALGORITHMS
 from pvi_cosim.cosim.algorithms import Algorithm
 from pvi_cosim.cosim.options import RunOptions
@@ -145,23 +145,6 @@ def validate(system: System, spec: RunOptions, signals: dict[str, Any] | None = 
             if comp not in infos:
                 raise BadInput(f"fmu_logging.{comp}: no component named {comp!r} (components: {', '.join(infos)})")
     order = system.order or [c.name for c in system.components]
-    every = {c.name: _rate(c, grid) for c in system.components}
+    every = {c.name: rate(c.step, grid, f"components.{c.name}.step") for c in system.components}
     return Checked(spec, grid, rows_stride, infos, order, signals, record_refs, limit_refs, system, every)
 
-
-def _rate(comp: Component, grid: TimeGrid) -> int:
-    """Base steps per communication step of `comp`; BadInput unless its step is a whole multiple of
-    the base step that divides the run."""
-    if comp.step is None:
-        return 1
-    key = f"components.{comp.name}.step"
-    if not (isinstance(comp.step, (int, float)) and math.isfinite(comp.step) and comp.step > 0):
-        raise BadInput(f"{key}: must be a positive number of seconds, got {comp.step!r}")
-    n = round(comp.step / grid.step)
-    if n < 1 or abs(n * grid.step - comp.step) > 1e-9 * comp.step:
-        raise BadInput(f"{key}: {comp.step:g} s is not a whole multiple of the base step experiment.step = "
-                       f"{grid.step:g} s")
-    if grid.n_steps % n:
-        raise BadInput(f"{key}: {comp.step:g} s does not divide the run [{grid.start:g}, {grid.stop:g}] into "
-                       "whole steps; make experiment.stop a multiple of it")
-    return n

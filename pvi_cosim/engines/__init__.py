@@ -7,11 +7,10 @@ new engine is one module plus one entry in `_REGISTRY` below (docs/architecture.
 
 from __future__ import annotations
 
-from typing import Any
-
 from pvi_cosim.core.errors import BadInput
 from pvi_cosim.core.results import RunResult
 from pvi_cosim.core.system import System
+from pvi_cosim.cosim.options import RunOptions
 from pvi_cosim.engines.base import Capabilities, Engine
 from pvi_cosim.engines.libcosim import LibcosimEngine
 from pvi_cosim.engines.ours import OurEngine
@@ -39,8 +38,8 @@ def get(name: str) -> Engine:
         raise BadInput(f"--engine: {name!r} is not one of {', '.join(_REGISTRY)}") from None
 
 
-def simulate_with(engine: str, system: System, **kwargs: Any) -> RunResult:
-    """Run `system` with the named engine; BadInput for an unknown engine."""
-    return get(engine).simulate(system, **kwargs)
+def simulate_with(engine: str, system: System, options: RunOptions) -> RunResult:
+    """Run `system` under `options` with the named engine; BadInput for an unknown engine."""
+    return get(engine).simulate(system, options)
 
 

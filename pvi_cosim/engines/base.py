@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Protocol
 
 from pvi_cosim.core.results import RunResult
 from pvi_cosim.core.system import System
+from pvi_cosim.cosim.options import RunOptions
 
 
 @dataclass(frozen=True)
@@ -20,13 +21,15 @@ class Capabilities:
     observers: bool = False
     #: every FMI 2.0 / 3.0 variable type, FMI 3.0 FMUs, `tolerance` and `fmu_logging`
     general: bool = False
+    #: components stepping at their own rate (`Component.step`)
+    multirate: bool = False
 
 
 class Engine(Protocol):
-    """A master: `simulate(system, **kwargs)` takes `pvi_cosim.cosim.master.simulate`'s keyword
-    arguments (those its capabilities allow) and returns the same `RunResult`."""
+    """A master: `simulate(system, options)` runs `system` under the `RunOptions` (those its
+    capabilities allow; it refuses the others with BadInput) and returns a `RunResult`."""
 
     name: str
     capabilities: Capabilities
 
-    def simulate(self, system: System, **kwargs: Any) -> RunResult: ...
+    def simulate(self, system: System, options: RunOptions) -> RunResult: ...

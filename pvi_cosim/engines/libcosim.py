@@ -32,6 +32,7 @@ from pvi_cosim.core import interrupts
 from pvi_cosim.core.errors import BadInput, SimulationError
 from pvi_cosim.core.results import RunResult
 from pvi_cosim.core.system import System, VarRef
+from pvi_cosim.cosim.options import RunOptions
 from pvi_cosim.cosim.progress import progress_bar
 from pvi_cosim.cosim.validate import Checked, RunSpec, validate
 from pvi_cosim.engines.base import Capabilities
@@ -329,5 +330,8 @@ class LibcosimEngine:
     name = "libcosim"
     capabilities = Capabilities(algorithms=("jacobi",))
 
-    def simulate(self, system: System, **kwargs: Any) -> RunResult:
-        return simulate_libcosim(system, **kwargs)
+    def simulate(self, system: System, options: RunOptions) -> RunResult:
+        o = options
+        return simulate_libcosim(system, start=o.start, stop=o.stop, step=o.step, algorithm=o.algorithm,
+                                 signals=o.signals, record=o.record, output_interval=o.output_interval,
+                                 limits=o.limits, progress=o.progress, observers=o.observers)

@@ -29,6 +29,7 @@ from pydantic import (
 from pvi_cosim.core.errors import BadInput
 from pvi_cosim.core.limits import MAX_DEPTH, name_problem, number_problem, whole_steps
 from pvi_cosim.core.system import Component, Connection, System, VarRef
+from pvi_cosim.core.timegrid import TimeGrid, rate
 from pvi_cosim.fmi.fmu import FmuInfo
 from pvi_cosim.fmi.roles import check_role
 from pvi_cosim.toolchain.build import BUILTIN, builtin_path
@@ -80,6 +81,8 @@ class ComponentModel(_Strict):
         default=None, description="checked by roles.check_role")
     map: dict[str, str] = Field(default_factory=dict, description="role variable name -> the FMU's name")
     parameters: dict[str, Scalar] = Field(default_factory=dict)
+    step: float | None = Field(default=None, gt=0, allow_inf_nan=False,
+                               description="its communication step [s]: a whole multiple of experiment.step")
 
     @field_validator("parameters")
     @classmethod
@@ -544,6 +547,12 @@ class Scenario:
                 raise BadInput(f"{self.where}: saturation.{key}.window: {sat.window:g} s is shorter than one "
                                "recorded sample; give at least the record interval")
         interval, step = m.record.interval, m.experiment.step
+        for name, comp in m.components.items():
+            if comp.step is not None:
+                try:
+                    rate(comp.step, TimeGrid.of(m.experiment.start, m.experiment.stop, step), f"components.{name}.step")
+                except BadInput as exc:
+                    raise BadInput(f"{self.where}: {exc}") from None
         if interval is not None:
             stride = round(interval / step)
             if stride < 1 or abs(stride * step - interval) > 1e-9 * interval:
@@ -629,7 +638,7 @@ class Scenario:
                     fmu_value, key = overlay[name].fmu, f"cases.{case}.components.{name}.fmu"
                     params = {}  # a replaced FMU does not inherit parameters meant for another
                 params.update(overlay[name].parameters)
-            components.append(Component(name, self.resolve_fmu(fmu_value, key), params))
+            components.append(Component(name, self.resolve_fmu(fmu_value, key), params, comp.step))
         connections = [Connection(VarRef.parse(c.source), VarRef.parse(c.to), c.convert, c.scale)
                        for c in m.connections]
         inputs = {s: [VarRef.parse(r) for r in refs] for s, refs in m.inputs.routes().items()}
