@@ -115,11 +115,10 @@ def run(args: argparse.Namespace) -> int:
               for name, refs in inputs.items()}
     units = {key: info.units for targets in routes.values() for key, _ in targets}
     signals = table_signals(sources, routes, grid.points(), "--input-file", units) if inputs else {}
-    # default: every output a CSV column can hold (String and Binary outputs are left out)
-    record = args.record if args.record else [n for n in info.names("output")
-                                              if info.variables[n].fmi.recordable and not info.variables[n].array]
-    for name in record:
-        info.variable(name)
+    # default: every output a CSV column can hold (String and Binary outputs are left out; an array
+    # output is one column per element, y[1], y[2], ...)
+    record = args.record if args.record else [n for n in info.names("output") if info.variables[n].fmi.recordable]
+    columns = [e for name in record for e in info.variable(name).element_names()]
     system = System([Component(comp, path, params)], [], inputs)
     formats = parse_formats(args.format) if args.format is not None else None  # refused before the run
     logging: Any = False
@@ -130,12 +129,12 @@ def run(args: argparse.Namespace) -> int:
     result = simulate(system, start=start, stop=stop, step=step, signals=signals,
                       record=[f"{comp}.{n}" for n in record], output_interval=interval,
                       tolerance=args.tolerance, fmu_logging={comp: logging}, progress=not args.quiet)
-    own = RunResult(time=result.time, columns={n: result.columns[f"{comp}.{n}"] for n in record})
+    own = RunResult(time=result.time, columns={n: result.columns[f"{comp}.{n}"] for n in columns})
     if formats is None:
         write_csv(out, own)
     else:
-        described = describe_columns(system, [f"{comp}.{n}" for n in record])
-        named = [dataclasses.replace(c, name=n) for n, c in zip(record, described, strict=True)]
+        described = describe_columns(system, [f"{comp}.{n}" for n in columns])
+        named = [dataclasses.replace(c, name=n) for n, c in zip(columns, described, strict=True)]
         written = write_files(out, formats, comp, own.time, own.columns, named)
         out = written[0] if len(written) == 1 else out.with_suffix(".*")
     if result.status == "interrupted":
@@ -144,6 +143,8 @@ def run(args: argparse.Namespace) -> int:
     if not result.ok:
         print(f"pvi-cosim: error: {path}: {result.message} (partial results in {out})", file=sys.stderr)
         return EXIT_SIMULATION_FAILED
+    if result.status == "finished_early":
+        print(f"pvi-cosim: note: {path}: finished early: {result.message}", file=sys.stderr)
     if not args.quiet:
         print(f"{path.name}: {len(result.time)} rows, {result.wall_time_s:.3g} s -> {out}")
     return EXIT_OK

@@ -276,7 +276,8 @@ class Execution:
     # -- reading ---------------------------------------------------------------------------------
 
     def value(self, ref: str | VarRef) -> Any:
-        """The current value of any variable of a unit ("component.variable"), read from the unit."""
+        """The current value of any variable of a unit ("component.variable"), read from the unit (an
+        array's as a list)."""
         r = ref if isinstance(ref, VarRef) else VarRef.parse(ref)
         if r.component not in self._units:
             raise BadInput(f"{r}: no unit named {r.component!r} (units: {', '.join(self._units) or 'none yet'})")
@@ -288,7 +289,8 @@ class Execution:
         if bad is not None:
             raise unit.fail(bad[0], bad[1])
         view, i, _ = port.slot(r.variable)
-        return view[i]
+        width = port.width(r.variable)
+        return view[i] if width == 1 and not unit.info.variable(r.variable).array else list(view[i:i + width])
 
     @property
     def units(self) -> dict[str, Unit]:

@@ -92,14 +92,20 @@ def build_typed_plan(checked: Checked, inst: dict[str, FmuInstance]) -> TypedPla
             dv, di, dt = slot(in_port, ref)
             feeds[ref.component].append((memoryview(signal_array(checked.signals[name], dt)), dv, di))
     grid = checked.grid
-    recorder = TypedRecorder([(str(r), *slot(out_port, r)) for r in checked.record],
-                             list(checked.signals.items()), grid.n_steps, checked.stride, grid.start, grid.step)
+    sources = []
+    for r in checked.record:  # an array: one column per element, y[1], y[2], ...
+        v, i, t = slot(out_port, r)
+        elements = checked.infos[r.component].variable(r.variable).element_names()
+        sources += [(f"{r.component}.{e}", v, i + j, t) for j, e in enumerate(elements)]
+    recorder = TypedRecorder(sources, list(checked.signals.items()), grid.n_steps, checked.stride, grid.start,
+                             grid.step)
     finite = []
     for c in checked.order:
         for name in out_names[c]:
             v, i, t = out_port[c].slot(name)
             if t.kind == "float":
-                finite.append((f"{c}.{name}", v, i))
+                elements = checked.infos[c].variable(name).element_names()
+                finite += [(f"{c}.{e}", v, i + j) for j, e in enumerate(elements)]
     ranges = [(str(r), *slot(out_port, r)[:2], lo, hi) for r, (lo, hi) in checked.limits.items()]
     return TypedPlan(checked.algorithm.schedule(len(checked.order)), checked.order, grid, inst, in_port, out_port,
                      copies, feeds, recorder, finite, ranges, checked.every)

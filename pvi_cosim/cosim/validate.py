@@ -132,9 +132,14 @@ def validate(system: System, spec: RunOptions, signals: dict[str, Any] | None = 
     _check_refs(record_refs, infos, "record.variables")
     for ref in record_refs:
         v = infos[ref.component].variable(ref.variable)
-        if v.array or not v.fmi.recordable:
-            raise BadInput(f"record.variables: {ref} is {'an array' if v.array else v.type}; float, integer "
-                           "and Boolean scalars can be recorded")
+        if not v.fmi.recordable:
+            raise BadInput(f"record.variables: {ref} is {v.type}; float, integer and Boolean variables can be "
+                           "recorded")
+        if v.sized_by:
+            raise BadInput(f"record.variables: {ref} is an array whose size the structural parameter "
+                           f"{', '.join(v.sized_by)} sets; pvi-cosim records arrays of fixed size only")
+        if v.array and v.size == 0:
+            raise BadInput(f"record.variables: {ref} is an empty array (shape {v.shape}); nothing to record")
     limit_refs = {VarRef.parse(k): v for k, v in spec.limits.items()}
     _check_refs(list(limit_refs), infos, "limits")
     for ref in limit_refs:

@@ -68,13 +68,35 @@ class Variable:
     version: str = "2.0"
     #: an Enumeration's items as (name, value)
     items: tuple[tuple[str, int], ...] = ()
-    #: an FMI 3.0 array variable (pvi-cosim connects, records and sets scalars only)
+    #: an FMI 3.0 array variable (pvi-cosim connects and sets scalars only; records fixed-size arrays)
     array: bool = False
+    #: an array's dimensions (the start values of those a structural parameter sets); () for a scalar
+    shape: tuple[int, ...] = ()
+    #: the structural parameters that set an array's dimensions (then its size may change)
+    sized_by: tuple[str, ...] = ()
 
     @property
     def fmi(self) -> FmiType:
         """The variable's FMI type (C representation, range, accessor)."""
         return fmi_type(self.version, self.type)
+
+    @property
+    def size(self) -> int:
+        """Number of scalar values (1 for a scalar)."""
+        n = 1
+        for d in self.shape:
+            n *= d
+        return n
+
+    def element_names(self) -> list[str]:
+        """The recorded columns of the variable: its name for a scalar; for an array one per element,
+        1-based and in row-major order, `y[1]`, `y[2]`, ... (`m[1,2]` for two dimensions)."""
+        if not self.array:
+            return [self.name]
+        index = [()]  # type: list[tuple[int, ...]]
+        for d in self.shape:
+            index = [(*i, j) for i in index for j in range(1, d + 1)]
+        return [f"{self.name}[{','.join(map(str, i))}]" for i in index]
 
 
 class FmuInfo:
@@ -109,10 +131,13 @@ class FmuInfo:
             unit = sv.unit if sv.unit is not None else (sv.declaredType.unit if sv.declaredType else None)
             items = tuple((i.name, int(i.value)) for i in sv.declaredType.items) \
                 if sv.type == "Enumeration" and sv.declaredType is not None else ()
+            dims = list(getattr(sv, "dimensions", None) or [])
             self.variables[sv.name] = Variable(
                 name=sv.name, vr=sv.valueReference, type=sv.type, causality=sv.causality,
                 variability=sv.variability, unit=unit or None, start=sv.start, description=sv.description,
-                version=self.version, items=items, array=bool(getattr(sv, "dimensions", None)),
+                version=self.version, items=items, array=bool(dims),
+                shape=tuple(int(x) for x in getattr(sv, "shape", ()) or ()) if dims else (),
+                sized_by=tuple(d.variable.name for d in dims if d.start is None and d.variable is not None),
             )
         clocks = [v.name for v in self.variables.values() if v.type == "Clock"]
         if clocks:
@@ -377,8 +402,8 @@ class FmuInstance:
     # -- hot path ------------------------------------------------------------------------------
 
     def typed_port(self, names: Sequence[str]) -> TypedPort:
-        """A reusable batch of variables of any scalar type (the typed loop's port)."""
-        variables = [(n, (v := self.info.variable(n)).vr, v.fmi) for n in names]
+        """A reusable batch of variables of any scalar type, and fixed-size arrays (the typed loop's port)."""
+        variables = [(n, (v := self.info.variable(n)).vr, v.fmi, v.size) for n in names]
         return TypedPort(self.version, self._c_obj, self._fn, variables, _raw)
 
     def port(self, names: Sequence[str]) -> RealPort:

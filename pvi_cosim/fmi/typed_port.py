@@ -57,27 +57,33 @@ class TypedPort:
     `raw` turns one into the GIL-keeping prototype the hot loops call (fmi.fmu._raw)."""
 
     def __init__(self, version: str, c_obj: ctypes.c_void_p, functions: dict[str, Any],
-                 variables: Sequence[tuple[str, int, FmiType]], raw: Callable[[Any], Any]) -> None:
-        self.names = [n for n, _, _ in variables]
-        by_type: dict[str, list[tuple[str, int, FmiType]]] = {}
+                 variables: Sequence[tuple[str, int, FmiType, int]], raw: Callable[[Any], Any]) -> None:
+        self.names = [v[0] for v in variables]
+        by_type: dict[str, list[tuple[str, int, FmiType, int]]] = {}
         for v in variables:
             by_type.setdefault(v[2].name, []).append(v)
         self.groups: list[Group] = []
         self._where: dict[str, tuple[Group, int]] = {}
+        self._width: dict[str, int] = {}
         prefix = "fmi2" if version == "2.0" else "fmi3"
         for items in by_type.values():
             t = items[0][2]
-            n = len(items)
-            vrs = (ctypes.c_uint32 * n)(*[vr for _, vr, _ in items])
-            values = (t.ctype * n)()
+            # An FMI 3.0 array takes `size` consecutive slots: nValues counts the elements, nvr the variables.
+            n_values = sum(size for *_, size in items)
+            vrs = (ctypes.c_uint32 * len(items))(*[vr for _, vr, _, _ in items])
+            values = (t.ctype * n_values)()
             fmt = FORMATS[t.ctype]
-            size = ctypes.c_size_t(n)
-            args = (c_obj, vrs, size, values) if version == "2.0" else (c_obj, vrs, size, values, size)
-            group = Group(t, [name for name, _, _ in items], vrs, values, fmt, view(values, fmt),
+            nvr = ctypes.c_size_t(len(items))
+            args = (c_obj, vrs, nvr, values) if version == "2.0" else \
+                (c_obj, vrs, nvr, values, ctypes.c_size_t(n_values))
+            group = Group(t, [name for name, *_ in items], vrs, values, fmt, view(values, fmt),
                           raw(functions[f"{prefix}Set{t.access}"]), raw(functions[f"{prefix}Get{t.access}"]), args)
             self.groups.append(group)
-            for i, (name, _, _) in enumerate(items):
-                self._where[name] = (group, i)
+            at = 0
+            for name, _, _, size in items:
+                self._where[name] = (group, at)
+                self._width[name] = size
+                at += size
 
     @property
     def size(self) -> int:
@@ -86,6 +92,10 @@ class TypedPort:
     def slot(self, name: str) -> tuple[memoryview, int, FmiType]:
         group, i = self._where[name]
         return group.view, i, group.type
+
+    def width(self, name: str) -> int:
+        """Slots the variable takes from its `slot` index: 1, or an array's number of elements."""
+        return self._width[name]
 
     def value(self, name: str) -> Any:
         v, i, _ = self.slot(name)

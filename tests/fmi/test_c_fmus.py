@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 from fmpy.validation import validate_fmu
 
-SHIPPED = ["Feedthrough2", "Counter2", "Event2", "Feedthrough3", "Counter3", "Event3", "Clocked3"]
+SHIPPED = ["Feedthrough2", "Counter2", "Event2", "Terminate2", "Feedthrough3", "Counter3", "Event3", "Clocked3",
+           "Terminate3", "Array3"]
 
 
 @pytest.mark.parametrize("name", SHIPPED)

@@ -4,7 +4,8 @@
  * lives in a per-type array indexed by its value reference, so one vr space serves all types.
  *   static void model_start(Inst *m);                 start values
  *   static void model_calc(Inst *m);                  outputs from inputs and parameters
- *   static int  model_step(Inst *m, double t, double h);  0 = ok, else fmi2Error
+ *   static int  model_step(Inst *m, double t, double h);  0 = ok, MODEL_TERMINATE = the model ends
+ *       the simulation (fmi2Discard, then fmi2GetBooleanStatus(fmi2Terminated) is true), else fmi2Error
  */
 #include <stdarg.h>
 #include <stdio.h>
@@ -19,9 +20,12 @@ typedef struct {
     char *s[NVR];
     double time;
     int logging_on;
+    int terminated;
     char *name;
     fmi2CallbackFunctions cb;
 } Inst;
+
+#define MODEL_TERMINATE 2
 
 static void model_start(Inst *m);
 static void model_calc(Inst *m);
@@ -144,8 +148,16 @@ fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t 
 
 fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noPrior) {
     Inst *m = c;
+    int rc;
     (void)noPrior;
-    if (model_step(m, t, h) != 0) {
+    if (m->terminated) return fmi2Error;
+    rc = model_step(m, t, h);
+    if (rc == MODEL_TERMINATE) {
+        m->terminated = 1;
+        flog(m, fmi2Discard, "logEvents", "the model ends the simulation at t=%g", t);
+        return fmi2Discard;
+    }
+    if (rc != 0) {
         flog(m, fmi2Error, "logStatusError", "step from t=%g failed", t);
         return fmi2Error;
     }
@@ -168,7 +180,9 @@ fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Int
     (void)c; (void)s; (void)v; return fmi2Discard;
 }
 fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean *v) {
-    (void)c; (void)s; (void)v; return fmi2Discard;
+    if (s != fmi2Terminated) return fmi2Discard;
+    *v = ((Inst *)c)->terminated ? fmi2True : fmi2False;
+    return fmi2OK;
 }
 fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2String *v) {
     (void)c; (void)s; (void)v; return fmi2Discard;

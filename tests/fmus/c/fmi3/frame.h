@@ -3,7 +3,10 @@
  * As in ../fmi2/frame.h: the model file defines NVR, TOKEN and three callbacks, then includes this
  * file; each type has its own array indexed by value reference. Value reference 0 is `time`.
  * The FMU never asks for event mode: with eventModeUsed = false it handles its events inside
- * fmi3DoStep, as the standard requires of every co-simulation FMU.
+ * fmi3DoStep, as the standard requires of every co-simulation FMU. model_step returns 0 (ok),
+ * MODEL_TERMINATE (the step completes and sets terminateSimulation) or anything else (fmi3Error).
+ * A model with array variables defines MODEL_SIZES, the element count per value reference (an
+ * array's elements live in the slots from its value reference on).
  */
 #include <stdarg.h>
 #include <stdio.h>
@@ -32,6 +35,14 @@ typedef struct {
     fmi3InstanceEnvironment env;
     fmi3LogMessageCallback logger;
 } Inst;
+
+#define MODEL_TERMINATE 2
+#ifdef MODEL_SIZES
+static const size_t vr_size[NVR] = MODEL_SIZES;
+#define VR_SIZE(vr) vr_size[vr]
+#else
+#define VR_SIZE(vr) 1
+#endif
 
 static void model_start(Inst *m);
 static void model_calc(Inst *m);
@@ -109,18 +120,22 @@ fmi3Status fmi3Reset(fmi3Instance c) { model_start(c); return fmi3OK; }
 #define ACCESS(T, F)                                                                          \
 fmi3Status fmi3Get##T(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr,              \
                       fmi3##T v[], size_t nv) {                                               \
-    Inst *m = c; size_t k;                                                                    \
-    if (nv != nvr) return fmi3Error;                                                          \
+    Inst *m = c; size_t k, i, j = 0;                                                          \
     model_calc(m);                                                                            \
-    for (k = 0; k < nvr; k++) { if (vr[k] >= NVR) return fmi3Error; v[k] = m->F[vr[k]]; }     \
-    return fmi3OK;                                                                            \
+    for (k = 0; k < nvr; k++) {                                                               \
+        if (vr[k] >= NVR || j + VR_SIZE(vr[k]) > nv) return fmi3Error;                        \
+        for (i = 0; i < VR_SIZE(vr[k]); i++) v[j++] = m->F[vr[k] + i];                        \
+    }                                                                                         \
+    return j == nv ? fmi3OK : fmi3Error;                                                      \
 }                                                                                             \
 fmi3Status fmi3Set##T(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr,              \
                       const fmi3##T v[], size_t nv) {                                         \
-    Inst *m = c; size_t k;                                                                    \
-    if (nv != nvr) return fmi3Error;                                                          \
-    for (k = 0; k < nvr; k++) { if (vr[k] >= NVR) return fmi3Error; m->F[vr[k]] = v[k]; }     \
-    return fmi3OK;                                                                            \
+    Inst *m = c; size_t k, i, j = 0;                                                          \
+    for (k = 0; k < nvr; k++) {                                                               \
+        if (vr[k] >= NVR || j + VR_SIZE(vr[k]) > nv) return fmi3Error;                        \
+        for (i = 0; i < VR_SIZE(vr[k]); i++) m->F[vr[k] + i] = v[j++];                        \
+    }                                                                                         \
+    return j == nv ? fmi3OK : fmi3Error;                                                      \
 }
 
 ACCESS(Float32, f32)
@@ -171,9 +186,14 @@ fmi3Status fmi3DoStep(fmi3Instance c, fmi3Float64 t, fmi3Float64 h, fmi3Boolean 
                       fmi3Boolean *eventNeeded, fmi3Boolean *terminate, fmi3Boolean *early,
                       fmi3Float64 *last) {
     Inst *m = c;
+    int rc;
     (void)noPrior;
     *eventNeeded = fmi3False; *terminate = fmi3False; *early = fmi3False;
-    if (model_step(m, t, h) != 0) {
+    rc = model_step(m, t, h);
+    if (rc == MODEL_TERMINATE) {
+        *terminate = fmi3True;
+        flog(m, fmi3OK, "logEvents", "the model ends the simulation at t=%g", t + h);
+    } else if (rc != 0) {
         *last = t;
         flog(m, fmi3Error, "logStatusError", "step from t=%g failed", t);
         return fmi3Error;
