@@ -10,6 +10,7 @@ import pytest
 from pvi_cosim.core.errors import BadInput
 from pvi_cosim.core.system import Component, Connection, System, VarRef
 from pvi_cosim.cosim.master import simulate
+from pvi_cosim.cosim.options import RunOptions
 from pvi_cosim.engines import simulate_with
 from pvi_cosim.engines.libcosim import simulate_libcosim
 from pvi_cosim.scenario.prepare import prepare, signal_grid
@@ -33,7 +34,7 @@ def test_hammer_equals_our_jacobi_master(case: str, passive_hammer) -> None:  # 
     kw = dict(stop=2.0, step=m.experiment.step, algorithm="jacobi", signals=sigs, record=list(m.record.variables),
               output_interval=m.record.interval, limits=dict(m.limits))
     ours = simulate(systems[case], **kw)
-    peer = simulate_libcosim(systems[case], **kw)
+    peer = simulate_libcosim(systems[case], RunOptions(**kw))
     assert ours.ok and peer.ok, (ours.message, peer.message)
     np.testing.assert_array_equal(ours.time, peer.time)
     assert set(ours.columns) == set(peer.columns)
@@ -55,7 +56,7 @@ def test_native_fmus_under_libcosim(name: str) -> None:
     m = sc.model
     kw = dict(stop=1.5, step=m.experiment.step, algorithm="jacobi", signals=sigs, record=list(m.record.variables),
               output_interval=m.record.interval, limits=dict(m.limits))
-    ours, peer = simulate(systems["tdc"], **kw), simulate_libcosim(systems["tdc"], **kw)
+    ours, peer = simulate(systems["tdc"], **kw), simulate_libcosim(systems["tdc"], RunOptions(**kw))
     assert ours.ok and peer.ok, (ours.message, peer.message)
     for col, x in ours.columns.items():
         # as above: h from a difference of time points, agreement to rounding
@@ -72,8 +73,8 @@ def test_discrete_loop_matches_hand_sequence(test_fmus: dict[str, Path]) -> None
                      Connection(VarRef("ctrl", "y"), VarRef("plant", "u"))],
         inputs={"kick": [VarRef("plant", "kick")]})
     kick = np.array([0.0, 0.5, 0.0, 0.0, 0.0])
-    r = simulate_with("libcosim", system, stop=0.04, step=0.01, signals={"kick": kick},
-                      record=["plant.x"], algorithm="jacobi")
+    r = simulate_with("libcosim", system, RunOptions(stop=0.04, step=0.01, signals={"kick": kick},
+                                                     record=["plant.x"], algorithm="jacobi"))
     ours = simulate(system, stop=0.04, step=0.01, signals={"kick": kick}, record=["plant.x"], algorithm="jacobi")
     assert r.ok, r.message
     # x1 = 1, x2 = 1 - 0.1 + 0.5 = 1.4 (kick_1 held over [t_1, t_2]), x3 = 1.4 - 0.1 = 1.3, x4 = 1.3 - 0.14
@@ -88,7 +89,8 @@ def test_unstable_and_failed_runs_are_reported(test_fmus: dict[str, Path]) -> No
                     Component("plant", test_fmus["Accumulator"], {"x0": 1.0})],
         connections=[Connection(VarRef("plant", "x"), VarRef("ctrl", "u")),
                      Connection(VarRef("ctrl", "y"), VarRef("plant", "u"))])
-    r = simulate_libcosim(system, stop=1.0, step=0.01, record=["plant.x"], limits={"plant.x": (-5.0, 5.0)})
+    r = simulate_libcosim(system, RunOptions(stop=1.0, step=0.01, record=["plant.x"], limits={"plant.x": (-5.0, 5.0)},
+                                             algorithm="jacobi"))
     ours = simulate(system, stop=1.0, step=0.01, record=["plant.x"], limits={"plant.x": (-5.0, 5.0)},
                     algorithm="jacobi")
     assert r.status == ours.status == "unstable"
@@ -96,7 +98,7 @@ def test_unstable_and_failed_runs_are_reported(test_fmus: dict[str, Path]) -> No
     assert r.failed_at == pytest.approx(ours.failed_at)
     np.testing.assert_allclose(r.columns["plant.x"], ours.columns["plant.x"], rtol=1e-12)
     system.components[1].parameters["fail_at"] = 0.05
-    r = simulate_libcosim(system, stop=1.0, step=0.01, record=["plant.x"])
+    r = simulate_libcosim(system, RunOptions(stop=1.0, step=0.01, record=["plant.x"], algorithm="jacobi"))
     assert r.status == "failed" and r.failed_at == pytest.approx(0.05)
     assert len(r.time) == 6
 
@@ -104,9 +106,12 @@ def test_unstable_and_failed_runs_are_reported(test_fmus: dict[str, Path]) -> No
 def test_sampled_algorithm_is_refused(test_fmus: dict[str, Path]) -> None:
     system = System(components=[Component("plant", test_fmus["Accumulator"], {})], connections=[])
     with pytest.raises(BadInput, match="Jacobi"):
-        simulate_libcosim(system, stop=0.1, step=0.01, algorithm="sampled")
+        simulate_libcosim(system, RunOptions(stop=0.1, step=0.01, algorithm="sampled"))
+    system.components[0].step = 0.02
+    with pytest.raises(BadInput, match="components.plant.step: --engine libcosim steps every component"):
+        simulate_libcosim(system, RunOptions(stop=0.1, step=0.01, algorithm="jacobi"))
     with pytest.raises(BadInput, match="engine"):
-        simulate_with("openmodelica", system, stop=0.1, step=0.01)
+        simulate_with("openmodelica", system, RunOptions(stop=0.1, step=0.01))
 
 
 def test_cli_engine_libcosim(tmp_path: Path, passive_hammer) -> None:  # noqa: ANN001
