@@ -29,6 +29,7 @@ from pvi_cosim.core.errors import BadInput, FinishedEarly, SimulationError
 from pvi_cosim.core.results import RunResult
 from pvi_cosim.core.system import Component, Connection, System, VarRef
 from pvi_cosim.cosim import kernel as _kernel
+from pvi_cosim.cosim.kernel.typed import TypedKernelLoop, TypedKernelPlan, Unsupported
 from pvi_cosim.cosim.loop import RealLoop
 from pvi_cosim.cosim.observers import lifecycle
 from pvi_cosim.cosim.observers.guards import InterruptCheck, Unstable
@@ -134,9 +135,10 @@ class Execution:
             return self._end("interrupted", f"interrupted{sigint.by} while instantiating")
         inst = self._units
         typed = needs_typed(checked) or not all(getattr(u, "fast", None) is not None for u in inst.values())
-        step_kernel = _kernel.library() if self.options.kernel and not typed else None
+        step_kernel = _kernel.library() if self.options.kernel else None
         plan: StepPlan | TypedPlan = build_typed_plan(checked, inst) if typed else \
             build_plan(checked, inst, streams=step_kernel is not None)  # type: ignore[arg-type]
+        layout = _typed_layout(plan, checked, sigint, phase) if typed and step_kernel is not None else None
         self._plan = plan
         phase.recorder = plan.recorder  # type: ignore[assignment]
         # After the recorder and the guards (which the loops run inline), in this order.
@@ -161,7 +163,10 @@ class Execution:
             return self._end("failed", str(exc), exc, at=exc.time)
         except KeyboardInterrupt:
             return self._end("interrupted", f"interrupted{sigint.by} at t = {grid.start:.6g} s", at=grid.start)
-        if isinstance(plan, TypedPlan):
+        if isinstance(plan, TypedPlan) and layout is not None:
+            self._loop = TypedKernelLoop(step_kernel, layout, plan, sigint, phase.watchdog, phase,
+                                         _kernel.keeps_gil(inst))
+        elif isinstance(plan, TypedPlan):
             self._loop = TypedLoop(plan, internal)
         elif step_kernel is not None and _kernel.usable(inst):
             self._loop = _kernel.KernelLoop(step_kernel, plan, sigint, phase.watchdog, phase)
@@ -320,6 +325,14 @@ class Execution:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def _typed_layout(plan: TypedPlan, checked: Checked, sigint: Any, phase: _Phase) -> TypedKernelPlan | None:
+    """The typed plan laid out for the C kernel, or None when only the Python typed loop can run it."""
+    try:
+        return TypedKernelPlan(plan, checked, sigint.raw, -1 if phase.watchdog is None else phase.watchdog.beat)
+    except Unsupported:
+        return None
 
 
 class _Phase:

@@ -302,7 +302,9 @@ class FmuInstance:
             self.fast = FastPath(self._c_obj, _raw(fn["fmi2SetReal"]),
                                  _raw(fn["fmi2GetReal"]), _raw(fn["fmi2DoStep"]), addr("fmi2SetReal"),
                                  addr("fmi2GetReal"), addr("fmi2DoStep"))
-        else:
+        #: the address of fmi2DoStep / fmi3DoStep and of the instance, for the typed C kernel
+        self.c_step = (addr(f"fmi{self.version[0]}DoStep"), self._c_obj.value or 0)
+        if self.version != "2.0":
             self._do_step3 = _raw(fn["fmi3DoStep"])
             self._step3_flags = (ctypes.c_bool(), ctypes.c_bool(), ctypes.c_bool(), ctypes.c_double())
             self._step3_refs = tuple(ctypes.byref(x) for x in self._step3_flags)
@@ -433,9 +435,14 @@ class FmuInstance:
             raise self.step_error(t, h, status)
         self.time = t + h
         if self.fast is None and self._step3_flags[1].value:
-            raise FinishedEarly(f"{self.name}: fmi3DoStep({t:.6g}, {h:.6g}) set terminateSimulation: the FMU "
-                                f"ended the simulation at t = {t + h:.6g} s", component=self.name, time=t + h,
-                                log=list(self.log))
+            raise self.ended(t, h)
+
+    def ended(self, t: float, h: float) -> FinishedEarly:
+        """What an FMI 3.0 doStep from `t` over `h` that set terminateSimulation raises."""
+        self.time = t + h
+        return FinishedEarly(f"{self.name}: fmi3DoStep({t:.6g}, {h:.6g}) set terminateSimulation: the FMU ended "
+                             f"the simulation at t = {t + h:.6g} s", component=self.name, time=t + h,
+                             log=list(self.log))
 
     def step_error(self, t: float, h: float, status: int) -> SimulationError:
         """The error of a doStep from `t` over `h` that returned `status`: `FinishedEarly` for an

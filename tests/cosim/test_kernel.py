@@ -312,8 +312,8 @@ def test_gil_is_kept_only_for_fmus_that_run_python(test_fmus):
     from pvi_cosim.fmi.fmu import FmuInfo
 
     python_fmu = {"g": SimpleNamespace(info=FmuInfo(test_fmus["Gain"]))}
-    assert kernel._keeps_gil(python_fmu)
+    assert kernel.keeps_gil(python_fmu)
     if native.compiler() is not None:
         c_fmus = {n: SimpleNamespace(info=FmuInfo(p)) for n, p in native.build_native().items()}
-        assert not kernel._keeps_gil(c_fmus)
-        assert kernel._keeps_gil({**c_fmus, **python_fmu})
+        assert not kernel.keeps_gil(c_fmus)
+        assert kernel.keeps_gil({**c_fmus, **python_fmu})

@@ -34,7 +34,7 @@ CFLAGS = ["-std=c99", "-O2", "-shared", "-fPIC", "-ffp-contract=off", "-fno-fast
 #: Steps per call of the kernel at most: a Ctrl-C or progress mark waits at most this long.
 CHUNK = 1000
 
-_FAILED, _NON_FINITE, _OUT_OF_RANGE, _INTERRUPTED = 1, 2, 3, 4
+_FAILED, _NON_FINITE, _OUT_OF_RANGE, _INTERRUPTED, _BAD_INPUT, _TERMINATED = 1, 2, 3, 4, 5, 6
 _CALLS = ("fmi2SetReal", "fmi2DoStep", "fmi2GetReal")
 _CALL_STEP, _CALL_GET = 1, 2
 
@@ -89,7 +89,8 @@ class _Plan(ctypes.Structure):
 class Kernel:
     """The loaded kernel: `chunk_gil` keeps the GIL during the call (for FMUs that run Python,
     which would otherwise take it back on every call), `chunk_nogil` releases it (C FMUs: the
-    watchdog thread and other threads run meanwhile)."""
+    watchdog thread and other threads run meanwhile); `typed_gil` / `typed_nogil` the same for the
+    typed kernel (`typed.py`)."""
 
     def __init__(self, path: Path) -> None:
         self.path = path
@@ -98,10 +99,18 @@ class Kernel:
             fn.argtypes = [ctypes.POINTER(_Plan), i64]
             fn.restype = ctypes.c_int
             setattr(self, attr, fn)
-        size = ctypes.CDLL(str(path)).pvi_plan_size
-        size.restype = i64
-        if size() != ctypes.sizeof(_Plan):
-            raise OSError(f"{path}: plan layout {size()} bytes, the ctypes mirror {ctypes.sizeof(_Plan)}")
+        from pvi_cosim.cosim.kernel.typed import TPlan
+
+        for loader, attr in ((ctypes.CDLL, "typed_nogil"), (ctypes.PyDLL, "typed_gil")):
+            fn = loader(str(path)).pvi_run_typed_chunk
+            fn.argtypes = [ctypes.POINTER(TPlan), i64]
+            fn.restype = ctypes.c_int
+            setattr(self, attr, fn)
+        for name, mirror in (("pvi_plan_size", _Plan), ("pvi_typed_plan_size", TPlan)):
+            size = getattr(ctypes.CDLL(str(path)), name)
+            size.restype = i64
+            if size() != ctypes.sizeof(mirror):
+                raise OSError(f"{path}: {name} {size()} bytes, the ctypes mirror {ctypes.sizeof(mirror)}")
 
 
 _LOADED: dict[str, Kernel | None] = {}
@@ -187,7 +196,7 @@ def usable(inst: dict[str, Any]) -> bool:
     return all(getattr(fmu, "fast", None) is not None and fmu.fast.is_native() for fmu in inst.values())
 
 
-def _keeps_gil(inst: dict[str, Any]) -> bool:
+def keeps_gil(inst: dict[str, Any]) -> bool:
     """Keep the GIL when an FMU runs Python (pythonfmu): it would take the GIL back on every call."""
     for fmu in inst.values():
         tool = fmu.info.model_description.generationTool or ""
@@ -282,7 +291,7 @@ class KernelLoop:
     def __init__(self, kernel: Kernel, plan: StepPlan, sigint: Any, watchdog: Any, phase: Any) -> None:
         self.plan, self.sigint, self.watchdog = plan, sigint, watchdog
         self.kp = KernelPlan(plan, sigint.raw, -1 if watchdog is None else watchdog.beat)
-        self.chunk = kernel.chunk_gil if _keeps_gil(plan.inst) else kernel.chunk_nogil
+        self.chunk = kernel.chunk_gil if keeps_gil(plan.inst) else kernel.chunk_nogil
         self.pointer = ctypes.byref(self.kp.struct)
         # From here the watchdog and the recorder read the kernel's counters.
         plan.recorder.share_rows(self.kp.rows)

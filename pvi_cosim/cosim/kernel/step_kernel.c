@@ -159,3 +159,211 @@ int pvi_run_chunk(kplan *p, int64_t k_end) {
 
 /* sizeof(kplan), so Python can check its ctypes mirror against the compiled layout. */
 int64_t pvi_plan_size(void) { return (int64_t)sizeof(kplan); }
+
+/* ---- The typed kernel: FMI 2.0 and 3.0 units with variables of any numeric type ------------
+ *
+ * The twin of pvi_cosim.cosim.typed_loop.TypedLoop, as pvi_run_chunk is of the Real loop: the same
+ * schedule, each unit's ports as groups of one type (one set/get call each), copies that cast
+ * between numeric types exactly as the Python loop's memoryview assignments do, and typed record
+ * columns. What it cannot do bit for bit (a `convert: round`, a value that does not fit its input)
+ * it leaves to Python: the master then uses the typed loop, or re-raises the Python loop's error.
+ */
+#include <float.h>
+#include <stdbool.h>
+
+enum { T_F64, T_F32, T_I8, T_U8, T_I16, T_U16, T_I32, T_U32, T_I64, T_U64, T_BOOL };
+enum { CONV_CAST = 0, CONV_SCALE = 1, CONV_REAL = 2 };
+enum { K_BAD_INPUT = 5, K_TERMINATED = 6 };
+
+typedef int (*set2_fn)(void *c, const unsigned int *vr, size_t n, const void *v);
+typedef int (*set3_fn)(void *c, const unsigned int *vr, size_t n, const void *v, size_t nv);
+typedef int (*step3_fn)(void *c, double t, double h, bool no_prior, bool *event, bool *terminate, bool *early,
+                        double *last);
+
+typedef struct { void *fn; const unsigned int *vr; int64_t nvr; void *values; int64_t nvalues; } tcall;
+typedef struct {
+    void *component;
+    void *do_step;
+    int64_t fmi3;
+    int64_t set_begin, set_end, get_begin, get_end; /* calls[...] */
+    int64_t copy_begin, copy_end, feed_begin, feed_end;
+    int64_t every;
+    double h;
+} tfmu;
+typedef struct { void *dst; const void *src; int32_t dst_type, src_type; int32_t conv, pad; double scale; } tcopy;
+typedef struct { void *dst; const void *base; int64_t size; } tfeed; /* sample k at base + k * size */
+typedef struct { const void *value; int64_t type; } tvalue;
+typedef struct { const void *value; int64_t type; double lo, hi; } trange;
+typedef struct { const void *src; int64_t src_type; void *column; int64_t column_type; } tcolumn;
+
+typedef struct {
+    int64_t n_fmu;
+    tfmu *fmus;
+    tcall *calls;
+    tcopy *copies;
+    tfeed *feeds;
+    int64_t n_finite;
+    tvalue *finite;
+    int64_t n_range;
+    trange *ranges;
+    int64_t n_columns;
+    tcolumn *columns;
+    int64_t stride;
+    double start, step;
+    int64_t n_ops;
+    kop *ops;
+    volatile int32_t *interrupt;
+    volatile int64_t *beat;
+    volatile int32_t *in_step;
+    volatile int64_t *rows;
+    int64_t k, left;
+    int64_t fail_fmu, fail_call, fail_status; /* fail_call: -1 doStep, else the index into calls */
+} tplan;
+
+static double as_double(const void *p, int t) {
+    switch (t) {
+    case T_F64: return *(const double *)p;
+    case T_F32: return (double)*(const float *)p;
+    case T_I8: return (double)*(const int8_t *)p;
+    case T_U8: return (double)*(const uint8_t *)p;
+    case T_I16: return (double)*(const int16_t *)p;
+    case T_U16: return (double)*(const uint16_t *)p;
+    case T_I32: return (double)*(const int32_t *)p;
+    case T_U32: return (double)*(const uint32_t *)p;
+    case T_I64: return (double)*(const int64_t *)p;
+    case T_U64: return (double)*(const uint64_t *)p;
+    default: return *(const bool *)p ? 1.0 : 0.0;
+    }
+}
+
+static int64_t as_int(const void *p, int t) {
+    switch (t) {
+    case T_I8: return *(const int8_t *)p;
+    case T_U8: return *(const uint8_t *)p;
+    case T_I16: return *(const int16_t *)p;
+    case T_U16: return *(const uint16_t *)p;
+    case T_I32: return *(const int32_t *)p;
+    case T_U32: return *(const uint32_t *)p;
+    case T_I64: return *(const int64_t *)p;
+    case T_BOOL: return *(const bool *)p ? 1 : 0;
+    default: return (int64_t)*(const uint64_t *)p;
+    }
+}
+
+/* Store an integer value; 0 when it does not fit (the caller leaves the error to Python). */
+static int put_int(void *p, int t, int64_t v) {
+    switch (t) {
+    case T_I8: if (v < INT8_MIN || v > INT8_MAX) return 0; *(int8_t *)p = (int8_t)v; return 1;
+    case T_U8: if (v < 0 || v > UINT8_MAX) return 0; *(uint8_t *)p = (uint8_t)v; return 1;
+    case T_I16: if (v < INT16_MIN || v > INT16_MAX) return 0; *(int16_t *)p = (int16_t)v; return 1;
+    case T_U16: if (v < 0 || v > UINT16_MAX) return 0; *(uint16_t *)p = (uint16_t)v; return 1;
+    case T_I32: if (v < INT32_MIN || v > INT32_MAX) return 0; *(int32_t *)p = (int32_t)v; return 1;
+    case T_U32: if (v < 0 || v > (int64_t)UINT32_MAX) return 0; *(uint32_t *)p = (uint32_t)v; return 1;
+    case T_I64: *(int64_t *)p = v; return 1;
+    case T_BOOL: *(bool *)p = v != 0; return 1;
+    default: if (v < 0) return 0; *(uint64_t *)p = (uint64_t)v; return 1;
+    }
+}
+
+static int copy_value(const tcopy *c) {
+    if (c->conv == CONV_CAST && c->dst_type == c->src_type) {
+        switch (c->dst_type) {
+        case T_F64: case T_I64: case T_U64: *(int64_t *)c->dst = *(const int64_t *)c->src; return 1;
+        case T_F32: case T_I32: case T_U32: *(int32_t *)c->dst = *(const int32_t *)c->src; return 1;
+        case T_I16: case T_U16: *(int16_t *)c->dst = *(const int16_t *)c->src; return 1;
+        default: *(int8_t *)c->dst = *(const int8_t *)c->src; return 1;
+        }
+    }
+    if (c->dst_type == T_F64 || c->dst_type == T_F32) {
+        double v = as_double(c->src, c->src_type);
+        if (c->conv == CONV_SCALE) v = v * c->scale;
+        if (c->dst_type == T_F64) { *(double *)c->dst = v; return 1; }
+        if (isfinite(v) && (v > FLT_MAX || v < -FLT_MAX)) return 0; /* Python: OverflowError */
+        *(float *)c->dst = (float)v;
+        return 1;
+    }
+    if (c->src_type == T_U64 && c->dst_type == T_U64) { *(uint64_t *)c->dst = *(const uint64_t *)c->src; return 1; }
+    if (c->src_type == T_U64 && *(const uint64_t *)c->src > (uint64_t)INT64_MAX) return 0;
+    return put_int(c->dst, c->dst_type, as_int(c->src, c->src_type));
+}
+
+static void put_column(const tcolumn *c, int64_t row) {
+    switch (c->column_type) {
+    case T_F64: ((double *)c->column)[row] = as_double(c->src, (int)c->src_type); break;
+    case T_U64: ((uint64_t *)c->column)[row] = (uint64_t)as_int(c->src, (int)c->src_type); break;
+    case T_I8: ((int8_t *)c->column)[row] = (int8_t)as_int(c->src, (int)c->src_type); break;
+    default: ((int64_t *)c->column)[row] = as_int(c->src, (int)c->src_type); break;
+    }
+}
+
+static int tfail(tplan *p, int64_t k, int64_t i, int64_t call, int status) {
+    p->k = k;
+    p->fail_fmu = i;
+    p->fail_call = call;
+    p->fail_status = status;
+    return K_FMI_FAILED;
+}
+
+static int tcalls(tplan *p, int64_t k, int64_t i, int64_t begin, int64_t end, int fmi3) {
+    for (int64_t j = begin; j < end; j++) {
+        const tcall *c = &p->calls[j];
+        int status = fmi3 ? ((set3_fn)c->fn)(p->fmus[i].component, c->vr, (size_t)c->nvr, c->values, (size_t)c->nvalues)
+                          : ((set2_fn)c->fn)(p->fmus[i].component, c->vr, (size_t)c->nvr, c->values);
+        if (status > 1) return tfail(p, k, i, j, status);
+    }
+    return K_DONE;
+}
+
+int pvi_run_typed_chunk(tplan *p, int64_t k_end) {
+    int rc;
+    for (int64_t k = p->k; k < k_end; k++) {
+        double t = p->start + (double)k * p->step;
+        int64_t ending = -1;
+        for (int64_t j = 0; j < p->n_ops; j++) {
+            int64_t i = p->ops[j].fmu;
+            const tfmu *f = &p->fmus[i];
+            if (f->every != 1 && k % f->every != 0) continue;
+            if (p->ops[j].op == OP_INPUTS) {
+                for (int64_t c = f->copy_begin; c < f->copy_end; c++)
+                    if (!copy_value(&p->copies[c])) { p->k = k; p->fail_fmu = i; return K_BAD_INPUT; }
+                for (int64_t c = f->feed_begin; c < f->feed_end; c++)
+                    memcpy(p->feeds[c].dst, (const char *)p->feeds[c].base + k * p->feeds[c].size,
+                           (size_t)p->feeds[c].size);
+            } else if (p->ops[j].op == OP_STEP) {
+                int status;
+                if ((rc = tcalls(p, k, i, f->set_begin, f->set_end, (int)f->fmi3)) != K_DONE) return rc;
+                *p->in_step = (int32_t)i;
+                if (f->fmi3) {
+                    bool event = false, terminate = false, early = false;
+                    double last = t;
+                    status = ((step3_fn)f->do_step)(f->component, t, f->h, true, &event, &terminate, &early, &last);
+                    if (status <= 1 && terminate && ending < 0) ending = i;
+                } else {
+                    status = ((do_step_fn)f->do_step)(f->component, t, f->h, 1);
+                }
+                *p->in_step = -1;
+                if (status > 1) return tfail(p, k, i, -1, status);
+            } else if ((rc = tcalls(p, k, i, f->get_begin, f->get_end, (int)f->fmi3)) != K_DONE) {
+                return rc;
+            }
+        }
+        p->k = k + 1;
+        if (--p->left == 0) {
+            p->left = p->stride;
+            for (int64_t c = 0; c < p->n_columns; c++) put_column(&p->columns[c], *p->rows);
+            *p->rows = *p->rows + 1;
+        }
+        for (int64_t s = 0; s < p->n_finite; s++)
+            if (!isfinite(as_double(p->finite[s].value, (int)p->finite[s].type))) return K_NON_FINITE;
+        for (int64_t r = 0; r < p->n_range; r++) {
+            double v = as_double(p->ranges[r].value, (int)p->ranges[r].type);
+            if (!(p->ranges[r].lo <= v && v <= p->ranges[r].hi)) return K_OUT_OF_RANGE;
+        }
+        if (ending >= 0) { p->fail_fmu = ending; return K_TERMINATED; }
+        if (*p->interrupt) return K_INTERRUPTED;
+        *p->beat = k;
+    }
+    return K_DONE;
+}
+
+int64_t pvi_typed_plan_size(void) { return (int64_t)sizeof(tplan); }

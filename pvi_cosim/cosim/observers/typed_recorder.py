@@ -33,7 +33,30 @@ class TypedRecorder:
             self.columns[name] = col
             self._copy.append((col, mv, idx))
         self.signals = signals
-        self.rows = 0
+        self._rows = 0
+        self._shared: Any = None
+        #: (column array, memoryview, index) per recorded variable, for the typed C kernel
+        self.copies = self._copy
+
+    @property
+    def rows(self) -> int:
+        """Rows recorded so far (while the typed C kernel runs, its counter: the watchdog reads it)."""
+        return self._shared.value if self._shared is not None else self._rows
+
+    @rows.setter
+    def rows(self, n: int) -> None:
+        if self._shared is not None:
+            self._shared.value = n
+        else:
+            self._rows = n
+
+    def share_rows(self, counter: Any) -> None:
+        """Count rows in `counter` (a ctypes c_int64, the C kernel's) from now on, or again here with None."""
+        if counter is None and self._shared is not None:
+            self._rows = self._shared.value
+        elif counter is not None:
+            counter.value = self.rows
+        self._shared = counter
 
     def record(self, k_end: int) -> None:
         """Record the values at communication point k_end (= rows * stride)."""
