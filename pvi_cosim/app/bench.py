@@ -12,7 +12,9 @@ Rows (hammer scenario, TDC case, L = 1 ms):
   c) fmpy.ssp.simulate_ssp on the exported SSP (if `pvi_cosim.io.ssp_export.export_ssp` exists);
   d) the same physics and control law in one plain Python loop, no FMI (the floor for a Python master);
   e) our master with native C FMUs (if `pvi_cosim.toolchain.native.build_native` and
-   scenarios/hammer_native.yaml exist).
+   scenarios/hammer_native.yaml exist);
+  t) and t3) rows a) and e) through the typed path (a `scale: 1.0` connection; the native FMUs'
+   FMI 3.0 twins), against the Real-only kernel of rows a) and e).
 """
 
 from __future__ import annotations
@@ -259,6 +261,16 @@ def _native_run(stop: float) -> tuple[dict, Any]:
     return _run_master(NATIVE_SCENARIO, stop, [], "ours")
 
 
+def _native3_run(stop: float) -> tuple[dict, Any]:
+    """Row (e) with the native FMUs' FMI 3.0 twins: the same physics through the typed path."""
+    build_native = _optional("pvi_cosim.toolchain.native", "build_native")
+    if build_native is None or not NATIVE_SCENARIO.is_file():
+        raise RuntimeError("native FMUs not available")
+    built = build_native(fmi=3)
+    return _run_master(NATIVE_SCENARIO, stop, [f"components.plant.fmu={built['NativePviPlant']}",
+                                               f"components.controller.fmu={built['NativeTdc']}"], "ours")
+
+
 def _call_costs(n: int = 20000) -> list[dict[str, Any]]:
     """Cost of each FMI call of a step against the Python it runs inside the FMU.
 
@@ -340,6 +352,8 @@ def _worker(args: argparse.Namespace) -> int:
         out = {"calls": _call_costs()}
     elif args.worker == "native":
         out, result = _native_run(args.stop)
+    elif args.worker == "native3":
+        out, result = _native3_run(args.stop)
     else:
         raise SystemExit(f"unknown worker {args.worker}")
     out["self_maxrss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
@@ -481,6 +495,7 @@ def measure_rows(stop: float, *, repeat: int = 1, log: Any = print
         add("a) ours, pythonfmu, [controller, plant]", "ours", save=a_path)
         add("a) ours, pythonfmu, [plant, controller]", "ours", order="plant,controller")
         add("a') ours, pythonfmu, [controller, plant], Python loop (kernel off)", "ours", kernel=False)
+        add("t) as a), typed path (a scale: 1.0 connection)", "ours", sets=["connections.0.scale=1.0"])
         add("b) libcosim (libcosimpy 0.0.6), Jacobi", "libcosim")
         try:
             add("c) fmpy.ssp.simulate_ssp, Jacobi", "ssp")
@@ -500,6 +515,7 @@ def measure_rows(stop: float, *, repeat: int = 1, log: Any = print
         try:
             add("e) ours, native C FMUs", "native")
             add("e') ours, native C FMUs, Python loop (kernel off)", "native", kernel=False)
+            add("t3) ours, native C FMUs as FMI 3.0 (typed path)", "native3")
         except Skipped as exc:
             notes["skipped"]["e"] = str(exc)
             log("  e) ours, native FMUs: skipped: native FMUs not available")
@@ -509,6 +525,9 @@ def measure_rows(stop: float, *, repeat: int = 1, log: Any = print
         "ours_vs_libcosim": by["b)"].us_per_step / a_row.us_per_step,
         "ours_vs_plain_loop": by["d)"].us_per_step / a_row.us_per_step,
         "native_vs_ours": a_row.us_per_step / by["e)"].us_per_step if "e)" in by else None,
+        # the typed path's cost against the Real-only kernel of the same physics (target: at most 1.5)
+        "typed_vs_kernel_pythonfmu": by["t)"].us_per_step / a_row.us_per_step,
+        "typed_vs_kernel_native": by["t3"].us_per_step / by["e)"].us_per_step if "t3" in by and "e)" in by else None,
     }
     return rows, ratios, notes
 
@@ -652,6 +671,9 @@ def run_bench(*, quick: bool = False, stop: float | None = None, json_path: Path
         f"a >= 50x real time: {'met' if a.realtime_factor >= 50 else 'NOT met'}"
         + ("" if "e)" not in by else
            f"; e >= 500x real time: {'met' if by['e)'].realtime_factor >= 500 else 'NOT met'}"))
+    typed = [v for k, v in ratios.items() if k.startswith("typed_vs_kernel") and v is not None]
+    log(f"target: the typed path (FMI 3.0, Integer/Boolean) within 1.5x of the Real-only kernel: "
+        f"{'met' if typed and max(typed) <= 1.5 else 'NOT met'} ({', '.join(f'{v:.2f}x' for v in typed)})")
     for key, fast, slow in (("a", a, by.get("a'")), ("e", by.get("e)"), by.get("e'"))):
         if fast is not None and slow is not None:
             gain = slow.us_per_step / fast.us_per_step

@@ -19,7 +19,7 @@ def test_bench_quick_writes_json(tmp_path: Path, capsys: pytest.CaptureFixture[s
     assert set(doc) >= {"rows", "ratios"}
     names = [r["name"] for r in doc["rows"]]
     for prefix in ("a) ours, pythonfmu, [controller, plant]", "a) ours, pythonfmu, [plant, controller]",
-                   "b) libcosim", "d) plain Python loop"):
+                   "b) libcosim", "d) plain Python loop", "t) as a), typed path"):
         assert any(n.startswith(prefix) for n in names), (prefix, names)
     for row in doc["rows"]:
         assert set(row) == {"name", "us_per_step", "realtime_factor", "peak_rss_mb"}
@@ -27,10 +27,11 @@ def test_bench_quick_writes_json(tmp_path: Path, capsys: pytest.CaptureFixture[s
             assert math.isfinite(row[key]) and row[key] > 0, (row["name"], key, row[key])
         # the realtime factor is the step (1 ms) over the time per step
         assert row["realtime_factor"] == pytest.approx(1e3 / row["us_per_step"], rel=1e-9)
-    assert set(doc["ratios"]) == {"ours_vs_libcosim", "ours_vs_plain_loop", "native_vs_ours"}
+    assert set(doc["ratios"]) == {"ours_vs_libcosim", "ours_vs_plain_loop", "native_vs_ours",
+                                  "typed_vs_kernel_pythonfmu", "typed_vs_kernel_native"}
     has_native = any(n.startswith("e)") for n in names)
     for key, value in doc["ratios"].items():
-        if key == "native_vs_ours" and not has_native:
+        if key in ("native_vs_ours", "typed_vs_kernel_native") and not has_native:
             assert value is None
         else:
             assert math.isfinite(value) and value > 0, (key, value)
