@@ -239,6 +239,8 @@ class Execution:
                     for obs in self._observers:
                         stop = min(stop, (k // obs.every + 1) * obs.every)
                     loop.advance(stop)
+                    if loop.k == k:  # an executor that returns without a step would spin here forever
+                        raise RuntimeError(f"{type(loop).__name__} made no progress at step {k}")
                     k = loop.k
                     for obs in self._observers:
                         if k % obs.every == 0:

@@ -50,7 +50,7 @@
 
 - id: libcosim-drops-disturbance
   file: pvi_cosim/engines/libcosim.py
-  old: "buf[:] = table[i]"
+  old: "buf[:] = table[k]"
   new: "buf[:] = table[0]"
   why: the libcosim engine feeds the disturbance inputs' first value forever (the blow never arrives)
   tests:
@@ -128,9 +128,9 @@
     - tests/analysis/test_stability.py::test_stable_range_at_1ms_is_the_hand_loops
 
 - id: master-sampled-as-jacobi
-  file: pvi_cosim/cosim/kernel/__init__.py
-  old: "int(algorithm == \"jacobi\")"
-  new: "int(algorithm in (\"jacobi\", \"sampled\"))"
+  file: pvi_cosim/cosim/algorithms.py
+  old: "return [(op, i) for i in range(n_units) for op in (INPUTS, STEP, OUTPUTS)]"
+  new: "return [(op, i) for op in (INPUTS, STEP, OUTPUTS) for i in range(n_units)]"
   why: a one-step extra delay in the master (the sampled loop steps on last step's commands)
   fast: true
   tests:
@@ -147,8 +147,8 @@
 
 - id: kernel-skips-last-chunk
   file: pvi_cosim/cosim/kernel/__init__.py
-  old: "        while k < n_steps:"
-  new: "        while k + CHUNK <= n_steps:"
+  old: "        while struct.k < k_end:"
+  new: "        while struct.k + CHUNK <= k_end:"
   why: the C kernel's driver stops before the last, partial chunk
   fast: true
   tests:
