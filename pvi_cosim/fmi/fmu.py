@@ -450,10 +450,16 @@ class FmuInstance:
         simulation; the step did not complete), else the failure (`fail`)."""
         self.time = t
         call = f"fmi{self.version[0]}DoStep({t:.6g}, {h:.6g})"
-        if status == _DISCARD and self.version == "2.0" and self._terminated():
+        if status == _DISCARD and self.version == "2.0" and not self._pythonfmu() and self._terminated():
             return FinishedEarly(f"{self.name}: {call} returned discard with fmi2Terminated: the FMU ended the "
                                  f"simulation at t = {t:.6g} s", component=self.name, time=t, log=list(self.log))
         return self.fail(call, status)
+
+    def _pythonfmu(self) -> bool:
+        """pythonfmu 0.7's binary answers fmi2Terminated = true after every do_step that returned False
+        (its Python API has no other way to fail a step), so for its FMUs the answer says nothing: a
+        plant error would end the run as finished early. Its discards are failures."""
+        return "pythonfmu" in (self.info.model_description.generationTool or "").lower()
 
     def _terminated(self) -> bool:
         logged = len(self.log)
