@@ -12,7 +12,9 @@ Rows (hammer scenario, TDC case, L = 1 ms):
   c) fmpy.ssp.simulate_ssp on the exported SSP (if `pvi_cosim.io.ssp_export.export_ssp` exists);
   d) the same physics and control law in one plain Python loop, no FMI (the floor for a Python master);
   e) our master with native C FMUs (if `pvi_cosim.toolchain.native.build_native` and
-   scenarios/hammer_native.yaml exist).
+   scenarios/hammer_native.yaml exist);
+  t) and t3) rows a) and e) through the typed path (a `scale: 1.0` connection; the native FMUs'
+   FMI 3.0 twins), against the Real-only kernel of rows a) and e).
 """
 
 from __future__ import annotations
@@ -118,6 +120,15 @@ def _load(scenario: Path, stop: float, overrides: list[str], case: str = "tdc") 
     return sc, systems, case_signals(sc, sources)
 
 
+def _options(m: Any, sigs: dict[str, Any], **kw: Any) -> Any:
+    """The scenario model's run options (as `pvi-cosim run` makes them) with `kw` on top."""
+    from pvi_cosim.cosim.options import RunOptions
+
+    return RunOptions(stop=m.experiment.stop, start=m.experiment.start, step=m.experiment.step,
+                      algorithm=m.experiment.algorithm, signals=sigs, record=list(m.record.variables),
+                      output_interval=m.record.interval, limits=dict(m.limits), **kw)
+
+
 def _run_master(scenario: Path, stop: float, overrides: list[str], engine: str,
                 case: str = "tdc") -> tuple[dict, Any]:
     from pvi_cosim.engines import simulate_with
@@ -127,10 +138,7 @@ def _run_master(scenario: Path, stop: float, overrides: list[str], engine: str,
     m = sc.model
     marks = _Marks()
     t0 = time.perf_counter()
-    result = simulate_with(engine, systems[case], start=m.experiment.start, stop=m.experiment.stop,
-                           step=m.experiment.step, algorithm=m.experiment.algorithm, signals=sigs,
-                           record=list(m.record.variables), output_interval=m.record.interval,
-                           limits=dict(m.limits), progress=marks)
+    result = simulate_with(engine, systems[case], _options(m, sigs, progress=marks))
     total = time.perf_counter() - t0
     if not result.ok:
         raise RuntimeError(f"{engine} run failed: {result.message}")
@@ -253,6 +261,16 @@ def _native_run(stop: float) -> tuple[dict, Any]:
     return _run_master(NATIVE_SCENARIO, stop, [], "ours")
 
 
+def _native3_run(stop: float) -> tuple[dict, Any]:
+    """Row (e) with the native FMUs' FMI 3.0 twins: the same physics through the typed path."""
+    build_native = _optional("pvi_cosim.toolchain.native", "build_native")
+    if build_native is None or not NATIVE_SCENARIO.is_file():
+        raise RuntimeError("native FMUs not available")
+    built = build_native(fmi=3)
+    return _run_master(NATIVE_SCENARIO, stop, [f"components.plant.fmu={built['NativePviPlant']}",
+                                               f"components.controller.fmu={built['NativeTdc']}"], "ours")
+
+
 def _call_costs(n: int = 20000) -> list[dict[str, Any]]:
     """Cost of each FMI call of a step against the Python it runs inside the FMU.
 
@@ -334,6 +352,8 @@ def _worker(args: argparse.Namespace) -> int:
         out = {"calls": _call_costs()}
     elif args.worker == "native":
         out, result = _native_run(args.stop)
+    elif args.worker == "native3":
+        out, result = _native3_run(args.stop)
     else:
         raise SystemExit(f"unknown worker {args.worker}")
     out["self_maxrss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
@@ -407,8 +427,8 @@ def _profile(stop: float) -> list[tuple[str, float, float]]:
 
     The master's loop runs in its C kernel, which cProfile cannot see into: the kernel's own work and
     the FMI calls it makes (ctypes, the FMUs' export layer) are the time of the Python function that
-    calls the kernel (`pvi_cosim.cosim.kernel.run`), less the FMUs' Python, which runs in this interpreter
-    and thread and is profiled as usual. The FMI layer alone is measured separately (`_call_costs`).
+    calls the kernel (`pvi_cosim.cosim.kernel.KernelLoop.advance`), less the FMUs' Python, which runs in this
+    interpreter and thread and is profiled as usual. The FMI layer alone is measured separately (`_call_costs`).
     Time in built-ins (sum, setattr, numpy) goes to the group of the function that called it.
     """
     import cProfile
@@ -418,12 +438,10 @@ def _profile(stop: float) -> list[tuple[str, float, float]]:
 
     sc, systems, sigs = _load(HAMMER, stop, [])
     m = sc.model
-    kw = dict(start=m.experiment.start, stop=m.experiment.stop, step=m.experiment.step,
-              algorithm=m.experiment.algorithm, signals=sigs, record=list(m.record.variables),
-              output_interval=m.record.interval, limits=dict(m.limits))
+    options = _options(m, sigs)
     prof = cProfile.Profile()
     prof.enable()
-    result = simulate_with("ours", systems["tdc"], **kw)
+    result = simulate_with("ours", systems["tdc"], options)
     prof.disable()
     stats = pstats.Stats(prof)
     groups: dict[str, float] = {}
@@ -446,7 +464,7 @@ _SETUP = "set-up (extract, instantiate, initialize)"
 
 def _group(filename: str, func: str) -> str:
     name = Path(filename).name
-    if func == "run" and Path(filename).parent.name == "kernel":
+    if func == "advance" and Path(filename).parent.name == "kernel":
         return "master's C kernel + the FMI calls it makes (ctypes, the FMUs' export layer; not Python)"
     if name in ("pvi_plant_model.py", "tdc_law.py", "sample_clock.py"):
         return "FMU physics and control law (the FMUs' own Python, as in the plain loop)"
@@ -454,7 +472,7 @@ def _group(filename: str, func: str) -> str:
                 "variables.py"):
         return "FMU wrappers: get/set by value reference, do_step checks (Python in the FMU)"
     # the Python loop (kernel off)
-    if name in ("loop.py", "recorder.py", "guards.py") and func in ("run_loop", "record", "observe"):
+    if name in ("loop.py", "recorder.py", "guards.py") and func in ("advance", "record", "observe"):
         return "master: data exchange, recording, guards, loop (Python)"
     if name == "streams.py" and func == "chunk":
         return "master: signal chunks for the kernel (Python)"
@@ -477,6 +495,7 @@ def measure_rows(stop: float, *, repeat: int = 1, log: Any = print
         add("a) ours, pythonfmu, [controller, plant]", "ours", save=a_path)
         add("a) ours, pythonfmu, [plant, controller]", "ours", order="plant,controller")
         add("a') ours, pythonfmu, [controller, plant], Python loop (kernel off)", "ours", kernel=False)
+        add("t) as a), typed path (a scale: 1.0 connection)", "ours", sets=["connections.0.scale=1.0"])
         add("b) libcosim (libcosimpy 0.0.6), Jacobi", "libcosim")
         try:
             add("c) fmpy.ssp.simulate_ssp, Jacobi", "ssp")
@@ -496,6 +515,7 @@ def measure_rows(stop: float, *, repeat: int = 1, log: Any = print
         try:
             add("e) ours, native C FMUs", "native")
             add("e') ours, native C FMUs, Python loop (kernel off)", "native", kernel=False)
+            add("t3) ours, native C FMUs as FMI 3.0 (typed path)", "native3")
         except Skipped as exc:
             notes["skipped"]["e"] = str(exc)
             log("  e) ours, native FMUs: skipped: native FMUs not available")
@@ -505,6 +525,9 @@ def measure_rows(stop: float, *, repeat: int = 1, log: Any = print
         "ours_vs_libcosim": by["b)"].us_per_step / a_row.us_per_step,
         "ours_vs_plain_loop": by["d)"].us_per_step / a_row.us_per_step,
         "native_vs_ours": a_row.us_per_step / by["e)"].us_per_step if "e)" in by else None,
+        # the typed path's cost against the Real-only kernel of the same physics (target: at most 1.5)
+        "typed_vs_kernel_pythonfmu": by["t)"].us_per_step / a_row.us_per_step,
+        "typed_vs_kernel_native": by["t3"].us_per_step / by["e)"].us_per_step if "t3" in by and "e)" in by else None,
     }
     return rows, ratios, notes
 
@@ -648,6 +671,9 @@ def run_bench(*, quick: bool = False, stop: float | None = None, json_path: Path
         f"a >= 50x real time: {'met' if a.realtime_factor >= 50 else 'NOT met'}"
         + ("" if "e)" not in by else
            f"; e >= 500x real time: {'met' if by['e)'].realtime_factor >= 500 else 'NOT met'}"))
+    typed = [v for k, v in ratios.items() if k.startswith("typed_vs_kernel") and v is not None]
+    log(f"target: the typed path (FMI 3.0, Integer/Boolean) within 1.5x of the Real-only kernel: "
+        f"{'met' if typed and max(typed) <= 1.5 else 'NOT met'} ({', '.join(f'{v:.2f}x' for v in typed)})")
     for key, fast, slow in (("a", a, by.get("a'")), ("e", by.get("e)"), by.get("e'"))):
         if fast is not None and slow is not None:
             gain = slow.us_per_step / fast.us_per_step

@@ -159,11 +159,10 @@ def run(args: argparse.Namespace) -> int:
               for name, refs in inputs.items()}
     units = {key: info.units for targets in routes.values() for key, _ in targets}
     signals = table_signals(sources, routes, grid.points(), "--input-file", units) if inputs else {}
-    # default: every output a CSV column can hold (String and Binary outputs are left out)
-    record = args.record if args.record else [n for n in info.names("output")
-                                              if info.variables[n].fmi.recordable and not info.variables[n].array]
-    for name in record:
-        info.variable(name)
+    # default: every output a CSV column can hold (String and Binary outputs are left out; an array
+    # output is one column per element, y[1], y[2], ...)
+    record = args.record if args.record else [n for n in info.names("output") if info.variables[n].fmi.recordable]
+    columns = [e for name in record for e in info.variable(name).element_names()]
     system = System([Component(comp, path, params)], [], inputs)
     formats = parse_formats(args.format) if args.format is not None else None  # refused before the run
     logging: Any = False
@@ -181,16 +180,16 @@ def run(args: argparse.Namespace) -> int:
 
     def save(result: RunResult) -> None:
         # called by the master before it terminates and frees the FMU (cosim.case_files)
-        columns = {n: result.columns.get(f"{comp}.{n}", np.zeros(0)) for n in record}
-        own = RunResult(time=result.time, columns=columns)
+        own = RunResult(time=result.time,
+                        columns={n: result.columns.get(f"{comp}.{n}", np.zeros(0)) for n in columns})
         if to_stdout:
             csv_writer(own)(sys.stdout)
             sys.stdout.flush()
         elif formats is None:
             written.append(write_csv(out, own))
         else:
-            described = describe_columns(system, [f"{comp}.{n}" for n in record])
-            named = [dataclasses.replace(c, name=n) for n, c in zip(record, described, strict=True)]
+            described = describe_columns(system, [f"{comp}.{n}" for n in columns])
+            named = [dataclasses.replace(c, name=n) for n, c in zip(columns, described, strict=True)]
             written.extend(write_files(out, formats, comp, own.time, own.columns, named))
 
     rows = None if to_stdout else out.with_name(f"{out.stem}.partial.npy")  # every row on disk as it comes
@@ -214,6 +213,8 @@ def run(args: argparse.Namespace) -> int:
     if not result.ok:
         print(f"pvi-cosim: error: {path}: {result.message} (partial results in {out})", file=sys.stderr)
         return EXIT_SIMULATION_FAILED
+    if result.status == "finished_early":
+        print(f"pvi-cosim: note: {path}: finished early: {result.message}", file=sys.stderr)
     if not args.quiet:
         print(f"{path.name}: {len(result.time)} rows, {result.wall_time_s:.3g} s -> {out}",
               file=sys.stderr if to_stdout else sys.stdout)

@@ -42,13 +42,14 @@ from fmpy.fmi3 import FMU3Slave
 from fmpy.model_description import ModelDescription, read_model_description
 
 from pvi_cosim.core import archive, si_units
-from pvi_cosim.core.errors import BadInput, SimulationError
+from pvi_cosim.core.errors import BadInput, FinishedEarly, SimulationError
 from pvi_cosim.fmi import types
 from pvi_cosim.fmi.typed_port import TypedPort
 from pvi_cosim.fmi.types import FmiType, fmi_type
 
 _STATUS = ["ok", "warning", "discard", "error", "fatal", "pending"]
-_OK, _WARNING, _FATAL = 0, 1, 4
+_OK, _WARNING, _DISCARD, _FATAL = 0, 1, 2, 4
+_FMI2_TERMINATED = 3  # fmi2StatusKind fmi2Terminated
 #: FMUs that reported fmi2Fatal: never freed (the standard forbids any further call, and
 #: pythonfmu's fmi2FreeInstance after a fatal doStep crashed the process in about one run in
 #: ten); kept referenced so their library is not unloaded under them.
@@ -70,13 +71,35 @@ class Variable:
     version: str = "2.0"
     #: an Enumeration's items as (name, value)
     items: tuple[tuple[str, int], ...] = ()
-    #: an FMI 3.0 array variable (pvi-cosim connects, records and sets scalars only)
+    #: an FMI 3.0 array variable (pvi-cosim connects and sets scalars only; records fixed-size arrays)
     array: bool = False
+    #: an array's dimensions (the start values of those a structural parameter sets); () for a scalar
+    shape: tuple[int, ...] = ()
+    #: the structural parameters that set an array's dimensions (then its size may change)
+    sized_by: tuple[str, ...] = ()
 
     @property
     def fmi(self) -> FmiType:
         """The variable's FMI type (C representation, range, accessor)."""
         return fmi_type(self.version, self.type)
+
+    @property
+    def size(self) -> int:
+        """Number of scalar values (1 for a scalar)."""
+        n = 1
+        for d in self.shape:
+            n *= d
+        return n
+
+    def element_names(self) -> list[str]:
+        """The recorded columns of the variable: its name for a scalar; for an array one per element,
+        1-based and in row-major order, `y[1]`, `y[2]`, ... (`m[1,2]` for two dimensions)."""
+        if not self.array:
+            return [self.name]
+        index = [()]  # type: list[tuple[int, ...]]
+        for d in self.shape:
+            index = [(*i, j) for i in index for j in range(1, d + 1)]
+        return [f"{self.name}[{','.join(map(str, i))}]" for i in index]
 
 
 #: DefaultExperiment attributes, all numbers (fmpy keeps them as text; float() of "abc" came later)
@@ -131,6 +154,8 @@ def _items(path: Path, sv: Any) -> tuple[tuple[str, int], ...]:
             raise BadInput(f"{path}: modelDescription.xml: Enumeration {sv.declaredType.name!r} item "
                            f"{item.name!r}: value={str(item.value)[:20]!r} is not an integer") from None
     return tuple(out)
+
+
 def read_description(path: Path, runnable: bool = False) -> ModelDescription:
     """fmpy's reading of the model description of the FMU file `path`, any FMI version and interface,
     after the archive's limits and CRCs are checked (pvi_cosim.core.archive) and what fmpy's reader
@@ -174,10 +199,13 @@ class FmuInfo:
             if sv.name in self.variables:
                 raise BadInput(f"{self.path}: modelDescription.xml: variable {sv.name!r} is declared twice; "
                                "variable names must be unique (FMI 2.0 2.2.7, FMI 3.0 2.4.7)")
+            dims = list(getattr(sv, "dimensions", None) or [])
             self.variables[sv.name] = Variable(
                 name=sv.name, vr=sv.valueReference, type=sv.type, causality=sv.causality,
                 variability=sv.variability, unit=unit or None, start=sv.start, description=sv.description,
-                version=self.version, items=items, array=bool(getattr(sv, "dimensions", None)),
+                version=self.version, items=items, array=bool(dims),
+                shape=tuple(int(x) for x in getattr(sv, "shape", ()) or ()) if dims else (),
+                sized_by=tuple(d.variable.name for d in dims if d.start is None and d.variable is not None),
             )
         clocks = [v.name for v in self.variables.values() if v.type == "Clock"]
         if clocks:
@@ -391,7 +419,9 @@ class FmuInstance:
             self.fast = FastPath(self._c_obj, _raw(fn["fmi2SetReal"]),
                                  _raw(fn["fmi2GetReal"]), _raw(fn["fmi2DoStep"]), addr("fmi2SetReal"),
                                  addr("fmi2GetReal"), addr("fmi2DoStep"))
-        else:
+        #: the address of fmi2DoStep / fmi3DoStep and of the instance, for the typed C kernel
+        self.c_step = (addr(f"fmi{self.version[0]}DoStep"), self._c_obj.value or 0)
+        if self.version != "2.0":
             self._do_step3 = _raw(fn["fmi3DoStep"])
             self._step3_flags = (ctypes.c_bool(), ctypes.c_bool(), ctypes.c_bool(), ctypes.c_double())
             self._step3_refs = tuple(ctypes.byref(x) for x in self._step3_flags)
@@ -496,8 +526,8 @@ class FmuInstance:
     # -- hot path ------------------------------------------------------------------------------
 
     def typed_port(self, names: Sequence[str]) -> TypedPort:
-        """A reusable batch of variables of any scalar type (the typed loop's port)."""
-        variables = [(n, (v := self.info.variable(n)).vr, v.fmi) for n in names]
+        """A reusable batch of variables of any scalar type, and fixed-size arrays (the typed loop's port)."""
+        variables = [(n, (v := self.info.variable(n)).vr, v.fmi, v.size) for n in names]
         return TypedPort(self.version, self._c_obj, self._fn, variables, _raw)
 
     def port(self, names: Sequence[str]) -> RealPort:
@@ -523,12 +553,45 @@ class FmuInstance:
         else:
             status = self._do_step3(self._c_obj, ctypes.c_double(t), ctypes.c_double(h), _TRUE3, *self._step3_refs)
         self.in_step = False
-        call = f"fmi{self.version[0]}DoStep({t:.6g}, {h:.6g})"
         if status > _WARNING:
-            raise self.fail(call, status)
-        if self.fast is None and self._step3_flags[1].value:
-            raise self.fail(f"{call} asked to terminate the simulation")
+            raise self.step_error(t, h, status)
         self.time = t + h
+        if self.fast is None and self._step3_flags[1].value:
+            raise self.ended(t, h)
+
+    def ended(self, t: float, h: float) -> FinishedEarly:
+        """What an FMI 3.0 doStep from `t` over `h` that set terminateSimulation raises."""
+        self.time = t + h
+        return FinishedEarly(f"{self.name}: fmi3DoStep({t:.6g}, {h:.6g}) set terminateSimulation: the FMU ended "
+                             f"the simulation at t = {t + h:.6g} s", component=self.name, time=t + h,
+                             log=list(self.log))
+
+    def step_error(self, t: float, h: float, status: int) -> SimulationError:
+        """The error of a doStep from `t` over `h` that returned `status`: `FinishedEarly` for an
+        FMI 2.0 fmi2Discard whose fmi2GetBooleanStatus(fmi2Terminated) is true (the FMU ended the
+        simulation; the step did not complete), else the failure (`fail`)."""
+        self.time = t
+        call = f"fmi{self.version[0]}DoStep({t:.6g}, {h:.6g})"
+        if status == _DISCARD and self.version == "2.0" and not self._pythonfmu() and self._terminated():
+            return FinishedEarly(f"{self.name}: {call} returned discard with fmi2Terminated: the FMU ended the "
+                                 f"simulation at t = {t:.6g} s", component=self.name, time=t, log=list(self.log))
+        return self.fail(call, status)
+
+    def _pythonfmu(self) -> bool:
+        """pythonfmu 0.7's binary answers fmi2Terminated = true after every do_step that returned False
+        (its Python API has no other way to fail a step), so for its FMUs the answer says nothing: a
+        plant error would end the run as finished early. Its discards are failures."""
+        return "pythonfmu" in (self.info.model_description.generationTool or "").lower()
+
+    def _terminated(self) -> bool:
+        logged = len(self.log)
+        try:
+            return bool(self._fmu.getBooleanStatus(_FMI2_TERMINATED))  # type: ignore[union-attr]
+        except Exception:  # noqa: BLE001 - an FMU that cannot say has not asked to terminate
+            # pythonfmu logs "Invalid status inquiry": not the FMU's account of the failed step
+            while len(self.log) > logged:
+                self.log.pop()
+            return False
 
     def get_reals(self, names: Sequence[str]) -> list[float]:
         """Convenience read by name (not for the hot path)."""
