@@ -21,7 +21,7 @@ and no hysteresis the plant is LTI, and its exact discretization on the 1 ms gri
 as ``PlantModel``: force held, base with constant acceleration inside the step) is run with
 ``scipy.signal.lfilter`` on the modal coordinates -- a 260 s run takes a few milliseconds.
 
-The fit minimises ``sum_i w_i * log(figure_i / paper_i)**2`` over ``log k_d, log c_d`` with
+The fit minimises ``sum_i w_i * log(figure_i / paper_i)**2`` over ``log(k_d/k_start), log(c_d/c_start)`` with
 ``scipy.optimize.minimize`` (Nelder-Mead). See ``docs/calibration.md`` for the procedure, the
 definitions and the results. Run ``python -m pvi_cosim.design.calibrate`` to repeat the fit.
 """
@@ -385,23 +385,38 @@ def calibrate(start: tuple[float, float] = START, *, weights: Mapping[str, float
         raise ValueError(f"unknown figures in weights: {', '.join(unknown)}")
     seeds = tuple(int(s) for s in seeds)
     history: list[tuple[float, float, float]] = []
+    # The simplex works on log(k / k_start): at z = 0 the objective sees the start point itself (exp(0) is
+    # exactly 1), not exp(log(start)), which misses it by a few ulps with any libm. The initial simplex is
+    # scipy's default for log(start) (+5 % per coordinate), shifted to the origin.
+    base = np.asarray(start, dtype=float)
+    if not (np.all(base > 0) and np.all(np.isfinite(base))):
+        raise ValueError(f"start: need positive k_d and c_d, got {tuple(start)}")
+    log_base = np.log(base)
+    simplex = np.zeros((3, 2))
+    simplex[1, 0], simplex[2, 1] = 0.05 * log_base[0], 0.05 * log_base[1]
+
+    def point(z: np.ndarray) -> tuple[float, float]:
+        return float(base[0] * math.exp(z[0])), float(base[1] * math.exp(z[1]))
 
     def fun(z: np.ndarray) -> float:
-        kd, cd = math.exp(z[0]), math.exp(z[1])
+        kd, cd = point(z)
         value = objective(kd, cd, weights=w, seed=seeds, params=params)
         history.append((kd, cd, value))
         return value
 
     t0 = time.perf_counter()
-    res = optimize.minimize(fun, np.log(np.asarray(start, dtype=float)), method="Nelder-Mead",
-                            options={"xatol": xatol, "fatol": fatol, "maxiter": maxiter})
+    res = optimize.minimize(fun, np.zeros(2), method="Nelder-Mead",
+                            options={"xatol": xatol, "fatol": fatol, "maxiter": maxiter,
+                                     "initial_simplex": simplex})
     wall = time.perf_counter() - t0
-    kd, cd = (float(v) for v in np.exp(res.x))
+    # The result is the best point the objective was evaluated at, with the cost it gave there: recomputing
+    # a point from res.x could land an ulp away, where the piecewise objective may differ.
+    kd, cd, cost = min(history, key=lambda h: h[2])
     figures = passive_figures(kd, cd, seed=seeds, params=params)
     sim = PassiveSimulator({**dict(params or {}), "k_d": kd, "c_d": cd})
     k, m = sim.stiffness, float(sim.params["m_p"])
     return CalibrationResult(
-        k_d=kd, c_d=cd, cost=float(res.fun), figures=figures, paper=dict(PAPER),
+        k_d=kd, c_d=cd, cost=float(cost), figures=figures, paper=dict(PAPER),
         start=(float(start[0]), float(start[1])), weights=w, seeds=seeds,
         natural_frequency=math.sqrt(k / m) / (2 * math.pi), damping_ratio=cd / (2 * math.sqrt(k * m)),
         evaluations=int(res.nfev), success=bool(res.success), message=str(res.message), wall_time_s=wall,

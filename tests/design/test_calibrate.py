@@ -116,3 +116,23 @@ def test_calibrate_api_short_run():
     assert set(res.figures) >= set(cal.PAPER)
     assert "transmissibility_peak" in res.table()
     assert res.natural_frequency == pytest.approx(math.sqrt((10462.17 + res.k_d) / 87) / (2 * math.pi), rel=1e-4)
+
+
+def test_calibrate_returns_a_point_it_evaluated(monkeypatch):
+    """The fit's result is a point the objective saw, with the cost it gave there, and the start is
+    evaluated exactly. The objective here is 0 at the start (26000, 80) and 1 everywhere else: the old
+    code evaluated exp(log(start)), which for these two values misses the start by 2-8 ulps whichever
+    way a faithful log rounds (checked with 60-digit decimals), so it never found the 0, on any CPU."""
+    start = (26000.0, 80.0)
+    seen: list[tuple[float, float]] = []
+
+    def fake(kd: float, cd: float, **_: object) -> float:
+        seen.append((kd, cd))
+        return 0.0 if (kd, cd) == start else 1.0 + abs(kd - start[0]) / start[0] + abs(cd - start[1]) / start[1]
+
+    monkeypatch.setattr(cal, "objective", fake)
+    monkeypatch.setattr(cal, "passive_figures", lambda kd, cd, **_: dict.fromkeys(cal.PAPER, 1.0))
+    res = cal.calibrate(start, maxiter=6)
+    assert seen[0] == start
+    assert (res.k_d, res.c_d) == start and res.cost == 0.0
+    assert (res.k_d, res.c_d, res.cost) in res.history
