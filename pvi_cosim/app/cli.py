@@ -197,7 +197,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a scenario value, e.g. experiment.stop=2 (repeatable)")
     p.add_argument("--case", action="append", default=[], metavar="NAME", help="run only this case (repeatable)")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--quiet", action="store_true", help="no progress bar, no line per case (the table stays)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     p.add_argument("--scenario", dest="scenario_file", metavar="FILE",
                    help="for an .ssp: take disturbances, experiment, record, limits, analysis from this YAML")
@@ -262,6 +262,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
+    from pvi_cosim.io.run_record import set_command_line
+
+    set_command_line(["pvi-cosim", *argv])  # what run.json records
     parser = build_parser()
     if argv[:1] and argv[0] in PASSTHROUGH:
         # These have their own argparse; hand them every option unchanged (argparse.REMAINDER would not).

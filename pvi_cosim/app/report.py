@@ -36,13 +36,16 @@ from pvi_cosim.core.atomic import save_figure, write_text  # noqa: E402
 from pvi_cosim.core.errors import EXIT_INTERRUPTED, EXIT_OK, EXIT_SIMULATION_FAILED, BadInput  # noqa: E402
 from pvi_cosim.core.results import CaseRun  # noqa: E402
 from pvi_cosim.design import rig  # noqa: E402
-from pvi_cosim.io.atomic import write_json  # noqa: E402
+from pvi_cosim.io.atomic import check_output_dir, write_json  # noqa: E402
+from pvi_cosim.io.run_record import NAME as RECORD  # noqa: E402
+from pvi_cosim.io.run_record import RunRecord, retire_previous, sha256  # noqa: E402
 from pvi_cosim.scenario.prepare import param_value  # noqa: E402
 from pvi_cosim.scenario.schema import Scenario  # noqa: E402
 from pvi_cosim.signals import disturbances  # noqa: E402
 from pvi_cosim.signals import sources as signals  # noqa: E402
 
 SCENARIOS = ("hammer", "seismic", "combined")
+REPORT_FILES = ("report.md", "report.html", "paper_comparison.json")
 CASES = ("passive", "tdc", "pid", "tdc_tuned")
 EXTRA_CASES = ("tdc_literal",)
 
@@ -131,24 +134,42 @@ def run_all(scenario_dir: Path, out: Path, *, quick: bool = False, progress: boo
     ``idealised``: on the idealised rig (:func:`pvi_cosim.design.rig.idealised_overrides`)."""
     t0 = time.perf_counter()
     rep = Report(out, quick, idealised)
-    out.mkdir(parents=True, exist_ok=True)
+    loaded = {}
     for name in SCENARIOS:
         path = scenario_dir / f"{name}.yaml"
         if not path.is_file():
             raise BadInput(f"{path}: scenario file not found (the report needs {', '.join(SCENARIOS)})")
         sets = (QUICK[name] if quick else []) + (rig.idealised_overrides(name) if idealised else [])
-        sc = Scenario.load(path, sets)
-        wanted = [c for c in sc.cases if cases is None or c in cases]
-        run = run_scenario(sc, out / "runs" / name, cases=wanted, progress=progress, plots=False)
-        rep.scenarios[name] = sc
-        rep.runs[name] = {cr.name: cr for cr in run.cases}
-        if run.status == "interrupted":
-            break
-    rep.rows = comparison_rows(rep.runs)
-    write_json(out / "paper_comparison.json", rep.rows)  # type: ignore[arg-type]
-    rep.figures = make_figures(rep)
-    rep.wall_s = time.perf_counter() - t0
-    write_documents(rep)
+        loaded[name] = Scenario.load(path, sets)
+    check_output_dir(out, REPORT_FILES)
+    previous = retire_previous(out, [*REPORT_FILES, *figure_files()])
+    record = RunRecord("report", out, options={"quick": quick, "idealised": idealised, "cases": cases},
+                       scenarios={name: {"file": str(sc.path.resolve()), "sha256": sha256(sc.path),
+                                         "overrides": sc.overrides, "record": f"runs/{name}/{RECORD}"}
+                                  for name, sc in loaded.items()},
+                       previous=None if previous is None else previous.name + "/")
+    record.write()
+    status = "running"
+    try:
+        for name, sc in loaded.items():
+            wanted = [c for c in sc.cases if cases is None or c in cases]
+            run = run_scenario(sc, out / "runs" / name, cases=wanted, progress=progress, plots=False,
+                               command="report")
+            rep.scenarios[name] = sc
+            rep.runs[name] = {cr.name: cr for cr in run.cases}
+            for cr in run.cases:
+                record.case(f"{name}/{cr.name}", status=cr.result.status, expect=cr.expect)
+            record.write()
+            if run.status == "interrupted":
+                break
+        rep.rows = comparison_rows(rep.runs)
+        write_json(out / "paper_comparison.json", rep.rows)  # type: ignore[arg-type]
+        rep.figures = make_figures(rep)
+        rep.wall_s = time.perf_counter() - t0
+        record.add_files([out / "paper_comparison.json", *(p for _, p in rep.figures), *write_documents(rep)])
+        status = rep.status
+    finally:
+        record.finish(status if status != "running" else "failed")
     return rep
 
 
@@ -413,8 +434,22 @@ def _tde_figure(rep: Report, scen: str, path: Path, title: str, d_seismic: bool)
 
 def make_figures(rep: Report) -> list[tuple[str, Path]]:
     """Every figure that the runs allow; returns (caption, path) pairs."""
-    out = rep.out
-    plan: list[tuple[str, str, Callable[[Path], Path | None]]] = [
+    figures = []
+    for name, caption, make in _plan(rep):
+        path = make(rep.out / name)
+        if path is not None:
+            figures.append((caption, Path(path)))
+    return figures
+
+
+def figure_files() -> list[str]:
+    """The file names of the report's figures (an earlier report's move into previous/)."""
+    return [name for name, _, _ in _plan(None)]
+
+
+def _plan(rep: Any) -> list[tuple[str, str, Callable[[Path], Path | None]]]:
+    """(file name, caption, maker) of every figure; the makers read `rep` only when called."""
+    return [
         ("fig07_third_octave.png", "Fig. 7: 1/3-octave spectra of ground and payload velocity, VC curves",
          lambda p: fig7(rep, p)),
         ("fig08_transmissibility.png", "Fig. 8: transmissibility (eq. 27), linear and log", lambda p: fig8(rep, p)),
@@ -431,12 +466,6 @@ def make_figures(rep: Report) -> list[tuple[str, Path]]:
         ("fig16_nyquist.png", "Fig. 16: Nyquist plot of g(jω), eq. (34), for M̄ = 0.5M ... 2.2M",
          lambda p: stability.nyquist_figure(p)),
     ]
-    figures = []
-    for name, caption, make in plan:
-        path = make(out / name)
-        if path is not None:
-            figures.append((caption, Path(path)))
-    return figures
 
 
 # ---------------------------------------------------------------------------------------------

@@ -3,6 +3,10 @@
 Everything that can be checked before a run is checked for all cases first, so a typo in the last
 case does not cost the user the first case's minutes. Results are written case by case and
 atomically: a failed or interrupted case still leaves its rows (and the cases before it) on disk.
+
+The folder holds one run's results: an earlier run's files move into `previous/` before the first
+case starts (`pvi_cosim.io.run_record`), and run.json records this run (scenario as run, overrides,
+versions, FMUs and their sha256, times, each case's status and files) as each case ends.
 """
 
 from __future__ import annotations
@@ -14,13 +18,15 @@ from typing import Any
 from pvi_cosim import engines
 from pvi_cosim.analysis import saturation
 from pvi_cosim.analysis.metrics import case_metrics
+from pvi_cosim.app import feedback
 from pvi_cosim.core import interrupts
 from pvi_cosim.core.errors import BadInput
 from pvi_cosim.core.results import CaseRun, RunResult, ScenarioRun
 from pvi_cosim.core.system import System
 from pvi_cosim.core.timegrid import TimeGrid, stride
 from pvi_cosim.io.atomic import check_output_dir, write_csv, write_json
-from pvi_cosim.io.result_formats import ResultFiles
+from pvi_cosim.io.result_formats import FORMATS, ResultFiles
+from pvi_cosim.io.run_record import RunRecord, fmu_entries, now, retire_previous, sha256
 from pvi_cosim.scenario.prepare import case_signals, param_value, prepare, routed_signals
 from pvi_cosim.scenario.schema import Scenario
 from pvi_cosim.signals import disturbances
@@ -30,7 +36,7 @@ def run_scenario(scenario: Scenario, out_dir: Path | str, *, cases: list[str] | 
                  progress: bool = True, plots: bool = True,
                  on_case: Callable[[CaseRun], None] | None = None,
                  step_timeout: float | None = None, engine: str = "ours", fmu_log: bool = False,
-                 formats: tuple[str, ...] | None = None) -> ScenarioRun:
+                 formats: tuple[str, ...] | None = None, command: str = "run") -> ScenarioRun:
     """Run the scenario's cases in order, writing results into `out_dir` as each case ends.
 
     `step_timeout` [s] (default: the scenario's `experiment.step_timeout`) arms the master's step
@@ -38,7 +44,9 @@ def run_scenario(scenario: Scenario, out_dir: Path | str, *, cases: list[str] | 
     ends the process with exit code 1 (see pvi_cosim.cosim.watchdog). `engine` names the master
     (`pvi_cosim.engines`): "ours" or "libcosim" (no watchdog there). `fmu_log` switches every
     FMU's logging on (else the scenario's `fmu_logging` decides; default off). `formats`: the result files
-    (`pvi_cosim.io.result_formats.FORMATS`; default the scenario's `record.formats`, else csv)."""
+    (`pvi_cosim.io.result_formats.FORMATS`; default the scenario's `record.formats`, else csv).
+    `progress` also prints a header and one line per case as it ends (stdout). `command` names the
+    command in run.json ("run", "report")."""
     if not engines.get(engine).capabilities.watchdog and (
             step_timeout is not None or scenario.model.experiment.step_timeout is not None):
         raise BadInput(f"{scenario.where}: step timeout: only our master has a step watchdog, not --engine {engine}")
@@ -54,17 +62,30 @@ def run_scenario(scenario: Scenario, out_dir: Path | str, *, cases: list[str] | 
     run = ScenarioRun(scenario.name, out_dir)
     timeout = step_timeout if step_timeout is not None else m.experiment.step_timeout
     formats = formats or tuple(m.record.formats or ("csv",))
+    previous = retire_previous(out_dir, result_names(scenario))
+    record = _record(scenario, out_dir, systems, engine=engine, formats=formats, command=command,
+                     previous=previous)
     files = ResultFiles(out_dir, scenario.name, formats)
+    if progress:
+        print(feedback.header_line(scenario.name, list(systems), m.experiment.stop, out_dir), flush=True)
+    started: dict[str, str] = {}
 
     def finish(case: str, result: RunResult, metrics: dict[str, Any]) -> CaseRun:
         expect = m.cases[case].expect
         if expect != "ok":
             metrics["expect"] = expect
         csv = write_csv(out_dir / f"{case}.csv", result) if "csv" in formats else None
-        files.write(case, result.time, result.columns, systems[case])
+        written = files.write(case, result.time, result.columns, systems[case])
         cr = CaseRun(case, result, metrics, csv, expect)
         run.cases.append(cr)
         write_json(out_dir / "metrics.json", run.metrics_doc())
+        record.add_files([*([csv] if csv else []), *written, out_dir / "metrics.json"])
+        record.case(case, status=result.status, expect=expect, as_expected=cr.as_expected,
+                    started=started.get(case), ended=now(), wall_time_s=round(result.wall_time_s, 3),
+                    rows=metrics.get("rows"), partial=metrics.get("partial"), message=result.message,
+                    files=[p.name for p in (*([csv] if csv else []), *written)])
+        record.set(status="running")
+        record.write()
         return cr
 
     # From a case's first step to its last file a signal only sets the flag (pvi_cosim.core.interrupts):
@@ -78,23 +99,59 @@ def run_scenario(scenario: Scenario, out_dir: Path | str, *, cases: list[str] | 
                 def timed_out(partial: RunResult, case: str = case, system: System = system) -> None:
                     # Runs on the watchdog thread just before the process exits: keep it to writing files.
                     finish(case, partial, result_metrics(scenario, system, sources, partial))
+                    record.finish("failed")
 
-                result, metrics = run_case(scenario, system, sources, sigs, progress=progress,
+                started[case] = now()
+                bar = feedback.case_bar(case, len(started), len(systems)) if progress is True else progress
+                result, metrics = run_case(scenario, system, sources, sigs, progress=bar,
                                            record=scenario.record_variables(case), step_timeout=timeout,
                                            on_timeout=timed_out, engine=engine, fmu_log=fmu_log)
                 interrupts.checkpoint("case-end")
                 cr = finish(case, result, metrics)
+                if progress:
+                    print(feedback.case_line(cr, result.wall_time_s), flush=True)
                 interrupts.checkpoint("case-written")
                 if on_case:
                     on_case(cr)
             run.interrupted = flag.set
     except KeyboardInterrupt:
         run.interrupted = True  # the held-back signal, delivered as the region ended
-    if plots and run.cases and not run.interrupted:
-        from pvi_cosim.app.plots import scenario_figures
+    try:
+        if plots and run.cases and not run.interrupted:
+            from pvi_cosim.app.plots import scenario_figures
 
-        scenario_figures(run, scenario, out_dir)
+            record.add_files(scenario_figures(run, scenario, out_dir))
+    finally:
+        record.set(not_run=[c for c in systems if c not in {cr.name for cr in run.cases}])
+        record.finish(run.status)
     return run
+
+
+def result_names(scenario: Scenario) -> list[str]:
+    """Every file name a run of `scenario` may write into its folder (all its cases, every format):
+    what moves into previous/ when no earlier run.json lists the files."""
+    names = ["metrics.json", "response.png", "transmissibility.png", "variables.png",
+             f"{scenario.name}.mf4"]
+    for case in scenario.cases:
+        names += [f"{case}.{fmt}" for fmt in FORMATS if fmt != "mf4"]
+    return names
+
+
+def _record(scenario: Scenario, out_dir: Path, systems: dict[str, System], *, engine: str,
+            formats: tuple[str, ...], command: str, previous: Path | None) -> RunRecord:
+    """run.json of this run, written once before the first case."""
+    fmus = {case: {c.name: str(Path(c.fmu).resolve()) for c in system.components}
+            for case, system in systems.items()}
+    record = RunRecord(
+        command, out_dir,
+        scenario={"file": str(scenario.path.resolve()), "sha256": sha256(scenario.path), "name": scenario.name,
+                  "overrides": list(getattr(scenario, "overrides", [])),
+                  "resolved": scenario.model.model_dump(mode="json")},
+        cases_requested=list(systems), engine=engine, formats=list(formats),
+        fmus=fmu_entries(Path(p) for comps in fmus.values() for p in comps.values()), case_fmus=fmus,
+        previous=None if previous is None else previous.name + "/")
+    record.write()
+    return record
 
 
 def run_case(scenario: Scenario, system: System, sources: dict[str, object], sigs: dict[str, Any], *,

@@ -127,17 +127,26 @@ def run(args: argparse.Namespace) -> int:
         logging = True if args.fmu_log == "on" else [c.strip() for c in args.fmu_log.split(",") if c.strip()]
     out = Path(args.output) if args.output else Path(f"{path.stem}_out.csv")
     check_target(out)  # a folder, FIFO or device there: refused before the run
+    from pvi_cosim.app.records import simulate_record
+
+    run_record = simulate_record(out, path, {
+        "start": start, "stop": stop, "step": step, "output_interval": interval, "tolerance": args.tolerance,
+        "set": list(args.set), "input_file": args.input_file, "record": record, "formats": formats})
     result = simulate(system, start=start, stop=stop, step=step, signals=signals,
                       record=[f"{comp}.{n}" for n in record], output_interval=interval,
                       tolerance=args.tolerance, fmu_logging={comp: logging}, progress=not args.quiet)
     own = RunResult(time=result.time, columns={n: result.columns[f"{comp}.{n}"] for n in record})
     if formats is None:
-        write_csv(out, own)
+        written = [write_csv(out, own)]
     else:
         described = describe_columns(system, [f"{comp}.{n}" for n in record])
         named = [dataclasses.replace(c, name=n) for n, c in zip(record, described, strict=True)]
         written = write_files(out, formats, comp, own.time, own.columns, named)
         out = written[0] if len(written) == 1 else out.with_suffix(".*")
+    run_record.add_files(written)
+    run_record.case(comp, status=result.status, message=result.message, rows=int(len(result.time)),
+                    wall_time_s=round(result.wall_time_s, 3), files=[p.name for p in written])
+    run_record.finish(result.status)
     if result.status == "interrupted":
         print(f"pvi-cosim: interrupted: {result.message} (partial results in {out})", file=sys.stderr)
         return EXIT_INTERRUPTED

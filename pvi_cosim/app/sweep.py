@@ -277,6 +277,10 @@ def run_sweep(sweep: Sweep, out_dir: Path, *, scheduler: str | None = None, work
     points = sweep.points()
     sweep.check_points(points)  # also builds the FMUs here, once, before any worker needs them
     check_output_dir(out_dir, ["sweep.parquet", "sweep.csv"])
+    from pvi_cosim.app.records import finish_sweep_record, sweep_record
+
+    # A sweep folder accumulates points by their key (a rerun resumes), so nothing moves to previous/.
+    record = sweep_record(sweep, out_dir)
     store = PointStore(out_dir / "points")
     series_dir = out_dir / "series"
     done = store.load({p.key for p in points})
@@ -310,6 +314,7 @@ def run_sweep(sweep: Sweep, out_dir: Path, *, scheduler: str | None = None, work
 
         run.files += sweep_figures(sweep, rows, out_dir)
     run.wall_time_s = time.perf_counter() - t0
+    finish_sweep_record(record, rows, run.files, interrupted=interrupted, final=FINAL_STATUSES)
     return run
 
 

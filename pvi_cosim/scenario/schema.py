@@ -496,6 +496,7 @@ class Scenario:
         self.model = model
         self.path = path
         self.where = str(path)
+        self.overrides: list[str] = []
 
     @classmethod
     def load(cls, path: Path | str, overrides: list[str] | None = None) -> Scenario:
@@ -512,6 +513,7 @@ class Scenario:
         except ValidationError as exc:
             raise format_validation(str(path), exc) from None
         scenario = cls(model, path)
+        scenario.overrides = list(overrides or [])  # as given: run.json records them
         scenario._check_structure()
         return scenario
 
