@@ -8,14 +8,19 @@ BIN    := $(VENV)/bin
 # setuptools warns on every editable install that a folder named like the package may shadow it
 # (we run from the checkout on purpose): PYTHONWARNINGS keeps a first install quiet.
 $(BIN)/.installed: pyproject.toml setup.py
+	@echo "make: first run: creating the virtual environment $(VENV) (once)"
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
+	@echo "make: installing pvi-cosim and its dependencies into $(VENV) (fmpy, numpy, scipy, matplotlib, ...;"
+	@echo "      a few minutes on a fresh machine, nothing is printed while pip works)"
 	PYTHONWARNINGS=ignore::UserWarning $(BIN)/python -m pip install --quiet -e '.[test]'
+	@echo "make: installed; later runs skip this step"
 	touch $@
 
 setup: $(BIN)/.installed
 
 hammer: setup
+	@echo "make: running scenarios/hammer.yaml (the first run also builds the FMUs into build/fmus)"
 	$(BIN)/pvi-cosim run scenarios/hammer.yaml
 
 test: setup
