@@ -16,8 +16,7 @@ from pvi_cosim.scenario.schema import Scenario
 ROOT = Path(__file__).resolve().parents[2]
 
 
-def test_response_figure_plots_the_recorded_payload_acceleration(tmp_path: Path,
-                                                                  monkeypatch: pytest.MonkeyPatch) -> None:
+def _spy(monkeypatch: pytest.MonkeyPatch) -> list[Figure]:
     saved: list[Figure] = []
     real = Figure.savefig
 
@@ -26,24 +25,56 @@ def test_response_figure_plots_the_recorded_payload_acceleration(tmp_path: Path,
         return real(self, fname, *args, **kwargs)
 
     monkeypatch.setattr(Figure, "savefig", spy)
-    sc = Scenario.load(ROOT / "scenarios" / "hammer.yaml", ["experiment.stop=1.5"])
-    run_scenario(sc, tmp_path, cases=["passive", "tdc"], progress=False, plots=True)
-    (fig,) = [f for f in saved if f.axes and f.axes[0].get_title().endswith("payload acceleration")]
-    whole, zoom = fig.axes
+    return saved
+
+
+def test_response_figure_plots_the_recorded_data(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    saved = _spy(monkeypatch)
+    sc = Scenario.load(ROOT / "scenarios" / "hammer.yaml", ["experiment.stop=2.5"])
+    run = run_scenario(sc, tmp_path, cases=["passive", "tdc"], progress=False, plots=True)
+    (fig,) = [f for f in saved if f._suptitle is not None and "hammer blow" in f._suptitle.get_text()]
+    (blow_a, tail_a), (blow_v, tail_v), (blow_x, tail_x) = np.reshape(fig.axes, (3, 2))
+    assert "[m/s²]" in blow_a.get_ylabel() and "[V]" in blow_v.get_ylabel() and "[mm]" in blow_x.get_ylabel()
+    bands = []
     for case in ("passive", "tdc"):
         d = read_csv(tmp_path / f"{case}.csv")
-        line = next(ln for ln in whole.get_lines() if ln.get_label() == case)
-        np.testing.assert_array_equal(line.get_xdata(), d["time"])
-        np.testing.assert_array_equal(line.get_ydata(), d["plant.a_p"])
-        # the zoom: time after the blow at 1 s, from 0.2 s before it
-        zl = next(ln for ln in zoom.get_lines() if ln.get_label().startswith(f"{case}:"))
-        sel = d["time"] >= 0.8
-        np.testing.assert_allclose(zl.get_xdata(), d["time"][sel] - 1.0, atol=1e-12)
-        np.testing.assert_array_equal(zl.get_ydata(), d["plant.a_p"][sel])
-    labels = [ln.get_label() for ln in zoom.get_lines()]
-    assert "passive: not settled" in labels and any(lb.startswith("tdc: 2% settling 0.10 s") for lb in labels)
+        t = d["time"] - 1.0  # the blow is at 1 s
+        for ax, col, scale in ((blow_a, "plant.a_p", 1.0), (tail_a, "plant.a_p", 1.0),
+                               (tail_v, "controller.V_valve", 1.0), (tail_x, "plant.x_p", 1e3)):
+            line = next(ln for ln in ax.get_lines() if ln.get_label() == case)
+            lo, hi = ax.get_xlim()
+            sel = (t >= lo) & (t <= hi)
+            np.testing.assert_allclose(line.get_xdata(), t[sel], atol=1e-12)
+            np.testing.assert_array_equal(line.get_ydata(), d[col][sel] * scale)
+        bands.append(0.02 * np.max(np.abs(d["plant.a_p"][t >= 0])))
+    # The tail's y-scale is set by the 2 % band, not by the blow; the band is drawn.
+    band = max(bands)
+    assert tail_a.get_ylim() == pytest.approx((-6 * band, 6 * band))
+    (span,) = [p for p in tail_a.patches]
+    assert span.get_y() == pytest.approx(-band) and span.get_height() == pytest.approx(2 * band)
+    # Settling instants: a marker on the tail at each case's metric, and the window shows all of them.
+    ts = {c.name: c.metrics["settling_time_2pct_s"] for c in run.cases}
+    assert ts["tdc"] is not None
+    markers = sorted(float(ln.get_xdata()[0]) for ln in tail_a.get_lines() if ln.get_marker() == "v")
+    assert markers == sorted(v for v in ts.values() if v is not None)
+    assert tail_a.get_xlim()[1] >= max(v for v in ts.values() if v is not None)
+    # The legend is the figure's, outside every panel, and names each settling time.
+    texts = [t.get_text() for t in fig.legends[0].get_texts()]
+    assert f"tdc: settles in {ts['tdc']:.3g} s" in texts and any(t.startswith("2 % band") for t in texts)
+    assert not any(ax.get_legend() for ax in fig.axes)
     # The file is that figure: its pixel size is figsize x dpi and it is not blank.
     image = matplotlib.image.imread(tmp_path / "response.png")
     width, height = fig.get_size_inches() * 110
     assert image.shape[:2] == (round(height), round(width))
     assert np.std(image[..., :3]) > 0.05
+
+
+def test_a_case_the_figures_do_not_know_gets_a_style_of_its_own() -> None:
+    from pvi_cosim.app.plots import CASE_STYLE, case_styles
+
+    styles = case_styles(["tdc", "mine", "yours", "passive"])
+    assert styles["tdc"] == CASE_STYLE["tdc"] and styles["passive"] == CASE_STYLE["passive"]
+    shipped = {(s["color"], s["ls"]) for s in CASE_STYLE.values()}
+    own = [(styles[c]["color"], styles[c]["ls"]) for c in ("mine", "yours")]
+    assert len(set(own)) == 2 and not set(own) & shipped
+    assert not {s["color"] for s in CASE_STYLE.values()} & {c for c, _ in own}
