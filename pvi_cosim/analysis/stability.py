@@ -317,6 +317,25 @@ def discrete_loop_poles(
     return np.linalg.eigvals(reduced)
 
 
+def loop_modes(
+    mbar_p: float, plant_params: dict | None = None, law_params: TdcParams | dict | None = None, L: float = 1e-3
+) -> dict[str, float]:
+    """The sampled loop's dominant modes in s-plane terms (s = ln z / L of `discrete_loop_poles`):
+    `real_pole` [1/s], the slowest real pole; `pair_hz` [Hz] and `pair_zeta` [1], the natural frequency
+    |s|/2π and damping -Re s/|s| of the complex pair closest to the unit circle (nan without one)."""
+    z = discrete_loop_poles(mbar_p, plant_params, law_params, L).astype(complex)
+    s = np.log(z) / L
+    real = s[np.abs(z.imag) < 1e-12]
+    pairs = s[z.imag > 1e-12]
+    out = {"real_pole": float(real.real.max()) if real.size else math.nan, "pair_hz": math.nan,
+           "pair_zeta": math.nan}
+    if pairs.size:
+        p = pairs[np.argmax(np.abs(z[z.imag > 1e-12]))]
+        out["pair_hz"] = float(abs(p) / (2 * np.pi))
+        out["pair_zeta"] = float(-p.real / abs(p))
+    return out
+
+
 def spectral_radius(
     mbar_p: float, plant_params: dict | None = None, law_params: TdcParams | dict | None = None, L: float = 1e-3
 ) -> float:
@@ -568,20 +587,24 @@ def nyquist_figure(
     fig, axes = plt.subplots(2, 3, figsize=(12, 8))
     for ax, r in zip(axes.ravel(), ratios, strict=False):
         g = g_of_jw(omega, r, L, K_D, K_P, B)
-        ax.plot(g.real, g.imag, lw=0.6)
-        ax.plot(g.real, -g.imag, lw=0.6, color="C0", alpha=0.5)
+        ax.plot(g.real, g.imag, lw=0.6, label="g(jω), ω ≥ 0")
+        ax.plot(g.real, -g.imag, lw=0.6, color="C0", alpha=0.5, label="g(jω), ω ≤ 0")
         t = np.linspace(0, 2 * np.pi, 361)
-        ax.plot(abs(1 - r) * np.cos(t), abs(1 - r) * np.sin(t), "k:", lw=0.8)
-        ax.plot([-1], [0], "r+", ms=12, mew=2)
-        gm = gain_margin_db(r)
+        ax.plot(abs(1 - r) * np.cos(t), abs(1 - r) * np.sin(t), "k:", lw=0.8,
+                label="circle of radius |1 - M̄/M| (the limit as ω → ∞)")
+        ax.plot([-1], [0], "r+", ms=12, mew=2, ls="none", label="the point -1")
+        gm = round(float(gain_margin_db(r)), 2) + 0.0  # + 0.0: no "-0.00 dB" at M̄ = 2M
         ax.set_title(f"M̄ = {r:g} M   GM = {gm:.2f} dB")
+        ax.set(xlabel="Re g(jω) [1]", ylabel="Im g(jω) [1]")
         ax.set_aspect("equal")
         ax.grid(True, lw=0.3)
         lim = max(1.5, 1.1 * float(np.max(np.abs(g))))
         ax.set_xlim(-lim, lim)
         ax.set_ylim(-lim, lim)
     fig.suptitle(f"Nyquist of g(jω), eq. (34): ζ = {zeta:g}, f_n = {f_n:g} Hz, L = {L * 1e3:g} ms, B = {B:.1f} 1/s²")
-    fig.tight_layout()
+    handles, labels = axes.ravel()[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=4, fontsize=8, frameon=False)
+    fig.tight_layout(rect=(0, 0.04, 1, 1))
     path = Path(path)
     save_figure(fig, path)
     plt.close(fig)

@@ -30,6 +30,7 @@ import numpy as np  # noqa: E402
 
 from pvi_cosim.analysis import spectra as analysis  # noqa: E402
 from pvi_cosim.analysis import stability  # noqa: E402
+from pvi_cosim.app import report_notes as notes  # noqa: E402
 from pvi_cosim.app.plots import CASE_STYLE  # noqa: E402
 from pvi_cosim.app.runner import run_scenario  # noqa: E402
 from pvi_cosim.core.atomic import save_figure, write_text  # noqa: E402
@@ -77,30 +78,8 @@ PAPER: dict[tuple[str, str], float] = {
 # The paper's literal reading is compared against the same figures as the adopted one.
 PAPER.update({(m, "tdc_literal"): v for (m, c), v in list(PAPER.items()) if c == "tdc"})
 
-#: Why simulation and paper differ, by (metric, case); shown where they differ by more than 10 %.
-WHY: dict[tuple[str, str], str] = {
-    ("transmissibility_peak", "passive"): "fitted (docs/calibration.md); the 0.2 Hz-bin peak also depends on "
-    "the ground-motion realisation (9.8-11.7 for seeds 1-3)",
-    ("transmissibility_rms_1_10hz", "passive"): "one lightly damped mode cannot meet both band RMS values at "
-    "the decay rate the 3.10 s settling time imposes (docs/calibration.md)",
-    ("transmissibility_rms_10_30hz", "passive"): "as for 1-10 Hz: a compromise of the two-parameter fit",
-    ("transmissibility_peak", "tdc"): "the peak sits at the desired dynamics' corner (omega_n = 22 rad/s, "
-    "the 6 Hz bin); the realistic rig's noise and levelling barely move it (0.274 idealised, `--idealised`)",
-    ("transmissibility_rms_1_10hz", "tdc"): "with omega_n = 22 rad/s the desired dynamics' corner is 3.5 Hz: "
-    "|T| in 1-10 Hz is set by it; the paper's rig, with the same printed gains, was somewhat better there",
-    ("transmissibility_rms_10_30hz", "tdc"): "above the corner |T| follows the desired dynamics; close to the paper",
-    ("settling_time_2pct_s", "tdc"): "the simulated loop realises the desired dynamics (critically damped, "
-    "omega_n = 22 rad/s) almost exactly. Of the candidates run by `pvi-cosim settling-study` (orifice valve, "
-    "accelerometer high-pass, table-top mode, the measured quantity) only a lightly damped table-top mode at "
-    "80-120 Hz seen by the accelerometer brings it to 0.7-1.3 s, and then the loop rings at the mode "
-    "(docs/findings.md)",
-    ("tde_error_ratio_seismic", "tdc"): "the converter noise is fitted to this figure (docs/calibration.md)",
-    ("tde_error_ratio_hammer", "tdc"): "H - Ĥ = H(t) - H(t - L) up to the differentiators: the 8 ms blow "
-    "(8 samples, valve saturated) dominates the rms of a record with one blow",
-    ("tde_error_ratio_combined", "tdc"): "as for the hammer: the blow dominates H - Ĥ",
-}
-LITERAL_WHY = ("the paper's gains as printed (f_n = 22 Hz) are outside the sampled loop's stable range "
-               "(docs/stability.md): the run limit-cycles or leaves its limits")
+#: The paper's section 1 on ref. [7]: "about 65 percent improvement of the settling time" with a PID.
+PAPER_PID_GAIN = 65.0
 
 
 @dataclass
@@ -114,6 +93,14 @@ class Report:
     rows: list[dict[str, Any]] = field(default_factory=list)
     wall_s: float = 0.0
     _tde: dict[tuple[str, str], dict[str, np.ndarray] | None] = field(default_factory=dict, repr=False)
+    _facts: notes.Facts | None = field(default=None, repr=False)
+
+    @property
+    def facts(self) -> notes.Facts:
+        """The numbers the notes quote, computed once (`report_notes`)."""
+        if self._facts is None:
+            self._facts = report_facts(self)
+        return self._facts
 
     @property
     def status(self) -> str:
@@ -231,8 +218,12 @@ def fig7(rep: Report, path: Path) -> Path | None:
         ax.loglog(fc, lv * 1e6, marker=".", label=f"payload, {case}", **CASE_STYLE.get(case, {}))
     fc = analysis.third_octave_centers(1.0, 100.0)
     for name in ("VC-A", "VC-B", "VC-C", "VC-D", "VC-E"):
-        ax.loglog(fc, signals.vc_curve(name, fc) * 1e6, color="0.6", lw=0.8)
-        ax.text(fc[-1], float(signals.vc_curve(name, fc[-1:])[0]) * 1e6, name, fontsize=7, color="0.4")
+        curve = signals.vc_curve(name, fc) * 1e6
+        ax.loglog(fc, curve, color="0.6", lw=0.8)
+        last = np.flatnonzero(np.isfinite(curve))
+        if last.size:  # the curve's name at its right end (the curves stop short of the last band)
+            k = int(last[-1])
+            ax.text(fc[k] * 1.05, curve[k], name, fontsize=7, color="0.3", va="center")
     ax.set(xlabel="1/3-octave band centre [Hz]", ylabel="rms velocity [µm/s]",
            title="Fig. 7: 1/3-octave spectra (seismic) against the BBN VC curves")
     ax.grid(True, which="both", alpha=0.3)
@@ -282,24 +273,44 @@ def fig8(rep: Report, path: Path) -> Path | None:
 
 
 def _time_figure(rep: Report, scen: str, path: Path, title: str, windows: Sequence[tuple[float, float]],
-                 base: bool) -> Path | None:
+                 base: bool, event: float | None = None) -> Path | None:
+    """Payload acceleration (and the ground's with `base`) in each time window; with `event` (a blow's
+    time) the 2 % settling band of each case's peak after it and each case's settling instant."""
     cases = _cases(rep, scen)
     if not cases:
         return None
-    fig, axes = plt.subplots(len(windows), 1, figsize=(9, 3.2 * len(windows)), squeeze=False)
+    fig, axes = plt.subplots(len(windows), 1, figsize=(10, 3.2 * len(windows)), squeeze=False)
     for ax, (lo, hi) in zip(axes[:, 0], windows, strict=True):
+        band = 0.0
         for i, case in enumerate(cases):
             c = _cols(rep, scen, case)
             if c is None or "plant.a_p" not in c:
                 continue
             sel = (c["time"] >= lo) & (c["time"] <= hi)
             if base and i == 0 and "base_acceleration" in c:
-                ax.plot(c["time"][sel], c["base_acceleration"][sel], color="k", lw=0.6, ls="-.", label="ground")
-            ax.plot(c["time"][sel], c["plant.a_p"][sel], lw=0.8, label=case,
-                    **CASE_STYLE.get(case, {}))
-        ax.set(xlabel="time [s]", ylabel="payload acceleration [m/s²]", title=f"{title} ({lo:g}-{hi:g} s)")
+                ax.plot(c["time"][sel], c["base_acceleration"][sel], color="k", lw=0.6, ls="-.",
+                        label="ground (base) acceleration")
+            style = CASE_STYLE.get(case, {})
+            ax.plot(c["time"][sel], c["plant.a_p"][sel], lw=0.8, label=f"payload, {case}", **style)
+            if event is not None:
+                cr = rep.runs[scen][case]
+                after = c["time"] >= event
+                if after.any():
+                    band = max(band, 0.02 * float(np.max(np.abs(c["plant.a_p"][after]))))
+                ts = cr.metrics.get("settling_time_2pct_s")
+                if ts is not None and lo <= event + ts <= hi:
+                    ax.axvline(event + ts, lw=0.8, ls=(0, (2, 2)), color=style.get("color", "k"),
+                               label=f"{case} settled: {ts:.3g} s after the blow")
+        zoom = ""
+        if band > 0:
+            ax.axhspan(-band, band, color="0.85", zorder=0, label=f"2 % band ±{band:.3g} m/s²")
+            if ax is axes[0, 0] and len(windows) > 1:
+                ax.set_ylim(-8 * band, 8 * band)  # the settling tail; the blow itself in the next panel
+                zoom = ", y zoomed to the band"
+        what = "payload and ground acceleration" if base else "payload acceleration"
+        ax.set(xlabel="time [s]", ylabel=f"{what} [m/s²]", title=f"{title} ({lo:g}-{hi:g} s{zoom})")
         ax.grid(True, alpha=0.3)
-        ax.legend(fontsize=7, loc="upper right")
+        ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
     return _save(fig, path)
 
 
@@ -327,7 +338,8 @@ def fig10(rep: Report, path: Path) -> Path | None:
         return None
     t0 = _force_time(rep, "hammer")
     return _time_figure(rep, "hammer", path, "Fig. 10: hammer blow, time response",
-                        [(t0 - 0.2, min(_stop(rep, "hammer"), t0 + 4.0)), (t0 - 0.02, t0 + 0.4)], base=False)
+                        [(t0 - 0.2, min(_stop(rep, "hammer"), t0 + 4.0)), (t0 - 0.02, t0 + 0.4)], base=False,
+                        event=t0)
 
 
 def fig11(rep: Report, path: Path) -> Path | None:
@@ -423,10 +435,12 @@ def _tde_figure(rep: Report, scen: str, path: Path, title: str, d_seismic: bool)
         d = -stability.plant_M_prime() * stability.plant_B() * s["v_base"]
         axes[2].plot(t, H - d, "b:", lw=0.7, label="H - d_seismic")
         axes[2].plot(t, d, "r-", lw=0.7, label="d_seismic (eq. 31)")
-    for ax in axes:
-        ax.set_ylabel("[V]")
+    # H and Ĥ are in the controller's units: the filtered valve voltage V_c' of eq. (23) [V].
+    labels = ["H and H - Ĥ [V]", "Ĥ and H - Ĥ [V]", "H - d_seismic, d_seismic [V]"]
+    for ax, label in zip(axes, labels, strict=False):
+        ax.set_ylabel(f"TDE: {label}", fontsize=8)
         ax.grid(True, alpha=0.3)
-        ax.legend(fontsize=7, loc="upper right")
+        ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
     axes[-1].set_xlabel("time [s]")
     axes[0].set_title(title)
     return _save(fig, path)
@@ -478,6 +492,11 @@ def _fmt(x: float | None) -> str:
     return f"{x:.4g}"
 
 
+def _paper(x: float | None) -> str:
+    """A paper's figure as printed there (every digit it gives: 9.8406, not 9.841)."""
+    return "—" if x is None else f"{x:g}"
+
+
 def _diff(paper: float | None, sim: float | None) -> float | None:
     if paper is None or sim is None or paper == 0:
         return None
@@ -505,6 +524,33 @@ def _message(cr: CaseRun) -> str:
     return msg
 
 
+def report_facts(rep: Report) -> notes.Facts:
+    """`report_notes.Facts` of this report: the scenarios as run, the sampled loop, the runs' metrics."""
+    nan = math.nan
+    ham = rep.scenarios.get("hammer")
+    seis = rep.scenarios.get("seismic")
+    tdc = ham.system("tdc").component("controller").parameters if ham is not None and "tdc" in ham.cases else {}
+    lit = (ham.system("tdc_literal").component("controller").parameters
+           if ham is not None and "tdc_literal" in ham.cases else {})
+    modes = notes.loop_facts(tdc) if tdc else {"real_pole": nan, "pair_hz": nan, "pair_zeta": nan}
+    width = nan
+    if ham is not None:
+        sources = disturbances.build_sources(ham.model.disturbances, ham.where, ham.path.parent)
+        blows = [src for src in sources.values() if isinstance(src, signals.Hammer)]
+        width = float(blows[0].width) if blows else nan
+    step = ham.model.experiment.step if ham is not None else nan
+    peak_hz = {case: float(cr.metrics["transmissibility_peak_freq"])
+               for case, cr in rep.runs.get("seismic", {}).items()
+               if cr.metrics.get("transmissibility_peak_freq") is not None}
+    return notes.Facts(
+        mbar_p=float(tdc.get("Mbar_p", nan)), zeta=float(tdc.get("zeta", nan)), f_n=float(tdc.get("f_n", nan)),
+        literal_f_n=float(lit.get("f_n", nan)), real_pole=modes["real_pole"], pair_hz=modes["pair_hz"],
+        pair_zeta=modes["pair_zeta"], resolution=float(seis.model.analysis.resolution) if seis else nan,
+        blow_ms=1e3 * width, blow_samples=round(width / step) if math.isfinite(width) else 0,
+        paper_settling_passive=PAPER[("settling_time_2pct_s", "passive")], paper_pid_gain=PAPER_PID_GAIN,
+        seed_peaks=notes.passive_seed_peaks(), peak_hz=peak_hz)
+
+
 def _note(row: dict[str, Any], rep: Report) -> str:
     metric, case = row["metric"], row["case"]
     scen = _scenario_of(metric)
@@ -514,16 +560,16 @@ def _note(row: dict[str, Any], rep: Report) -> str:
     if cr.result.status != "ok":
         # The cell says how the run ended and the run-status table gives its message; the note
         # says why, once for all the case's cells.
-        return LITERAL_WHY if case == "tdc_literal" else f"{scen} run {_ended(cr)}: {_message(cr)}"
+        return notes.literal_why(rep.facts) if case == "tdc_literal" else f"{scen} run {_ended(cr)}: {_message(cr)}"
     d = _diff(row["paper"], row["simulation"])
     if row["paper"] is None:
-        return {"pid": "the paper reports no PID figure (ref. [7]: about 65 % shorter settling than passive)",
-                "tdc_tuned": "beyond the paper (targets: the paper's TDC, and passive in 10-30 Hz)"}.get(case, "")
+        return notes.beyond_paper(case, metric, rep.facts)
     if d is None:
         return "not computable from this run"
     if abs(d) <= 10.0:
         return "agrees within 10 %"
-    why = WHY.get((metric, case), LITERAL_WHY if case == "tdc_literal" else "")
+    why = notes.WHY[metric, case](rep.facts) if (metric, case) in notes.WHY else (
+        notes.literal_why(rep.facts) if case == "tdc_literal" else "")
     if metric in ("tde_error_ratio_hammer", "tde_error_ratio_combined") and case != "tdc_literal":
         split = tde_split(rep, scen, case)
         if split is not None:
@@ -553,24 +599,58 @@ def _stability_lines(rep: Report) -> list[str]:
     return lines
 
 
+def _signed(x: float, digits: int) -> str:
+    """x to `digits` decimals without a minus sign on zero ("-0.00" reads as a negative margin)."""
+    return f"{round(x, digits) + 0.0:.{digits}f}"
+
+
+def _pct(d: float) -> str:
+    """A difference in per cent: whole per cents, one decimal below 1 % (never "-0 %")."""
+    if abs(d) < 0.05:
+        return "±0 %"
+    return f"{d:+.1f} %" if abs(d) < 1 else f"{d:+.0f} %"
+
+
+def _mode_text(rep: Report) -> str:
+    """How long the runs were, read from the scenarios as run."""
+    parts = []
+    for name, sc in rep.scenarios.items():
+        exp, a = sc.model.experiment, sc.model.analysis
+        text = f"{name} {exp.stop:g} s"
+        if disturbances.has_base_motion(sc.model.disturbances):
+            span = exp.stop - exp.start - a.transient
+            if a.averages:
+                text += f" ({a.transient:g} s transient + {a.averages} averages of {span / a.averages:g} s)"
+            else:
+                text += f" ({a.transient:g} s transient, every {1 / a.resolution:g} s segment averaged)"
+        parts.append(text)
+    runs = ", ".join(parts)
+    if rep.quick:
+        return f"QUICK mode: shortened runs ({runs}): the figures are NOT comparable with the paper's."
+    return f"Full runs: {runs}."
+
+
+def _cases_text(rep: Report) -> str:
+    f = rep.facts
+    return ("`passive` (controller off), "
+            f"`tdc` (the paper's gains M̄' = {f.mbar_p:g}, ζ = {f.zeta:g}, ω_n = {f.omega_n:.3g} rad/s: the adopted "
+            "reading of eq. (24), see docs/findings.md), "
+            f"`tdc_literal` (f_n = {f.literal_f_n:g} Hz, as printed), `pid` (tuned baseline, docs/pid.md), "
+            "`tdc_tuned` (beyond the paper, `pvi-cosim tune-tdc`).")
+
+
 def _blocks(rep: Report) -> list[tuple[str, Any]]:
     """Document content as blocks, rendered to both Markdown and HTML."""
     b: list[tuple[str, Any]] = [("h1", "pvi-cosim: reproduction of the PVI-TDC paper")]
-    mode = ("QUICK mode: shortened runs (hammer 3 s, seismic/combined 25 s, all segments averaged): "
-            "the figures are NOT comparable with the paper's." if rep.quick else
-            "Full runs: hammer 8 s, seismic 260 s (10 s transient + 50 averages of 5 s), combined 60 s.")
-    b.append(("p", f"{mode} Wall time {rep.wall_s:.0f} s. Cases: `passive` (controller off), `tdc` (the paper's "
-                    "gains M̄' = 0.04, ζ = 1, ω_n = 22 rad/s, L = 1 ms, a = 0.1 Hz: the adopted reading of eq. (24), "
-                    "see docs/findings.md), `tdc_literal` (ω_n = 2π·22 rad/s, as printed), `pid` (tuned baseline, "
-                    "docs/pid.md), `tdc_tuned` (beyond the paper, `pvi-cosim tune-tdc`)."))
+    b.append(("p", f"{_mode_text(rep)} Wall time {rep.wall_s:.0f} s. Cases: {_cases_text(rep)}"))
     b.append(("h2", "Paper vs simulation"))
-    header, body, notes = matrix(rep)
+    header, body, note_list = matrix(rep)
     b.append(("table", (header, body)))
     b.append(("p", "Cells: simulation, with the difference to the paper's figure in brackets where the paper has "
                    "one (TDC columns against the paper's TDC). A run that did not end ok shows how it ended "
                    "instead of numbers. [n] refers to the notes below."))
     b.append(("h2", "Notes"))
-    for i, (text, cells) in enumerate(notes, 1):
+    for i, (text, cells) in enumerate(note_list, 1):
         b.append(("li", f"[{i}] {text} ({', '.join(cells)})"))
     b.append(("h2", "Run status"))
     status = [[scen, case, _ended(cr) or "ok", _message(cr)]
@@ -581,7 +661,8 @@ def _blocks(rep: Report) -> list[tuple[str, Any]]:
                    "(valve, ZOH, leaky integrator, backward differences; pvi_cosim/stability.py) is narrower:"))
     for line in _stability_lines(rep):
         b.append(("li", line))
-    gm = ", ".join(f"{r:g}M: {float(stability.gain_margin_db(r)):.2f} dB" for r in (0.5, 0.8, 1.3, 1.9, 2.0, 2.2))
+    gm = ", ".join(f"{r:g}M: {_signed(float(stability.gain_margin_db(r)), 2)} dB"
+                   for r in (0.5, 0.8, 1.3, 1.9, 2.0, 2.2))
     b.append(("p", f"Paper's gain margins: {gm}."))
     b.append(("h2", "Figures"))
     for caption, path in rep.figures:
@@ -618,8 +699,8 @@ def matrix(rep: Report) -> tuple[list[str], list[list[str]], list[tuple[str, lis
             row = by_key.get((metric, case))
             return "" if row is None else _cell(row, rep, notes, f"{label} / {case}")
 
-        cells = [label, _fmt(PAPER.get((metric, "passive"))), *([cell("passive")] if "passive" in cases else []),
-                 _fmt(PAPER.get((metric, "tdc"))), *[cell(c) for c in cases if c != "passive"]]
+        cells = [label, _paper(PAPER.get((metric, "passive"))), *([cell("passive")] if "passive" in cases else []),
+                 _paper(PAPER.get((metric, "tdc"))), *[cell(c) for c in cases if c != "passive"]]
         body.append(cells)
     return header, body, [(text, _compact(where)) for text, where in notes.items()]
 
@@ -650,7 +731,7 @@ def _cell(row: dict[str, Any], rep: Report, notes: dict[str, list[str]], where: 
     if row["simulation"] is None:
         return "—" + ref
     d = _diff(row["paper"], row["simulation"])
-    return _fmt(row["simulation"]) + ("" if d is None else f" ({d:+.0f} %)") + ref
+    return _fmt(row["simulation"]) + ("" if d is None else f" ({_pct(d)})") + ref
 
 
 def _md_cell(x: str) -> str:
@@ -729,7 +810,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     width = max(len(m) for m, _, _ in METRICS)
     for row in rep.rows:
         if row["paper"] is not None or row["simulation"] is not None:
-            print(f"  {row['metric']:<{width}} {row['case']:<12} paper {_fmt(row['paper']):>8}  "
+            print(f"  {row['metric']:<{width}} {row['case']:<12} paper {_paper(row['paper']):>8}  "
                   f"simulation {_fmt(row['simulation']):>8}")
     if rep.status == "interrupted":
         return EXIT_INTERRUPTED
