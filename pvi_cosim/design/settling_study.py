@@ -83,6 +83,21 @@ def passive_seismic(plant: Mapping[str, Any]) -> dict[str, float]:
     return analysis.transmissibility_metrics(f, T)
 
 
+def valve_saturation(resp: Mapping[str, np.ndarray]) -> tuple[float, bool]:
+    """(share of the samples after the blow with the valve at its limit, whether hammer.yaml's own
+    saturation check calls the run a limit cycle): a settling time read from such a run is the
+    actuator's, not the loop's."""
+    from pvi_cosim.analysis import saturation
+    from pvi_cosim.core.resources import scenarios_dir
+    from pvi_cosim.scenario.schema import Scenario
+
+    spec = Scenario.load(scenarios_dir() / "hammer.yaml").model.saturation["controller.V_valve"]
+    t, v = resp["time"], np.asarray(resp["V_valve"], dtype=float)
+    after = t >= BLOW
+    share = float(np.mean(np.abs(v[after]) >= spec.limit)) if after.any() else math.nan
+    return share, saturation.first_violation(t, v, spec) is not None
+
+
 def study(horizon: float = 20.0, seismic: bool = False) -> list[dict[str, Any]]:
     rows = []
     for name, (opts, what) in OPTIONS.items():
@@ -92,6 +107,7 @@ def study(horizon: float = 20.0, seismic: bool = False) -> list[dict[str, Any]]:
         for q in QUANTITIES:
             row[f"tdc {q}"] = settling(tdc, q)
             row[f"passive {q}"] = settling(passive, q)
+        row["tdc valve saturated"], row["tdc limit cycle"] = valve_saturation(tdc)
         if seismic and (name == "baseline" or name.startswith("mode")):
             row.update({f"passive {k}": v for k, v in passive_seismic(plant).items()})
         rows.append(row)
@@ -110,6 +126,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"{row['option']}: {row['models']}")
         for q in QUANTITIES:
             print(f"    settling on {q:<28} tdc {row[f'tdc {q}']:8.4f} s   passive {row[f'passive {q}']:8.4f} s")
+        print(f"    tdc: valve at its limit for {100 * row['tdc valve saturated']:.0f} % of the samples after the "
+              f"blow; {'a limit cycle' if row['tdc limit cycle'] else 'no limit cycle'} by hammer.yaml's "
+              "saturation check")
         for k in ("transmissibility_peak", "transmissibility_rms_1_10hz", "transmissibility_rms_10_30hz"):
             if f"passive {k}" in row:
                 print(f"    passive {k} {row[f'passive {k}']:.4g}")
