@@ -173,7 +173,9 @@ def test_nyquist_figure(tmp_path, monkeypatch) -> None:
         np.testing.assert_allclose(tail, abs(1 - r), rtol=1e-3, atol=1e-6)
         assert (minus_one.get_xdata()[0], minus_one.get_ydata()[0]) == (-1, 0)
         # the gain margin of that circle, -20 log10 |1 - r| (inf never occurs in these ratios)
-        assert ax.get_title() == f"M̄ = {r:g} M   GM = {-20 * math.log10(abs(1 - r)):.2f} dB"
+        # (+ 0.0: at r = 2 the margin is -0.0, printed 0.00, never "-0.00 dB")
+        assert ax.get_title() == f"M̄ = {r:g} M   GM = {round(-20 * math.log10(abs(1 - r)), 2) + 0.0:.2f} dB"
+        assert "-0.00" not in ax.get_title()
     image = matplotlib.image.imread(path)
     assert image.shape[:2] == (round(8 * 110), round(12 * 110)) and np.std(image[..., :3]) > 0.05
 
