@@ -30,9 +30,10 @@ if signal.getsignal(signal.SIGTERM) is signal.SIG_IGN:
 
 TEST_FMUS = Path(__file__).parent / "fmus"
 
-# The passive isolator, linear: Table 2 of the paper (pneumatic stiffness n A^2 P0 / V_t) plus the
+# The passive isolator, linear: Table 2 of the paper (pneumatic stiffness n A^2 P0 / V_t, P0 = 3.51 bar
+# gauge = 4.52325 bar absolute, docs/plant.md) plus the
 # diaphragm defaults k_d, c_d of fmus/pvi_plant; written out here, not read from the plant.
-M_P, K_PASSIVE, C_PASSIVE = 87.0, 1.4 * 2.518e-3**2 * 3.51e5 / 2.978e-4 + 26100.0, 89.0
+M_P, K_PASSIVE, C_PASSIVE = 87.0, 1.4 * 2.518e-3**2 * (3.51e5 + 1.01325e5) / 2.978e-4 + 23080.0, 89.0
 
 pytest_plugins = ["pytester"]
 

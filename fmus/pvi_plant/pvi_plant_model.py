@@ -24,14 +24,16 @@ DEFAULTS: dict[str, float | int | bool] = {
     "m_p": 87.0,
     "A_p": 2.518e-3,
     "V_t": 2.978e-4,
-    "P0": 3.51e5,
+    # Absolute: the paper's 3.51 bar is a gauge reading (the chamber must carry the payload's weight;
+    # docs/plant.md, "P0: gauge, not absolute"), plus one standard atmosphere.
+    "P0": 3.51e5 + 1.01325e5,
     "R_gas": 286.9,
     "T_gas": 288.1,
     "n_poly": 1.4,
     "nonlinear_chamber": False,
     # Diaphragm stiffness and viscous damping, fitted to the passive figures (docs/calibration.md):
-    # optimum 26093 N/m, 88.883 N.s/m, rounded to keep clear of the settling-time jump at 88.88.
-    "k_d": 26100.0,
+    # optimum 23073 N/m, 88.883 N.s/m, rounded to keep clear of the settling-time jump at 88.88.
+    "k_d": 23080.0,
     "c_d": 89.0,
     "hyst_force": 0.0,
     "hyst_stiffness": 1e5,

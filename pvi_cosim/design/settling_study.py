@@ -29,7 +29,7 @@ BLOW = pid_tuning.BLOW_TIME
 OPTIONS: dict[str, tuple[dict[str, Any], str]] = {
     "baseline": ({}, "realistic rig (flow-control valve, IEPE corner 0.016 Hz, no structural mode)"),
     "orifice 7 bar": ({"valve_model": 1, "supply_pressure": 7.0e5}, "orifice valve, 7 bar abs supply"),
-    "orifice 4.5 bar": ({"valve_model": 1, "supply_pressure": 4.5e5}, "orifice valve, 4.5 bar abs supply"),
+    "orifice 5.5 bar": ({"valve_model": 1, "supply_pressure": 5.5e5}, "orifice valve, 5.5 bar abs supply"),
     "high-pass 0.1 Hz": ({"sensor_hp_hz": 0.1}, "accelerometer high-pass at its 0.1 Hz (5 %) lower limit"),
     "high-pass 0.5 Hz": ({"sensor_hp_hz": 0.5}, "a much stiffer coupling, 0.5 Hz"),
     "mode 80 Hz": ({"mode_hz": 80.0, "mode_zeta": 0.02}, "table-top mode at 80 Hz, zeta 0.02, seen by the sensor"),

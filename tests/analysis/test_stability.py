@@ -20,7 +20,7 @@ T2 = st.TABLE2_PLANT
 def test_paper_constants() -> None:
     assert st.plant_M() == pytest.approx(8.892e-5, rel=1e-3)
     assert st.plant_M_prime() == pytest.approx(0.8892, rel=1e-3)
-    assert B == pytest.approx(120.25, rel=1e-3)
+    assert B == pytest.approx(154.97, rel=1e-3)  # P0 = 3.51 bar gauge: 4.523 bar absolute
     assert K_D == pytest.approx(276.46, rel=1e-4) and K_P == pytest.approx(19107.6, rel=1e-4)
 
 
@@ -186,7 +186,7 @@ def test_nyquist_figure(tmp_path, monkeypatch) -> None:
 # tau q' = -q + K V, held over each sample (ZOH, matrix exponential); the discrete TDC law of
 # fmus/tdc_controller (Tustin velocity with the 0.1 Hz leak, backward-difference jerk, TDE
 # Hhat = Vp_{k-1} - Mbar jerk_k, u = Mbar (-2 zeta w_n a - w_n^2 v), valve inversion with tau/L).
-AP, MP, VT, P0, RG, TG, NP = 2.518e-3, 87.0, 2.978e-4, 3.51e5, 286.9, 288.1, 1.4
+AP, MP, VT, P0, RG, TG, NP = 2.518e-3, 87.0, 2.978e-4, 3.51e5 + 1.01325e5, 286.9, 288.1, 1.4  # P0: 3.51 bar gauge
 B_HAND = AP / MP * NP * AP * P0 / VT
 M_HAND = MP * VT / (AP * NP * RG * TG)
 K_V, TAU_V, LEAK_HZ = 1e-4, 0.005, 0.1

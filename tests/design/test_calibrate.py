@@ -12,7 +12,7 @@ from pvi_cosim.design import calibrate as cal
 pm = cal.plant_module()
 KD, CD = float(pm.DEFAULTS["k_d"]), float(pm.DEFAULTS["c_d"])
 
-#: What passive_figures gives for the calibrated defaults (k_d = 26100 N/m, c_d = 89 N s/m),
+#: What passive_figures gives for the calibrated defaults (k_d = 23080 N/m, c_d = 89 N s/m),
 #: seed 1, measured when the defaults were set (docs/calibration.md, results table).
 FIT = {
     "transmissibility_peak": 9.8114,
@@ -37,7 +37,7 @@ def figures() -> dict[str, float]:
 
 
 def test_defaults_are_the_calibrated_values():
-    assert (KD, CD) == (26100.0, 89.0)
+    assert (KD, CD) == (23080.0, 89.0)
     assert pm.DEFAULTS["hyst_force"] == 0.0  # hysteresis stays off: the fit does not use it
 
 
@@ -115,7 +115,7 @@ def test_calibrate_api_short_run():
     assert res.cost <= cal.objective(26000.0, 90.0)
     assert set(res.figures) >= set(cal.PAPER)
     assert "transmissibility_peak" in res.table()
-    assert res.natural_frequency == pytest.approx(math.sqrt((10462.17 + res.k_d) / 87) / (2 * math.pi), rel=1e-4)
+    assert res.natural_frequency == pytest.approx(math.sqrt((13482.34 + res.k_d) / 87) / (2 * math.pi), rel=1e-4)
 
 
 def test_calibrate_returns_a_point_it_evaluated(monkeypatch):

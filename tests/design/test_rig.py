@@ -84,9 +84,10 @@ def test_table_top_mode_gain_at_dc_and_at_resonance() -> None:
 
 def test_orifice_valve_flow_law() -> None:
     b = 0.528
-    plant = _plant(valve_model=1, supply_pressure=7.0e5, exhaust_pressure=1.0e5, critical_ratio=b)
+    # P0 = 3.51 bar abs here (the default is 4.523, docs/plant.md): both directions choked at P0
+    # (3.51/7 and 1/3.51 below b), flow ~ upstream pressure.
+    plant = _plant(valve_model=1, supply_pressure=7.0e5, exhaust_pressure=1.0e5, critical_ratio=b, P0=3.51e5)
     P0, K = plant.P0, plant.K
-    # Both directions choked at P0 (3.51/7 and 1/3.51 below b): flow ~ upstream pressure.
     fill, vent = plant.orifice_flow(1.0, P0), plant.orifice_flow(-1.0, P0)
     assert fill / -vent == pytest.approx(7.0e5 / P0)
     assert (fill - vent) / 2 == pytest.approx(K)  # mean gain at P0 = the paper's K

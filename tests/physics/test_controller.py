@@ -420,7 +420,7 @@ def test_fmu_sample_period_holds_outputs(fmu):
 # Ideal plant of eq. (7) with the valve lag of eq. (22), Table 2 numbers:
 #   v' = a,  a' = -B v + q/M + d,  tau q' = -q + K V_valve
 M_PLANT = 1.0 / ((2.518e-3 / 87.0) * (1.4 * 286.9 * 288.1 / 2.978e-4))  # kg/s per m/s3
-B_PLANT = (2.518e-3 / 87.0) * (1.4 * 2.518e-3 * 3.51e5 / 2.978e-4)  # 1/s2
+B_PLANT = (2.518e-3 / 87.0) * (1.4 * 2.518e-3 * (3.51e5 + 1.01325e5) / 2.978e-4)  # 1/s2; P0 = 3.51 bar gauge
 K_VALVE = 1e-4  # kg/s per V
 TAU = 0.005
 

@@ -30,7 +30,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "fmus" / "pvi_plant
 import pvi_plant_model as pm  # noqa: E402
 
 # Table 2 of the paper.
-M, A, VT, P0, R, T, N = 87.0, 2.518e-3, 2.978e-4, 3.51e5, 286.9, 288.1, 1.4
+# P0 absolute: the table's 3.51 bar is a gauge reading (docs/plant.md, "P0: gauge, not absolute").
+M, A, VT, P0, R, T, N = 87.0, 2.518e-3, 2.978e-4, 3.51e5 + 1.01325e5, 286.9, 288.1, 1.4
 B = N * A**2 * P0 / VT  # pneumatic stiffness [N/m]
 M_GAS0 = P0 * VT / (R * T)
 SENS = 10.0 / 9.80665

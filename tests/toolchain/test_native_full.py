@@ -47,7 +47,7 @@ RIG = {"sensor_noise_psd": 1.0e-14, "sensor_hp_hz": 0.0159, "conditioning_gain":
        "adc_bits": 16, "noise_seed": 1}
 
 # Table 2 of the paper, as in tests/test_plant.py.
-A, VT, P0, R, T, N, M = 2.518e-3, 2.978e-4, 3.51e5, 286.9, 288.1, 1.4, 87.0
+A, VT, P0, R, T, N, M = 2.518e-3, 2.978e-4, 3.51e5 + 1.01325e5, 286.9, 288.1, 1.4, 87.0  # P0: 3.51 bar gauge
 B = N * A**2 * P0 / VT
 M_GAS0 = P0 * VT / (R * T)
 
@@ -100,7 +100,8 @@ def _valve_and_blow() -> dict:
     {**RIG, "sensor_noise_rms": 0.003, "noise_bandwidth": 2000.0, "conditioning_gain": 40.0, "mode_hz": 45.0,
      "mode_zeta": 0.05, "sensor_hp_hz": 2.0},
     {**RIG, "valve_model": 1, "nonlinear_chamber": True, "hyst_force": 5.0},
-    {"valve_model": 1, "supply_pressure": 4.0e5, "critical_ratio": 0.3, "exhaust_pressure": 3.0e5},
+    # supply and exhaust close to P0 (4.523 bar abs): both flows subsonic at this critical ratio
+    {"valve_model": 1, "supply_pressure": 5.2e5, "critical_ratio": 0.3, "exhaust_pressure": 3.9e5},
 ])
 def test_native_plant_equals_python_plant(fmus: dict[str, Path], start: dict) -> None:
     """Every output of the native plant is PviPlant's: same parameters, same inputs (valve, blow, base)."""
