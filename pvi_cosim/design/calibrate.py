@@ -3,9 +3,9 @@
 The paper (Table 2) gives only the pneumatic spring, ``B = n A_p^2 P0 / V_t = 13 482 N/m`` (P0 = 3.51
 bar gauge, docs/plant.md), i.e. 1.98 Hz with the 87 kg payload; its passive measurements (Fig. 8,
 Table 3, section 4.2.2) belong to a stiffer, lightly damped isolator. The difference is the rubber
-diaphragm, left un-modeled in the paper (``E_diaphragm`` of eq. (1)) and modeled in the plant as a spring ``k_d`` and a viscous
-damper ``c_d`` between base and payload. This module fits ``k_d`` and ``c_d`` to the four passive
-figures the paper reports, as *the paper's estimators would report them*:
+diaphragm, left un-modeled in the paper (``E_diaphragm`` of eq. (1)) and modeled in the plant as a
+spring ``k_d`` and a viscous damper ``c_d`` between base and payload. This module fits ``k_d`` and
+``c_d`` to the four passive figures the paper reports, as *the paper's estimators would report them*:
 
 * ``transmissibility_peak`` (9.8406), ``transmissibility_rms_1_10hz`` (2.8345) and
   ``transmissibility_rms_10_30hz`` (0.0445): eq. (27) H1 estimate, Hann window, 0.2 Hz bins, 50
