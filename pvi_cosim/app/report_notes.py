@@ -130,10 +130,11 @@ WHY: dict[tuple[str, str], Callable[[Facts], str]] = {
         f"above the loop's pair at {f.pair_hz:.3g} Hz |T| rolls off; the simulated rig isolates somewhat better "
         "there than the paper's"),
     ("settling_time_2pct_s", "tdc"): lambda f: (
-        f"the sampled loop is not the desired dynamics ({_desired(f)}): {_loop(f)}. Of the candidates run by "
-        "`pvi-cosim settling-study` (orifice valve, accelerometer high-pass, table-top mode, the measured "
-        "quantity) only a lightly damped table-top mode seen by the accelerometer comes near the paper's figure, and those runs are valve limit cycles by the "
-        "scenario's own saturation check, not a settling loop (docs/findings.md)"),
+        f"the sampled loop is not the desired dynamics ({_desired(f)}): {_loop(f)}. Of the candidates "
+        "run by `pvi-cosim settling-study` (orifice valve, accelerometer high-pass, table-top mode, the "
+        "measured quantity) only a lightly damped table-top mode seen by the accelerometer comes near the "
+        "paper's figure, and those runs are valve limit cycles by the scenario's own saturation check, "
+        "not a settling loop (docs/findings.md)"),
     ("tde_error_ratio_seismic", "tdc"): lambda f: "the converter noise is fitted to this figure (docs/calibration.md)",
     ("tde_error_ratio_hammer", "tdc"): lambda f: (
         f"H - Ĥ = H(t) - H(t - L) up to the differentiators: the {f.blow_ms:.3g} ms blow ({f.blow_samples} "
