@@ -123,7 +123,10 @@ def run_scenario(scenario: Scenario, out_dir: Path | str, *, cases: list[str] | 
             record.add_files(scenario_figures(run, scenario, out_dir))
     finally:
         record.set(not_run=[c for c in systems if c not in {cr.name for cr in run.cases}])
-        record.finish(run.status)
+        try:
+            record.finish(run.status)
+        except KeyboardInterrupt:
+            run.interrupted = True  # a held-back signal, delivered again as the record's write ended
     return run
 
 
@@ -139,7 +142,8 @@ def result_names(scenario: Scenario) -> list[str]:
 
 def _record(scenario: Scenario, out_dir: Path, systems: dict[str, System], *, engine: str,
             formats: tuple[str, ...], command: str, previous: Path | None) -> RunRecord:
-    """run.json of this run, written once before the first case."""
+    """run.json of this run; first written with the first case's files (a folder never holds a record
+    of a run that wrote nothing), then after every case and at the end."""
     fmus = {case: {c.name: str(Path(c.fmu).resolve()) for c in system.components}
             for case, system in systems.items()}
     record = RunRecord(
@@ -150,7 +154,6 @@ def _record(scenario: Scenario, out_dir: Path, systems: dict[str, System], *, en
         cases_requested=list(systems), engine=engine, formats=list(formats),
         fmus=fmu_entries(Path(p) for comps in fmus.values() for p in comps.values()), case_fmus=fmus,
         previous=None if previous is None else previous.name + "/")
-    record.write()
     return record
 
 

@@ -4,7 +4,7 @@ Every command that writes results (`run`, `simulate`, `report`, `sweep`) keeps a
 the command line, the resolved scenario as run and its overrides, the versions of Python and of the
 libraries the numbers depend on, each FMU's path and sha256, start and end times, and the status of
 every case with the files it wrote. The record is rewritten (atomically) as each case ends, so an
-interrupted or killed run leaves one that says how far it got ("status": "running").
+interrupted or killed run leaves one that says how far it got ("status": "running" if killed).
 
 A result folder holds one run's results only. Before a run writes into a folder that holds an earlier
 run's results, `retire_previous` moves them into `previous/` (an older `previous/` is replaced): a

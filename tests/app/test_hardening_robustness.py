@@ -307,7 +307,10 @@ def test_figure_that_fails_to_write_leaves_no_truncated_png(tmp_path, capsys, mo
     monkeypatch.setattr(atomic, "_fault_hook", hook)
     assert main(["run", str(write_scenario(tmp_path)), "--out", str(out), "--quiet"]) == 1
     assert "response.png: cannot write results" in one_error_line(capsys)
-    assert (out / "response.png").read_bytes() == b"old figure"
+    # The earlier run's figure went to previous/ before the run (a folder holds one run), whole; the
+    # failed write left no truncated response.png in its place.
+    assert (out / "previous" / "response.png").read_bytes() == b"old figure"
+    assert not (out / "response.png").exists()
     assert not list(out.glob(".*"))
     assert {"passive.csv", "tdc.csv", "metrics.json"} <= {p.name for p in out.iterdir()}
 
