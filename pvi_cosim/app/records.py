@@ -15,18 +15,19 @@ if TYPE_CHECKING:
 
 def simulate_record(out: Path, fmu: Path, settings: dict[str, Any]) -> RunRecord:
     """`OUT.run.json` beside simulate's result file `OUT.csv`: simulate writes single files, often several
-    into one folder (the current one), so its record is named after the file it describes."""
+    into one folder (the current one), so its record is named after the file it describes. Written by
+    `finish` only, after the result: an input refused on the way leaves nothing."""
     record = RunRecord("simulate", out.parent, path=out.with_name(f"{out.stem}.run.json"),
                        fmus=fmu_entries([fmu]), settings=settings)
     input_file = settings.get("input_file")
     if input_file:
         record.set(input_file={"path": str(Path(input_file).resolve()), "sha256": sha256(Path(input_file))})
-    record.write()
     return record
 
 
 def sweep_record(sweep: Sweep, out_dir: Path) -> RunRecord:
-    """run.json of a sweep folder, written before the first point (the status is filled in at the end)."""
+    """run.json of a sweep folder, written by `finish_sweep_record` when the sweep ends (a refused
+    scheduler or sweep leaves none; the points themselves are stored as they finish)."""
     base = sweep.base
     comps = base.system(sweep.case).components
     record = RunRecord(
@@ -38,7 +39,6 @@ def sweep_record(sweep: Sweep, out_dir: Path) -> RunRecord:
                   "resolved": base.model.model_dump(mode="json")},
         fmus=fmu_entries(Path(c.fmu) for c in comps),
         case_fmus={sweep.case: {c.name: str(Path(c.fmu).resolve()) for c in comps}})
-    record.write()
     return record
 
 

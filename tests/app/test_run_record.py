@@ -124,6 +124,11 @@ def test_simulate_writes_a_record_beside_its_file(tmp_path, capsys):
     (fmu,) = doc["fmus"]
     assert doc["fmus"][fmu]["sha256"] == hashlib.sha256(Path(fmu).read_bytes()).hexdigest()
     assert doc["settings"]["stop"] == 0.01
+    # An input the master refuses before it runs (1.5 for an Integer) leaves neither result nor record.
+    bad = tmp_path / "bad_out.csv"
+    assert main(["simulate", str(build_all()["PviPlant"]), "--stop", "0.01", "-o", str(bad), "--quiet",
+                 "--set", "adc_bits=1.5"]) == 2
+    assert not bad.exists() and not (tmp_path / "bad_out.run.json").exists()
 
 
 def test_previous_files_never_leave_the_folder(tmp_path):
