@@ -177,6 +177,12 @@ def run(args: argparse.Namespace) -> int:
         check_target(out)  # a folder, FIFO, link there: refused before the run
         refuse_inputs([out], [path, args.input_file])
     written: list[Path] = []
+    from pvi_cosim.app.records import simulate_record
+
+    # OUT.run.json beside the result (none for -o -): written once the result is
+    run_record = None if to_stdout else simulate_record(out, path, {
+        "start": start, "stop": stop, "step": step, "output_interval": interval, "tolerance": args.tolerance,
+        "set": list(args.set), "input_file": args.input_file, "record": record, "formats": formats})
 
     def save(result: RunResult) -> None:
         # called by the master before it terminates and frees the FMU (cosim.case_files)
@@ -205,6 +211,11 @@ def run(args: argparse.Namespace) -> int:
         raise BadInput(f"{path}: {result.message}")  # nothing ran: the FMU cannot be instantiated here
     if not written and not to_stdout:
         save(result)
+    if run_record is not None:
+        run_record.add_files(written)
+        run_record.case(comp, status=result.status, message=result.message, rows=int(len(result.time)),
+                        wall_time_s=round(result.wall_time_s, 3), files=[p.name for p in written])
+        run_record.finish(result.status)
     shown = "standard output" if to_stdout else (written[0] if len(written) == 1 else out.with_suffix(".*"))
     out = shown  # type: ignore[assignment]
     if result.status == "interrupted":
