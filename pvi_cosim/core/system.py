@@ -29,13 +29,38 @@ class VarRef:
         return cls(component, variable)
 
 
+#: the interfaces a component can run through ("auto": co-simulation when the FMU has it, else model exchange)
+INTERFACES = ("auto", "co-simulation", "model-exchange")
+#: the solvers of a model-exchange component: CVode (variable step, BDF) and fixed-step explicit methods
+SOLVER_METHODS = ("cvode", "euler", "rk4")
+
+
+@dataclass(frozen=True)
+class SolverOptions:
+    """How a model-exchange component is integrated over each communication interval (docs/model-exchange.md).
+
+    `rtol`/`atol`: CVode's tolerances (default: the run's tolerance, else the FMU's DefaultExperiment one,
+    else 1e-6; `atol` default rtol times each state's nominal value). `max_step`: CVode's largest step
+    (default: no limit inside the interval); for euler and rk4 the step itself (default: the
+    communication step), shortened so that a whole number of steps fills the interval.
+    """
+
+    method: str = "cvode"
+    rtol: float | None = None
+    atol: float | None = None
+    max_step: float | None = None
+
+
 @dataclass
 class Component:
-    """One FMU in the system: its instance name, file and parameter values (by variable name)."""
+    """One FMU in the system: its instance name, file and parameter values (by variable name); the
+    interface it runs through and, for model exchange, its solver."""
 
     name: str
     fmu: Path
     parameters: dict[str, Any] = field(default_factory=dict)
+    interface: str = "auto"
+    solver: SolverOptions = field(default_factory=SolverOptions)
 
 
 @dataclass(frozen=True)

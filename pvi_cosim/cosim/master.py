@@ -42,6 +42,7 @@ from pvi_cosim.cosim.typed_plan import TypedPlan, build_typed_plan, needs_typed
 from pvi_cosim.cosim.validate import ALGORITHMS, Checked, RunSpec, validate
 from pvi_cosim.cosim.watchdog import StepWatchdog
 from pvi_cosim.fmi.fmu import FmuInstance
+from pvi_cosim.fmi.me_unit import open_unit
 
 __all__ = ["ALGORITHMS", "RunResult", "RunSpec", "Unstable", "simulate", "execute"]
 
@@ -124,7 +125,8 @@ def execute(checked: Checked, *, progress: bool | Callable[[int, int], None] = F
                 for comp in checked.system.components:
                     phase.what, phase.component = f"fmi{checked.infos[comp.name].version[0]}Instantiate", comp.name
                     inst[comp.name] = stack.enter_context(
-                        FmuInstance(checked.infos[comp.name], comp.name, logging_on=checked.logging(comp.name)))
+                        open_unit(checked.infos[comp.name], comp.name, interface=comp.interface, solver=comp.solver,
+                                  logging_on=checked.logging(comp.name), step=grid.step))
         except SimulationError as exc:
             return RunResult(time=np.zeros(0), columns={}, status="failed", message=str(exc), error=exc)
         except KeyboardInterrupt:

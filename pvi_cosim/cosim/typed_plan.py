@@ -46,9 +46,11 @@ class TypedPlan:
 
 
 def needs_typed(checked: Checked) -> bool:
-    """True unless every FMU is FMI 2.0 and every variable the run touches is a Real copied as is."""
+    """True unless every FMU is FMI 2.0 co-simulation and every variable the run touches is a Real copied as is."""
     if any(info.version != "2.0" for info in checked.infos.values()):
         return True
+    if any(checked.infos[c.name].interface(c.interface) == "model-exchange" for c in checked.system.components):
+        return True  # a model-exchange unit steps through its solver, not a C doStep
     if any(c.convert is not None or c.scale is not None for c in checked.connections):
         return True
     refs = [*[c.source for c in checked.connections], *[c.target for c in checked.connections],

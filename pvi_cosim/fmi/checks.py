@@ -6,7 +6,7 @@ from pathlib import Path
 
 from pvi_cosim.core import si_units
 from pvi_cosim.core.errors import BadInput
-from pvi_cosim.core.system import Connection, System, VarRef
+from pvi_cosim.core.system import Component, Connection, System, VarRef
 from pvi_cosim.fmi.fmu import FmuInfo, Variable, coerce
 from pvi_cosim.fmi.types import connection_rule
 
@@ -72,6 +72,7 @@ def check_system(system: System, infos: dict[str, FmuInfo], where: str = "") -> 
                 raise BadInput(f"{prefix}inputs.{signal}: {ref} is already driven by {targets[ref]}")
             targets[ref] = f"inputs.{signal}"
     for comp in system.components:
+        check_unit_kind(comp, infos[comp.name], f"{prefix}components.{comp.name}")
         for pname, value in comp.parameters.items():
             v = var(VarRef(comp.name, pname), f"components.{comp.name}.parameters.{pname}")
             if v.causality not in ("parameter", "input") and v.variability != "tunable":
@@ -115,3 +116,15 @@ def _check_connection(conn: Connection, src: Variable, dst: Variable, infos: dic
         raise BadInput(f"{key}: {what} ({match.detail}); fix the unit, or give `scale:` to accept it as it is")
     elif match.kind in ("mismatch", "offset"):
         raise BadInput(f"{key}: {what} ({match.detail}); insert a scaling or fix the mapping")
+
+
+def check_unit_kind(comp: Component, info: FmuInfo, key: str) -> None:
+    """The component's interface exists in its FMU and its solver options can work; BadInput under `key`."""
+    from pvi_cosim.fmi.me_unit import check_solver
+
+    try:
+        interface = info.interface(comp.interface)
+    except BadInput as exc:
+        raise BadInput(f"{key}.interface: {str(exc).partition(': ')[2]}") from None
+    if interface == "model-exchange":
+        check_solver(comp.solver, f"{key}.solver")

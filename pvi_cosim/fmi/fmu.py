@@ -95,9 +95,9 @@ class FmuInfo:
             raise BadInput(f"{self.path}: not a readable FMU ({exc})") from None
         if md.fmiVersion not in ("2.0", "3.0"):
             raise BadInput(f"{self.path}: FMI {md.fmiVersion} FMU; pvi-cosim runs FMI 2.0 and 3.0 co-simulation FMUs")
-        if md.coSimulation is None:
-            raise BadInput(f"{self.path}: FMU has no co-simulation interface (model exchange or scheduled "
-                           "execution only)")
+        if md.coSimulation is None and md.modelExchange is None:
+            raise BadInput(f"{self.path}: FMU has neither a co-simulation nor a model-exchange interface "
+                           "(scheduled execution only), which pvi-cosim cannot run")
         self.version = md.fmiVersion
         self.model_description = md
         self.model_name = md.modelName
@@ -117,6 +117,25 @@ class FmuInfo:
         if clocks:
             raise BadInput(f"{self.path}: FMI 3.0 FMU with clocks ({', '.join(clocks[:3])}): clocks need event "
                            "mode, which pvi-cosim does not use (it runs co-simulation without event mode)")
+
+    @property
+    def interfaces(self) -> tuple[str, ...]:
+        """The FMU's interfaces pvi-cosim can run: "co-simulation", "model-exchange" or both."""
+        md = self.model_description
+        return tuple(name for name, part in (("co-simulation", md.coSimulation), ("model-exchange", md.modelExchange))
+                     if part is not None)
+
+    def interface(self, wanted: str = "auto") -> str:
+        """The interface a run uses: `wanted`, or with "auto" co-simulation when the FMU has it, else
+        model exchange; BadInput when the FMU does not have the one asked for."""
+        have = self.interfaces
+        if wanted == "auto":
+            return have[0]
+        if wanted not in have:
+            other = " or ".join(have)
+            raise BadInput(f"{self.path}: FMU has no {wanted} interface (it has {other}): set interface: "
+                           f"{have[0]} or auto")
+        return wanted
 
     @property
     def default_tolerance(self) -> float | None:
@@ -236,34 +255,45 @@ class FmuInstance:
         self.fast: FastPath | None = None
         try:
             archive.extract(info.path, Path(self._unzipdir), "FMU")
-            md = info.model_description
-            ident = md.coSimulation.modelIdentifier
-            if self.version == "2.0":
-                self._fmu = FMU2Slave(guid=md.guid, unzipDirectory=self._unzipdir, modelIdentifier=ident,
-                                      instanceName=instance_name)
-                self._callbacks = self._make_callbacks()
-                self._fmu.instantiate(callbacks=self._callbacks, loggingOn=self.logging_on)
-            else:
-                self._fmu = FMU3Slave(guid=md.guid, unzipDirectory=self._unzipdir, modelIdentifier=ident,
-                                      instanceName=instance_name)
-                # No event mode, no early return, no intermediate update: the FMU handles its
-                # events inside doStep (FMI 3.0, co-simulation without event mode).
-                self._fmu.instantiate(loggingOn=self.logging_on, eventModeUsed=False, earlyReturnAllowed=False,
-                                      logMessage=self._log3)
-            self._instantiated = True
+            self._instantiate(instance_name)
             if not isinstance(logging_on, bool) and list(logging_on):
                 self._call(f"fmi{self.version[0]}SetDebugLogging", self._fmu.setDebugLogging, True,
                            list(logging_on))
-        except SimulationError:
+        except (SimulationError, BadInput):
             self.close()
             raise
         except Exception as exc:
             self.close()
             raise SimulationError(f"{instance_name}: cannot instantiate {info.path.name}: {exc}",
                                   component=instance_name, time=None, log=list(self.log)) from None
-        fn = self._fmu._functions
-        self._fn = fn
+        self._fn = self._fmu._functions
         self._c_obj = ctypes.c_void_p(self._fmu.component)
+        self._bind()
+
+    def _instantiate(self, instance_name: str) -> None:
+        """Load the FMU's co-simulation interface and instantiate it (a model-exchange unit overrides this)."""
+        md = self.info.model_description
+        if md.coSimulation is None:
+            raise BadInput(f"{self.info.path}: FMU has no co-simulation interface (model exchange only): run it "
+                           "with interface: model-exchange (or auto)")
+        ident = md.coSimulation.modelIdentifier
+        if self.version == "2.0":
+            self._fmu = FMU2Slave(guid=md.guid, unzipDirectory=self._unzipdir, modelIdentifier=ident,
+                                  instanceName=instance_name)
+            self._callbacks = self._make_callbacks()
+            self._fmu.instantiate(callbacks=self._callbacks, loggingOn=self.logging_on)
+        else:
+            self._fmu = FMU3Slave(guid=md.guid, unzipDirectory=self._unzipdir, modelIdentifier=ident,
+                                  instanceName=instance_name)
+            # No event mode, no early return, no intermediate update: the FMU handles its
+            # events inside doStep (FMI 3.0, co-simulation without event mode).
+            self._fmu.instantiate(loggingOn=self.logging_on, eventModeUsed=False, earlyReturnAllowed=False,
+                                  logMessage=self._log3)
+        self._instantiated = True
+
+    def _bind(self) -> None:
+        """The hot path's entry points, after instantiation."""
+        fn = self._fn
 
         def addr(name: str) -> int:
             return ctypes.cast(fn[name], ctypes.c_void_p).value or 0

@@ -28,7 +28,7 @@ from pydantic import (
 
 from pvi_cosim.core.errors import BadInput
 from pvi_cosim.core.limits import MAX_DEPTH, name_problem, number_problem, whole_steps
-from pvi_cosim.core.system import Component, Connection, System, VarRef
+from pvi_cosim.core.system import Component, Connection, SolverOptions, System, VarRef
 from pvi_cosim.fmi.fmu import FmuInfo
 from pvi_cosim.fmi.roles import check_role
 from pvi_cosim.toolchain.build import BUILTIN, builtin_path
@@ -74,8 +74,19 @@ def _check_ref(value: str) -> str:
     return value
 
 
+class SolverModel(_Strict):
+    method: Literal["cvode", "euler", "rk4"] = Field(default="cvode", description="the integrator of a "
+                                                     "model-exchange component (docs/model-exchange.md)")
+    rtol: Annotated[Finite, Field(gt=0)] | None = None
+    atol: Annotated[Finite, Field(gt=0)] | None = None
+    max_step: Annotated[Finite, Field(gt=0)] | None = None
+
+
 class ComponentModel(_Strict):
     fmu: str = Field(min_length=1, description="built-in FMU name or path to a .fmu (relative to the file)")
+    interface: Literal["auto", "co-simulation", "model-exchange"] = Field(
+        default="auto", description="auto: co-simulation when the FMU has it, else model exchange")
+    solver: SolverModel = Field(default_factory=SolverModel, description="model exchange only")
     role: Literal["plant", "controller", "levelling"] | None = Field(
         default=None, description="checked by roles.check_role")
     map: dict[str, str] = Field(default_factory=dict, description="role variable name -> the FMU's name")
@@ -629,7 +640,8 @@ class Scenario:
                     fmu_value, key = overlay[name].fmu, f"cases.{case}.components.{name}.fmu"
                     params = {}  # a replaced FMU does not inherit parameters meant for another
                 params.update(overlay[name].parameters)
-            components.append(Component(name, self.resolve_fmu(fmu_value, key), params))
+            components.append(Component(name, self.resolve_fmu(fmu_value, key), params, comp.interface,
+                                        SolverOptions(**comp.solver.model_dump())))
         connections = [Connection(VarRef.parse(c.source), VarRef.parse(c.to), c.convert, c.scale)
                        for c in m.connections]
         inputs = {s: [VarRef.parse(r) for r in refs] for s, refs in m.inputs.routes().items()}

@@ -1,4 +1,5 @@
-"""Build the C test FMUs of this folder (FMI 2.0 in fmi2/, FMI 3.0 in fmi3/) with gcc.
+"""Build the C test FMUs of this folder (FMI 2.0 in fmi2/, FMI 3.0 in fmi3/; model
+exchange in fmi2me/ and fmi3me/, whose model bodies in me/ both versions share) with gcc.
 
 Each model folder holds `model.c` and `modelDescription.xml`; the frame of its FMI version
 (`frame.h`) and `stubs.c` supply the rest of the API. The headers are fmpy's (`fmpy/c-code`).
@@ -40,12 +41,14 @@ def build(model_dir: Path, out_dir: Path) -> Path:
     md = ET.parse(model_dir / "modelDescription.xml").getroot()
     version = md.attrib["fmiVersion"]
     cs = md.find("CoSimulation")
-    assert cs is not None, model_dir
-    ident = cs.attrib["modelIdentifier"]
+    me = md.find("ModelExchange")
+    assert cs is not None or me is not None, model_dir
+    ident = (cs if cs is not None else me).attrib["modelIdentifier"]
     frame = model_dir.parent
-    sources = [model_dir / "model.c", HERE / "stubs.c"]
+    # a model-exchange frame (fmi2me/, fmi3me/) defines every function fmpy resolves: no stubs
+    sources = [model_dir / "model.c"] if cs is None else [model_dir / "model.c", HERE / "stubs.c"]
     digest = hashlib.sha256()
-    for f in [*sources, frame / "frame.h", model_dir / "modelDescription.xml"]:
+    for f in [*sources, frame / "frame.h", model_dir / "modelDescription.xml", *sorted((HERE / "me").glob("*.h"))]:
         digest.update(f.read_bytes())
     fmu = out_dir / ident / f"{digest.hexdigest()[:12]}" / f"{ident}.fmu"
     if fmu.is_file():

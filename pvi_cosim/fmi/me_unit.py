@@ -1,0 +1,309 @@
+"""A Model Exchange FMU (FMI 2.0 or 3.0) as a unit of the master: the same call surface as a
+co-simulation `FmuInstance` (initialize, typed ports, do_step(t, h), close), its `do_step`
+integrating the FMU's states over the communication interval with a solver (`fmi.solvers`).
+
+Per interval [t, t + h] (FMI 2.0 section 3.1, FMI 3.0 section 3.1; docs/model-exchange.md):
+- the inputs the master set at t are held over the interval (zero-order hold), so the right-hand side
+  may jump at t: the solver restarts there;
+- the solver steps one step at a time, never past the interval's end or the FMU's next time event;
+  after every step the unit sets time and states, and calls CompletedIntegratorStep when the FMU asks
+  for it (a step event when it answers enterEventMode);
+- a time event (the step reached nextEventTime), a state event (an event indicator changed sign,
+  located by the solver) or a step event: EnterEventMode, the event iteration
+  (NewDiscreteStates / UpdateDiscreteStates until no new discrete states are needed),
+  EnterContinuousTimeMode, the states read back and the solver restarted;
+- an event falling on t + h is handled inside the interval, so the outputs at t + h are the values
+  after it (as fmpy's simulate_fmu records them).
+Discrete-time inputs may only change in event mode: a port holding one enters event mode to set it. The
+solver restarts at a step's start only when an input changed.
+"""
+
+from __future__ import annotations
+
+import ctypes
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from fmpy.fmi2 import FMU2Model
+from fmpy.fmi3 import FMU3Model
+
+from pvi_cosim.core.errors import BadInput, SimulationError
+from pvi_cosim.core.system import SolverOptions
+from pvi_cosim.fmi.fmu import FmuInfo, FmuInstance
+from pvi_cosim.fmi.solvers import CVode, FixedStep, Integrator
+from pvi_cosim.fmi.typed_port import TypedPort
+
+_PD = ctypes.POINTER(ctypes.c_double)
+#: the event iteration gives up after this many rounds (an FMU that always needs new discrete states)
+MAX_EVENT_ITERATIONS = 1000
+DEFAULT_RTOL = 1e-6
+
+
+def _close(a: float, b: float) -> bool:
+    # communication points are start + k*step and event times the FMU's own doubles: equal to rounding
+    return abs(a - b) <= 1e-12 * max(1.0, abs(a), abs(b))
+
+
+class _InputPort:
+    """A typed port holding inputs of a model-exchange unit: tells the unit when a value changed (the
+    solver then restarts at the step's start) and sets discrete-time inputs in event mode, with the
+    event iteration after them."""
+
+    def __init__(self, unit: MeInstance, port: TypedPort, discrete: bool) -> None:
+        self._unit, self._port, self._discrete = unit, port, discrete
+        self._last = [bytes(g.values) for g in port.groups]
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._port, name)
+
+    def set(self) -> tuple[str, int] | None:
+        unit, port = self._unit, self._port
+        now = [bytes(g.values) for g in port.groups]
+        if now == self._last:
+            return port.set()
+        self._last = now
+        unit.inputs_changed = True
+        if not (self._discrete and unit.continuous_mode):
+            return port.set()
+        unit.enter_event_mode()
+        bad = port.set()
+        if bad is None:
+            unit.event_iteration()
+        return bad
+
+
+class MeInstance(FmuInstance):
+    """An instantiated Model Exchange FMU driven by a solver; a context manager like `FmuInstance`.
+
+    `solver`: the method (cvode, euler, rk4) and its tolerances or step (`core.system.SolverOptions`);
+    `step`: the step of euler and rk4 when the options give no `max_step` (the master's communication step).
+    """
+
+    def __init__(self, info: FmuInfo, instance_name: str, *, solver: SolverOptions | None = None,
+                 logging_on: bool | Sequence[str] = False, log_size: int = 200, step: float = 1e-3) -> None:
+        self.solver_options = solver or SolverOptions()
+        #: the fixed-step methods' step when `solver.max_step` is not given (the communication step)
+        self._default_step = step
+        self.continuous_mode = False
+        #: an input changed since the last step (set by the unit's input ports)
+        self.inputs_changed = True
+        self._integrator: Integrator | None = None
+        self._next_event: float | None = None
+        self.events = {"time": 0, "state": 0, "step": 0}
+        md = info.model_description
+        if md.modelExchange is None:
+            raise BadInput(f"{info.path}: FMU has no model-exchange interface: run it with interface: "
+                           "co-simulation (or auto)")
+        self.nx = int(md.numberOfContinuousStates)
+        self.nz = int(md.numberOfEventIndicators)
+        # fmpy reads FMI 2.0's completedIntegratorStepNotNeeded and 3.0's needsCompletedIntegratorStep into this
+        self._needs_completed = bool(md.modelExchange.needsCompletedIntegratorStep)
+        super().__init__(info, instance_name, logging_on=logging_on, log_size=log_size)
+
+    def _instantiate(self, instance_name: str) -> None:
+        md = self.info.model_description
+        ident = md.modelExchange.modelIdentifier
+        if self.version == "2.0":
+            self._fmu = FMU2Model(guid=md.guid, unzipDirectory=self._unzipdir, modelIdentifier=ident,
+                                  instanceName=instance_name)
+            self._callbacks = self._make_callbacks()
+            self._fmu.instantiate(callbacks=self._callbacks, loggingOn=self.logging_on)
+            self._derivatives = self._fmu.getDerivatives
+            self._update = self._fmu.newDiscreteStates
+        else:
+            self._fmu = FMU3Model(guid=md.guid, unzipDirectory=self._unzipdir, modelIdentifier=ident,
+                                  instanceName=instance_name)
+            self._fmu.instantiate(loggingOn=self.logging_on, logMessage=self._log3)
+            self._derivatives = self._fmu.getContinuousStateDerivatives
+            self._update = self._fmu.updateDiscreteStates
+        self._instantiated = True
+
+    def _bind(self) -> None:
+        n = max(self.nx, 1)
+        self._x = np.zeros(n)
+        self._px = self._x.ctypes.data_as(_PD)
+        self._discrete_inputs = {v.name for v in self.info.variables.values()
+                                 if v.causality == "input" and v.variability == "discrete"}
+
+    # -- the OdeModel the integrators call -------------------------------------------------------
+
+    def rhs(self, t: float, x: _PD, dx: _PD) -> None:
+        fmu = self._fmu
+        fmu.setTime(t)
+        fmu.setContinuousStates(x, self.nx)
+        self._derivatives(dx, self.nx)
+
+    def indicators(self, t: float, x: _PD, z: _PD) -> None:
+        fmu = self._fmu
+        fmu.setTime(t)
+        if self.nx:
+            fmu.setContinuousStates(x, self.nx)
+        fmu.getEventIndicators(z, self.nz)
+
+    # -- initialization --------------------------------------------------------------------------
+
+    def initialize(self, start: float, stop: float | None, parameters: dict[str, Any],
+                   inputs: dict[str, Any] | None = None, tolerance: float | None = None) -> None:
+        """As the co-simulation instance (experiment, parameters, initialization mode with the inputs at
+        `start`), then the initial event iteration, continuous-time mode and the solver."""
+        rtol = self.solver_options.rtol or tolerance or self.info.default_tolerance or DEFAULT_RTOL
+        super().initialize(start, stop, parameters, inputs, tolerance=rtol)
+        self._rtol = rtol
+        self.event_iteration(initial=True)
+        self._call("reading the continuous states", self._read_states)
+        self._integrator = self._make_integrator(start)
+
+    def _make_integrator(self, start: float) -> Integrator | None:
+        if self.nx == 0:
+            return None  # time and event indicators only: nothing to integrate
+        opts = self.solver_options
+        x0 = self._x[: self.nx].copy()
+        if opts.method == "cvode":
+            nominals = np.ones(self.nx)
+            self._call(f"fmi{self.version[0]}GetNominalsOfContinuousStates", self._fmu.getNominalsOfContinuousStates,
+                       nominals.ctypes.data_as(_PD), self.nx)
+            return CVode(self, start, x0, self._rtol, opts.atol, nominals, opts.max_step, self.name)
+        return FixedStep(self, opts.method, opts.max_step or self._default_step, start, x0)
+
+    def _read_states(self) -> None:
+        if self.nx:
+            self._fmu.getContinuousStates(self._px, self.nx)
+
+    # -- events ----------------------------------------------------------------------------------
+
+    def enter_event_mode(self) -> None:
+        self._call(f"fmi{self.version[0]}EnterEventMode", self._fmu.enterEventMode)
+        self.continuous_mode = False
+
+    def event_iteration(self, initial: bool = False) -> None:
+        """Update the discrete states until the FMU needs no more, then enter continuous-time mode and
+        restart the solver on the (possibly re-initialized) states."""
+        what = f"fmi{self.version[0]}{'NewDiscreteStates' if self.version == '2.0' else 'UpdateDiscreteStates'}"
+        for _ in range(MAX_EVENT_ITERATIONS):
+            needed, terminate, _nominals, _values, defined, next_time = self._call(what, self._update)
+            if terminate:
+                raise self.fail(f"{what} asked to terminate the simulation")
+            if not needed:
+                break
+        else:
+            raise self.fail(f"{what}: the event iteration did not converge in {MAX_EVENT_ITERATIONS} rounds")
+        self._next_event = float(next_time) if defined else None
+        self._call(f"fmi{self.version[0]}EnterContinuousTimeMode", self._fmu.enterContinuousTimeMode)
+        self.continuous_mode = True
+        if not initial and self._integrator is not None:
+            self._call("reading the continuous states", self._read_states)
+            self._integrator.reset(self.time, self._x[: self.nx])
+
+    def _event(self, kind: str) -> None:
+        self.events[kind] += 1
+        self.enter_event_mode()
+        self.event_iteration()
+
+    # -- the step ----------------------------------------------------------------------------------
+
+    def typed_port(self, names: Sequence[str]) -> TypedPort:
+        port = super().typed_port(names)
+        inputs = [n for n in names if self.info.variable(n).causality == "input"]
+        if inputs:
+            return _InputPort(self, port, bool(self._discrete_inputs.intersection(inputs)))  # type: ignore[return-value]
+        return port
+
+    def do_step(self, t: float, h: float) -> None:
+        """Integrate over [t, t + h] with the inputs as set, handling every event inside it."""
+        self.time = t
+        self.in_step = True
+        try:
+            self._call(f"integrating from t = {t:.6g} s", self._integrate, t, t + h)
+        finally:
+            self.in_step = False
+        self.time = t + h
+
+    def _integrate(self, t: float, t_end: float) -> None:
+        integ, fmu = self._integrator, self._fmu
+        if integ is not None and self.inputs_changed:
+            # inputs are held over the interval (zero-order hold): the right-hand side jumped at t
+            self._read_states()
+            integ.reset(t, self._x[: self.nx])
+        self.inputs_changed = False
+        time = t
+        while True:
+            if self._next_event is not None and (self._next_event < time or _close(self._next_event, time)):
+                self._event("time")  # due now (e.g. at the start time, or an FMU's event at t itself)
+                continue
+            if time >= t_end or _close(time, t_end):
+                break
+            target = t_end
+            if self._next_event is not None and self._next_event < t_end and not _close(self._next_event, t_end):
+                target = self._next_event
+            state_event = False
+            if integ is None:
+                time = target
+                fmu.setTime(time)
+                if self.nz:
+                    state_event = self._indicators_crossed(time)
+            else:
+                state_event = integ.advance(target)
+                time = integ.t
+                self._x[: self.nx] = integ.x
+                fmu.setTime(time)
+                fmu.setContinuousStates(self._px, self.nx)
+            self.time = time
+            step_event = False
+            if self._needs_completed:
+                step_event, terminate = fmu.completedIntegratorStep(True)
+                if terminate:
+                    raise self.fail(f"fmi{self.version[0]}CompletedIntegratorStep asked to terminate the simulation")
+            if self._next_event is not None and (_close(time, self._next_event) or time > self._next_event):
+                self._event("time")
+            elif state_event:
+                self._event("state")
+            elif step_event:
+                self._event("step")
+        fmu.setTime(t_end)
+
+    def _indicators_crossed(self, time: float) -> bool:
+        """Without states, an indicator can only change with time: compare before and after."""
+        z = np.zeros(self.nz)
+        before = getattr(self, "_z_last", None)
+        self._fmu.getEventIndicators(z.ctypes.data_as(_PD), self.nz)
+        self._z_last = z
+        return before is not None and bool(np.any((before > 0) != (z > 0)))
+
+    # -- state and tear-down -----------------------------------------------------------------------
+
+    def set_state(self, state: Any) -> None:
+        super().set_state(state)
+        if self._integrator is not None:
+            self._call("reading the continuous states", self._read_states)
+            self._integrator.reset(self.time, self._x[: self.nx])
+
+    def close(self) -> None:
+        integ, self._integrator = getattr(self, "_integrator", None), None
+        if integ is not None:
+            integ.close()
+        super().close()
+
+
+def open_unit(info: FmuInfo, name: str, *, interface: str = "auto", solver: SolverOptions | None = None,
+              logging_on: bool | Sequence[str] = False, step: float = 1e-3) -> FmuInstance:
+    """The unit for component `name`: a co-simulation instance, or a model-exchange one driven by `solver`
+    (euler and rk4 without `max_step` take the communication `step`)."""
+    if info.interface(interface) == "model-exchange":
+        return MeInstance(info, name, solver=solver, logging_on=logging_on, step=step)
+    return FmuInstance(info, name, logging_on=logging_on)
+
+
+def check_solver(options: SolverOptions, where: str) -> None:
+    """BadInput naming `where` for solver options that cannot work."""
+    from pvi_cosim.core.system import SOLVER_METHODS
+
+    if options.method not in SOLVER_METHODS:
+        raise BadInput(f"{where}.method: {options.method!r} is not a solver (use one of {', '.join(SOLVER_METHODS)})")
+    for key in ("rtol", "atol", "max_step"):
+        value = getattr(options, key)
+        if value is not None and not (value > 0 and np.isfinite(value)):
+            raise BadInput(f"{where}.{key}: {value!r} must be a finite number > 0")
+
+
+__all__ = ["MAX_EVENT_ITERATIONS", "MeInstance", "SimulationError", "check_solver", "open_unit"]
