@@ -90,6 +90,8 @@ class MeInstance(FmuInstance):
         self.inputs_changed = True
         self._integrator: Integrator | None = None
         self._next_event: float | None = None
+        #: the latest time the FMU was set to (an event may land a rounding error past t + h)
+        self._reached = -float("inf")
         self.events = {"time": 0, "state": 0, "step": 0}
         md = info.model_description
         if md.modelExchange is None:
@@ -221,21 +223,22 @@ class MeInstance(FmuInstance):
 
     def _integrate(self, t: float, t_end: float) -> None:
         integ, fmu = self._integrator, self._fmu
+        # An event a rounding error past the last t_end was handled at its own time: never set time back.
+        time = max(t, self._reached)
         if integ is not None and self.inputs_changed:
             # inputs are held over the interval (zero-order hold): the right-hand side jumped at t
             self._read_states()
-            integ.reset(t, self._x[: self.nx])
+            integ.reset(time, self._x[: self.nx])
         self.inputs_changed = False
-        time = t
         while True:
-            if self._next_event is not None and (self._next_event < time or _close(self._next_event, time)):
-                self._event("time")  # due now (e.g. at the start time, or an FMU's event at t itself)
+            due = self._next_event
+            if due is not None and (due < time or _close(due, time)):
+                self._time_event(time)  # due now (at the start time, or an FMU's event at t itself)
                 continue
             if time >= t_end or _close(time, t_end):
                 break
-            target = t_end
-            if self._next_event is not None and self._next_event < t_end and not _close(self._next_event, t_end):
-                target = self._next_event
+            # the FMU sees its own event time exactly, even when it is t_end give or take a rounding
+            target = due if due is not None and (due < t_end or _close(due, t_end)) else t_end
             state_event = False
             if integ is None:
                 time = target
@@ -248,19 +251,28 @@ class MeInstance(FmuInstance):
                 self._x[: self.nx] = integ.x
                 fmu.setTime(time)
                 fmu.setContinuousStates(self._px, self.nx)
-            self.time = time
+            self.time = self._reached = time
             step_event = False
             if self._needs_completed:
                 step_event, terminate = fmu.completedIntegratorStep(True)
                 if terminate:
                     raise self.fail(f"fmi{self.version[0]}CompletedIntegratorStep asked to terminate the simulation")
-            if self._next_event is not None and (_close(time, self._next_event) or time > self._next_event):
-                self._event("time")
+            if due is not None and time == due:
+                self._time_event(time)
             elif state_event:
                 self._event("state")
             elif step_event:
                 self._event("step")
-        fmu.setTime(t_end)
+        if self._reached < t_end:
+            fmu.setTime(t_end)
+            self._reached = t_end
+
+    def _time_event(self, time: float) -> None:
+        due = self._next_event
+        self._event("time")
+        if self._next_event is not None and self._next_event <= (due or time):
+            raise self.fail(f"the FMU's next time event is t = {self._next_event!r} s again after the time event "
+                            f"at t = {time!r} s: it does not advance")
 
     def _indicators_crossed(self, time: float) -> bool:
         """Without states, an indicator can only change with time: compare before and after."""

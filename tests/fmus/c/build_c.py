@@ -45,8 +45,8 @@ def build(model_dir: Path, out_dir: Path) -> Path:
     assert cs is not None or me is not None, model_dir
     ident = (cs if cs is not None else me).attrib["modelIdentifier"]
     frame = model_dir.parent
-    # a model-exchange frame (fmi2me/, fmi3me/) defines every function fmpy resolves: no stubs
-    sources = [model_dir / "model.c"] if cs is None else [model_dir / "model.c", HERE / "stubs.c"]
+    # the FMI 2.0 model-exchange frame (fmi2me/) defines every function fmpy resolves: no stubs
+    sources = [model_dir / "model.c"] if cs is None and version == "2.0" else [model_dir / "model.c", HERE / "stubs.c"]
     digest = hashlib.sha256()
     for f in [*sources, frame / "frame.h", model_dir / "modelDescription.xml", *sorted((HERE / "me").glob("*.h"))]:
         digest.update(f.read_bytes())
@@ -56,7 +56,7 @@ def build(model_dir: Path, out_dir: Path) -> Path:
     with tempfile.TemporaryDirectory() as tmp:
         lib = Path(tmp) / "binaries" / PLATFORM[version] / f"{ident}.so"
         lib.parent.mkdir(parents=True)
-        flags = ["-DFMI3"] if version == "3.0" else []
+        flags = (["-DFMI3"] if version == "3.0" else []) + (["-DME_FRAME"] if cs is None else [])
         subprocess.run(
             [cc, "-shared", "-fPIC", "-O1", "-std=gnu99", "-Wall", "-Werror", *flags,
              f"-I{frame}", f"-I{HEADERS}", *map(str, sources), "-o", str(lib)],
