@@ -46,6 +46,16 @@ typedef struct {
 static void model_defaults(State *s);
 static int model_exit_init(Instance *c);
 static int model_do_step(Instance *c, double t, double h);
+#ifdef MODEL_HAS_ME
+/* model exchange (the generated header defines MODEL_HAS_ME and ME_NX for a model with states) */
+static int model_me_init(Instance *c, double start);
+static void model_me_get_x(Instance *c, double x[ME_NX]);
+static void model_me_set_x(Instance *c, const double x[ME_NX]);
+static void model_me_nominals(double n[ME_NX]);
+static int model_me_derivatives(Instance *c, double dx[ME_NX]);
+static int model_me_outputs(Instance *c);
+static int model_me_event(Instance *c, double time, int *next_defined, double *next_time);
+#endif
 
 struct Instance {
     State s;
@@ -53,6 +63,10 @@ struct Instance {
     int logging;
     char *name;
     fmi2CallbackFunctions cb;
+    /* model exchange: instantiated as such, the time, and whether the outputs need recomputing */
+    int me;
+    double time;
+    int stale;
 };
 
 static void log_msg(Instance *c, int status, const char *fmt, ...) {
@@ -93,10 +107,14 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     memset(&probe, 0, sizeof probe);
     probe.cb = *functions;
     probe.name = (char *)instanceName;
+#ifdef MODEL_HAS_ME
+    if (fmuType != fmi2CoSimulation && fmuType != fmi2ModelExchange) return NULL;
+#else
     if (fmuType != fmi2CoSimulation) {
         log_msg(&probe, fmi2Error, "%s is a co-simulation FMU only", MODEL_NAME);
         return NULL;
     }
+#endif
     if (!guid || strcmp(guid, MODEL_GUID) != 0) {
         log_msg(&probe, fmi2Error, "GUID %s does not match this binary's %s", guid ? guid : "(null)", MODEL_GUID);
         return NULL;
@@ -111,6 +129,7 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
         return NULL;
     }
     strcpy(c->name, instanceName);
+    c->me = fmuType == fmi2ModelExchange;
     model_defaults(&c->s);
     c->phase = PHASE_INSTANTIATED;
     return c;
@@ -128,13 +147,13 @@ fmi2Status fmi2SetupExperiment(fmi2Component component, fmi2Boolean toleranceDef
     INSTANCE(fmi2SetupExperiment);
     (void)toleranceDefined;
     (void)tolerance;
-    (void)startTime;
     (void)stopTimeDefined;
     (void)stopTime;
     if (c->phase != PHASE_INSTANTIATED) {
         log_msg(c, fmi2Error, "fmi2SetupExperiment is allowed only after fmi2Instantiate");
         return fmi2Error;
     }
+    c->time = startTime;
     return fmi2OK;
 }
 
@@ -155,6 +174,10 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component component) {
         return fmi2Error;
     }
     int status = model_exit_init(c);
+#ifdef MODEL_HAS_ME
+    if (status <= ST_WARNING && c->me) status = model_me_init(c, c->time);
+    c->stale = 1;
+#endif
     if (status <= ST_WARNING) c->phase = PHASE_STEP;
     return (fmi2Status)status;
 }
@@ -183,8 +206,8 @@ static fmi2Status check_vr(Instance *c, const char *what, fmi2ValueReference vr,
 }
 
 static fmi2Status check_settable(Instance *c, int kind, const char *name) {
-    if (kind == K_OUTPUT) {
-        log_msg(c, fmi2Error, "%s is an output and cannot be set", name);
+    if (kind == K_OUTPUT || kind == K_LOCAL) {
+        log_msg(c, fmi2Error, "%s is %s and cannot be set", name, kind == K_OUTPUT ? "an output" : "a local variable");
         return fmi2Error;
     }
     if (kind == K_FIXED && c->phase != PHASE_INSTANTIATED && c->phase != PHASE_INIT) {
@@ -196,6 +219,13 @@ static fmi2Status check_settable(Instance *c, int kind, const char *name) {
 
 fmi2Status fmi2GetReal(fmi2Component component, const fmi2ValueReference vr[], size_t nvr, fmi2Real value[]) {
     INSTANCE(fmi2GetReal);
+#ifdef MODEL_HAS_ME
+    if (c->me && c->stale && c->phase == PHASE_STEP) {
+        int st = model_me_outputs(c);
+        if (st > ST_WARNING) return (fmi2Status)st;
+        c->stale = 0;
+    }
+#endif
     for (size_t k = 0; k < nvr; k++) {
         if (check_vr(c, "fmi2GetReal", vr[k], N_REAL)) return fmi2Error;
         value[k] = c->s.r[vr[k]];
@@ -232,6 +262,7 @@ fmi2Status fmi2GetString(fmi2Component component, const fmi2ValueReference vr[],
 
 fmi2Status fmi2SetReal(fmi2Component component, const fmi2ValueReference vr[], size_t nvr, const fmi2Real value[]) {
     INSTANCE(fmi2SetReal);
+    c->stale = 1;
     for (size_t k = 0; k < nvr; k++) {
         if (check_vr(c, "fmi2SetReal", vr[k], N_REAL)) return fmi2Error;
         int kind = KIND_REAL[vr[k]];
@@ -245,6 +276,7 @@ fmi2Status fmi2SetReal(fmi2Component component, const fmi2ValueReference vr[], s
 fmi2Status fmi2SetInteger(fmi2Component component, const fmi2ValueReference vr[], size_t nvr,
                           const fmi2Integer value[]) {
     INSTANCE(fmi2SetInteger);
+    c->stale = 1;
     for (size_t k = 0; k < nvr; k++) {
         if (check_vr(c, "fmi2SetInteger", vr[k], N_INT)) return fmi2Error;
         if (check_settable(c, KIND_INT[vr[k]], NAME_INT[vr[k]])) return fmi2Error;
@@ -257,6 +289,7 @@ fmi2Status fmi2SetInteger(fmi2Component component, const fmi2ValueReference vr[]
 fmi2Status fmi2SetBoolean(fmi2Component component, const fmi2ValueReference vr[], size_t nvr,
                           const fmi2Boolean value[]) {
     INSTANCE(fmi2SetBoolean);
+    c->stale = 1;
     for (size_t k = 0; k < nvr; k++) {
         if (check_vr(c, "fmi2SetBoolean", vr[k], N_BOOL)) return fmi2Error;
         if (check_settable(c, KIND_BOOL[vr[k]], NAME_BOOL[vr[k]])) return fmi2Error;
@@ -294,6 +327,7 @@ fmi2Status fmi2SetFMUstate(fmi2Component component, fmi2FMUstate state) {
     INSTANCE(fmi2SetFMUstate);
     if (!state) return fmi2Error;
     c->s = *(State *)state;
+    c->stale = 1;
     return fmi2OK;
 }
 
@@ -374,8 +408,9 @@ fmi2Status fmi2GetRealOutputDerivatives(fmi2Component component, const fmi2Value
 fmi2Status fmi2DoStep(fmi2Component component, fmi2Real t, fmi2Real h, fmi2Boolean noSetFMUStatePriorToCurrentPoint) {
     INSTANCE(fmi2DoStep);
     (void)noSetFMUStatePriorToCurrentPoint;
-    if (c->phase != PHASE_STEP) {
-        log_msg(c, fmi2Error, "fmi2DoStep outside step mode (call fmi2ExitInitializationMode first)");
+    if (c->phase != PHASE_STEP || c->me) {
+        log_msg(c, fmi2Error, c->me ? "fmi2DoStep: instantiated for model exchange"
+                                    : "fmi2DoStep outside step mode (call fmi2ExitInitializationMode first)");
         return fmi2Error;
     }
     return (fmi2Status)model_do_step(c, t, h);
@@ -421,3 +456,97 @@ fmi2Status fmi2GetStringStatus(fmi2Component component, const fmi2StatusKind s, 
     (void)value;
     return fmi2Discard;
 }
+
+/* ---- model exchange ---- */
+
+#ifdef MODEL_HAS_ME
+#define ME_INSTANCE(fn)                                                              \
+    INSTANCE(fn);                                                                    \
+    if (!c->me || c->phase != PHASE_STEP) {                                          \
+        log_msg(c, fmi2Error, "%s: not a model-exchange instance after initialization", #fn); \
+        return fmi2Error;                                                            \
+    }
+
+#define CHECK_NX(fn, n)                                                              \
+    if ((n) != ME_NX) {                                                              \
+        log_msg(c, fmi2Error, "%s: %zu states asked for, the model has %d", #fn, (size_t)(n), ME_NX); \
+        return fmi2Error;                                                            \
+    }
+
+fmi2Status fmi2EnterEventMode(fmi2Component component) {
+    ME_INSTANCE(fmi2EnterEventMode);
+    return fmi2OK;
+}
+
+fmi2Status fmi2NewDiscreteStates(fmi2Component component, fmi2EventInfo *info) {
+    ME_INSTANCE(fmi2NewDiscreteStates);
+    int defined = 0;
+    double next = 0.0;
+    int st = model_me_event(c, c->time, &defined, &next);
+    c->stale = 1;
+    info->newDiscreteStatesNeeded = fmi2False;
+    info->terminateSimulation = fmi2False;
+    info->nominalsOfContinuousStatesChanged = fmi2False;
+    info->valuesOfContinuousStatesChanged = fmi2False;
+    info->nextEventTimeDefined = defined ? fmi2True : fmi2False;
+    info->nextEventTime = next;
+    return (fmi2Status)st;
+}
+
+fmi2Status fmi2EnterContinuousTimeMode(fmi2Component component) {
+    ME_INSTANCE(fmi2EnterContinuousTimeMode);
+    return fmi2OK;
+}
+
+fmi2Status fmi2CompletedIntegratorStep(fmi2Component component, fmi2Boolean noSetFMUStatePriorToCurrentPoint,
+                                       fmi2Boolean *enterEventMode, fmi2Boolean *terminateSimulation) {
+    ME_INSTANCE(fmi2CompletedIntegratorStep);
+    (void)noSetFMUStatePriorToCurrentPoint;
+    *enterEventMode = fmi2False;
+    *terminateSimulation = fmi2False;
+    return fmi2OK;
+}
+
+fmi2Status fmi2SetTime(fmi2Component component, fmi2Real time) {
+    ME_INSTANCE(fmi2SetTime);
+    c->time = time;
+    c->stale = 1;
+    return fmi2OK;
+}
+
+fmi2Status fmi2SetContinuousStates(fmi2Component component, const fmi2Real x[], size_t nx) {
+    ME_INSTANCE(fmi2SetContinuousStates);
+    CHECK_NX(fmi2SetContinuousStates, nx);
+    model_me_set_x(c, x);
+    c->stale = 1;
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetDerivatives(fmi2Component component, fmi2Real derivatives[], size_t nx) {
+    ME_INSTANCE(fmi2GetDerivatives);
+    CHECK_NX(fmi2GetDerivatives, nx);
+    return (fmi2Status)model_me_derivatives(c, derivatives);
+}
+
+fmi2Status fmi2GetEventIndicators(fmi2Component component, fmi2Real eventIndicators[], size_t ni) {
+    ME_INSTANCE(fmi2GetEventIndicators);
+    (void)eventIndicators;
+    if (ni == 0) return fmi2OK;
+    log_msg(c, fmi2Error, "fmi2GetEventIndicators: %s has no event indicators", MODEL_NAME);
+    return fmi2Error;
+}
+
+fmi2Status fmi2GetContinuousStates(fmi2Component component, fmi2Real x[], size_t nx) {
+    ME_INSTANCE(fmi2GetContinuousStates);
+    CHECK_NX(fmi2GetContinuousStates, nx);
+    model_me_get_x(c, x);
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetNominalsOfContinuousStates(fmi2Component component, fmi2Real x_nominal[], size_t nx) {
+    ME_INSTANCE(fmi2GetNominalsOfContinuousStates);
+    CHECK_NX(fmi2GetNominalsOfContinuousStates, nx);
+    model_me_nominals(x_nominal);
+    return fmi2OK;
+}
+#endif

@@ -44,6 +44,16 @@ typedef struct {
 static void model_defaults(State *s);
 static int model_exit_init(Instance *c);
 static int model_do_step(Instance *c, double t, double h);
+#ifdef MODEL_HAS_ME
+/* model exchange (the generated header defines MODEL_HAS_ME and ME_NX for a model with states) */
+static int model_me_init(Instance *c, double start);
+static void model_me_get_x(Instance *c, double x[ME_NX]);
+static void model_me_set_x(Instance *c, const double x[ME_NX]);
+static void model_me_nominals(double n[ME_NX]);
+static int model_me_derivatives(Instance *c, double dx[ME_NX]);
+static int model_me_outputs(Instance *c);
+static int model_me_event(Instance *c, double time, int *next_defined, double *next_time);
+#endif
 
 struct Instance {
     State s;
@@ -53,6 +63,9 @@ struct Instance {
     char *name;
     fmi3InstanceEnvironment env;
     fmi3LogMessageCallback logger;
+    /* model exchange: instantiated as such, and whether the outputs need recomputing */
+    int me;
+    int stale;
 };
 
 static void log_msg(Instance *c, int status, const char *fmt, ...) {
@@ -88,23 +101,12 @@ fmi3Status fmi3SetDebugLogging(fmi3Instance instance, fmi3Boolean loggingOn, siz
     return fmi3OK;
 }
 
-fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String token, fmi3String resourcePath,
-                                         fmi3Boolean visible, fmi3Boolean loggingOn, fmi3Boolean eventModeUsed,
-                                         fmi3Boolean earlyReturnAllowed, const fmi3ValueReference required[],
-                                         size_t nRequired, fmi3InstanceEnvironment env,
-                                         fmi3LogMessageCallback logMessage,
-                                         fmi3IntermediateUpdateCallback intermediateUpdate) {
-    (void)resourcePath, (void)visible, (void)earlyReturnAllowed, (void)required, (void)nRequired;
-    (void)intermediateUpdate;
-    if (!instanceName) return NULL;
+static Instance *new_instance(fmi3String instanceName, fmi3String token, fmi3Boolean loggingOn,
+                              fmi3InstanceEnvironment env, fmi3LogMessageCallback logMessage, int me) {
     Instance probe;
     memset(&probe, 0, sizeof probe);
     probe.env = env;
     probe.logger = logMessage;
-    if (eventModeUsed) {
-        log_msg(&probe, fmi3Error, "%s has no event mode (hasEventMode=false)", MODEL_NAME);
-        return NULL;
-    }
     if (!token || strcmp(token, MODEL_GUID) != 0) {
         log_msg(&probe, fmi3Error, "instantiation token %s does not match this binary's %s", token ? token : "(null)",
                 MODEL_GUID);
@@ -121,17 +123,40 @@ fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String tok
         return NULL;
     }
     strcpy(c->name, instanceName);
+    c->me = me;
     model_defaults(&c->s);
     c->phase = PHASE_INSTANTIATED;
     return c;
 }
 
+fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String token, fmi3String resourcePath,
+                                         fmi3Boolean visible, fmi3Boolean loggingOn, fmi3Boolean eventModeUsed,
+                                         fmi3Boolean earlyReturnAllowed, const fmi3ValueReference required[],
+                                         size_t nRequired, fmi3InstanceEnvironment env,
+                                         fmi3LogMessageCallback logMessage,
+                                         fmi3IntermediateUpdateCallback intermediateUpdate) {
+    (void)resourcePath, (void)visible, (void)earlyReturnAllowed, (void)required, (void)nRequired;
+    (void)intermediateUpdate;
+    if (!instanceName) return NULL;
+    if (eventModeUsed) {
+        if (logMessage) logMessage(env, fmi3Error, "logStatusError", MODEL_NAME " has no event mode (hasEventMode=false)");
+        return NULL;
+    }
+    return new_instance(instanceName, token, loggingOn, env, logMessage, 0);
+}
+
 fmi3Instance fmi3InstantiateModelExchange(fmi3String instanceName, fmi3String token, fmi3String resourcePath,
                                           fmi3Boolean visible, fmi3Boolean loggingOn, fmi3InstanceEnvironment env,
                                           fmi3LogMessageCallback logMessage) {
-    (void)instanceName, (void)token, (void)resourcePath, (void)visible, (void)loggingOn;
+    (void)resourcePath, (void)visible;
+#ifdef MODEL_HAS_ME
+    if (!instanceName) return NULL;
+    return new_instance(instanceName, token, loggingOn, env, logMessage, 1);
+#else
+    (void)instanceName, (void)token, (void)loggingOn;
     if (logMessage) logMessage(env, fmi3Error, "logStatusError", MODEL_NAME " is a co-simulation FMU only");
     return NULL;
+#endif
 }
 
 fmi3Instance fmi3InstantiateScheduledExecution(fmi3String instanceName, fmi3String token, fmi3String resourcePath,
@@ -172,11 +197,17 @@ fmi3Status fmi3ExitInitializationMode(fmi3Instance instance) {
         return fmi3Error;
     }
     int status = model_exit_init(c);
+#ifdef MODEL_HAS_ME
+    if (status <= ST_WARNING && c->me) status = model_me_init(c, c->time);
+    c->stale = 1;
+#endif
     if (status <= ST_WARNING) c->phase = PHASE_STEP;
     return (fmi3Status)status;
 }
 
+#ifndef MODEL_HAS_ME
 fmi3Status fmi3EnterEventMode(fmi3Instance instance) { UNSUPPORTED("fmi3EnterEventMode"); }
+#endif
 
 fmi3Status fmi3Terminate(fmi3Instance instance) {
     INSTANCE();
@@ -203,8 +234,8 @@ static int lookup(Instance *c, const char *what, fmi3ValueReference vr, char typ
 }
 
 static fmi3Status check_settable(Instance *c, int kind, const char *name) {
-    if (kind == K_OUTPUT) {
-        log_msg(c, fmi3Error, "%s is an output and cannot be set", name);
+    if (kind == K_OUTPUT || kind == K_LOCAL) {
+        log_msg(c, fmi3Error, "%s is %s and cannot be set", name, kind == K_OUTPUT ? "an output" : "a local variable");
         return fmi3Error;
     }
     if (kind == K_FIXED && c->phase != PHASE_INSTANTIATED && c->phase != PHASE_INIT) {
@@ -227,6 +258,13 @@ fmi3Status fmi3GetFloat64(fmi3Instance instance, const fmi3ValueReference vr[], 
                           size_t nValues) {
     INSTANCE();
     if (check_count(c, "fmi3GetFloat64", nvr, nValues)) return fmi3Error;
+#ifdef MODEL_HAS_ME
+    if (c->me && c->stale && c->phase == PHASE_STEP) {
+        int st = model_me_outputs(c);
+        if (st > ST_WARNING) return (fmi3Status)st;
+        c->stale = 0;
+    }
+#endif
     for (size_t k = 0; k < nvr; k++) {
         int i = lookup(c, "fmi3GetFloat64", vr[k], 'R');
         if (i == -1) return fmi3Error;
@@ -262,6 +300,7 @@ fmi3Status fmi3GetBoolean(fmi3Instance instance, const fmi3ValueReference vr[], 
 fmi3Status fmi3SetFloat64(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr,
                           const fmi3Float64 values[], size_t nValues) {
     INSTANCE();
+    c->stale = 1;
     if (check_count(c, "fmi3SetFloat64", nvr, nValues)) return fmi3Error;
     for (size_t k = 0; k < nvr; k++) {
         int i = lookup(c, "fmi3SetFloat64", vr[k], 'R');
@@ -277,6 +316,7 @@ fmi3Status fmi3SetFloat64(fmi3Instance instance, const fmi3ValueReference vr[], 
 fmi3Status fmi3SetInt32(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr, const fmi3Int32 values[],
                         size_t nValues) {
     INSTANCE();
+    c->stale = 1;
     if (check_count(c, "fmi3SetInt32", nvr, nValues)) return fmi3Error;
     for (size_t k = 0; k < nvr; k++) {
         int i = lookup(c, "fmi3SetInt32", vr[k], 'I');
@@ -291,6 +331,7 @@ fmi3Status fmi3SetInt32(fmi3Instance instance, const fmi3ValueReference vr[], si
 fmi3Status fmi3SetBoolean(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr,
                           const fmi3Boolean values[], size_t nValues) {
     INSTANCE();
+    c->stale = 1;
     if (check_count(c, "fmi3SetBoolean", nvr, nValues)) return fmi3Error;
     for (size_t k = 0; k < nvr; k++) {
         int i = lookup(c, "fmi3SetBoolean", vr[k], 'B');
@@ -393,6 +434,7 @@ fmi3Status fmi3SetFMUState(fmi3Instance instance, fmi3FMUState state) {
     if (!state) return fmi3Error;
     c->s = ((Snapshot *)state)->s;
     c->time = ((Snapshot *)state)->time;
+    c->stale = 1;
     return fmi3OK;
 }
 
@@ -508,6 +550,111 @@ fmi3Status fmi3SetShiftFraction(fmi3Instance instance, const fmi3ValueReference 
 
 fmi3Status fmi3EvaluateDiscreteStates(fmi3Instance instance) { UNSUPPORTED("fmi3EvaluateDiscreteStates"); }
 
+#ifdef MODEL_HAS_ME
+#define ME_INSTANCE(fn)                                                                   \
+    INSTANCE();                                                                           \
+    if (!c->me || c->phase != PHASE_STEP) {                                               \
+        log_msg(c, fmi3Error, "%s: not a model-exchange instance after initialization", fn); \
+        return fmi3Error;                                                                 \
+    }
+
+#define CHECK_NX(fn, n)                                                                   \
+    if ((n) != ME_NX) {                                                                   \
+        log_msg(c, fmi3Error, "%s: %zu states asked for, the model has %d", fn, (size_t)(n), ME_NX); \
+        return fmi3Error;                                                                 \
+    }
+
+fmi3Status fmi3EnterEventMode(fmi3Instance instance) {
+    ME_INSTANCE("fmi3EnterEventMode");
+    return fmi3OK;
+}
+
+fmi3Status fmi3UpdateDiscreteStates(fmi3Instance instance, fmi3Boolean *needUpdate, fmi3Boolean *terminate,
+                                    fmi3Boolean *nominalsChanged, fmi3Boolean *valuesChanged,
+                                    fmi3Boolean *nextEventTimeDefined, fmi3Float64 *nextEventTime) {
+    ME_INSTANCE("fmi3UpdateDiscreteStates");
+    int defined = 0;
+    double next = 0.0;
+    int st = model_me_event(c, c->time, &defined, &next);
+    c->stale = 1;
+    *needUpdate = fmi3False;
+    *terminate = fmi3False;
+    *nominalsChanged = fmi3False;
+    *valuesChanged = fmi3False;
+    *nextEventTimeDefined = defined ? fmi3True : fmi3False;
+    *nextEventTime = next;
+    return (fmi3Status)st;
+}
+
+fmi3Status fmi3EnterContinuousTimeMode(fmi3Instance instance) {
+    ME_INSTANCE("fmi3EnterContinuousTimeMode");
+    return fmi3OK;
+}
+
+fmi3Status fmi3CompletedIntegratorStep(fmi3Instance instance, fmi3Boolean noSetFMUStatePriorToCurrentPoint,
+                                       fmi3Boolean *enterEventMode, fmi3Boolean *terminateSimulation) {
+    ME_INSTANCE("fmi3CompletedIntegratorStep");
+    (void)noSetFMUStatePriorToCurrentPoint;
+    *enterEventMode = fmi3False;
+    *terminateSimulation = fmi3False;
+    return fmi3OK;
+}
+
+fmi3Status fmi3SetTime(fmi3Instance instance, fmi3Float64 time) {
+    ME_INSTANCE("fmi3SetTime");
+    c->time = time;
+    c->stale = 1;
+    return fmi3OK;
+}
+
+fmi3Status fmi3SetContinuousStates(fmi3Instance instance, const fmi3Float64 x[], size_t n) {
+    ME_INSTANCE("fmi3SetContinuousStates");
+    CHECK_NX("fmi3SetContinuousStates", n);
+    model_me_set_x(c, x);
+    c->stale = 1;
+    return fmi3OK;
+}
+
+fmi3Status fmi3GetContinuousStateDerivatives(fmi3Instance instance, fmi3Float64 dx[], size_t n) {
+    ME_INSTANCE("fmi3GetContinuousStateDerivatives");
+    CHECK_NX("fmi3GetContinuousStateDerivatives", n);
+    return (fmi3Status)model_me_derivatives(c, dx);
+}
+
+fmi3Status fmi3GetEventIndicators(fmi3Instance instance, fmi3Float64 z[], size_t n) {
+    ME_INSTANCE("fmi3GetEventIndicators");
+    (void)z;
+    if (n == 0) return fmi3OK;
+    log_msg(c, fmi3Error, "fmi3GetEventIndicators: %s has no event indicators", MODEL_NAME);
+    return fmi3Error;
+}
+
+fmi3Status fmi3GetContinuousStates(fmi3Instance instance, fmi3Float64 x[], size_t n) {
+    ME_INSTANCE("fmi3GetContinuousStates");
+    CHECK_NX("fmi3GetContinuousStates", n);
+    model_me_get_x(c, x);
+    return fmi3OK;
+}
+
+fmi3Status fmi3GetNominalsOfContinuousStates(fmi3Instance instance, fmi3Float64 nominals[], size_t n) {
+    ME_INSTANCE("fmi3GetNominalsOfContinuousStates");
+    CHECK_NX("fmi3GetNominalsOfContinuousStates", n);
+    model_me_nominals(nominals);
+    return fmi3OK;
+}
+
+fmi3Status fmi3GetNumberOfEventIndicators(fmi3Instance instance, size_t *n) {
+    INSTANCE();
+    *n = 0;
+    return fmi3OK;
+}
+
+fmi3Status fmi3GetNumberOfContinuousStates(fmi3Instance instance, size_t *n) {
+    INSTANCE();
+    *n = ME_NX;
+    return fmi3OK;
+}
+#else
 fmi3Status fmi3UpdateDiscreteStates(fmi3Instance instance, fmi3Boolean *needUpdate, fmi3Boolean *terminate,
                                     fmi3Boolean *nominalsChanged, fmi3Boolean *valuesChanged,
                                     fmi3Boolean *nextEventTimeDefined, fmi3Float64 *nextEventTime) {
@@ -566,6 +713,8 @@ fmi3Status fmi3GetNumberOfContinuousStates(fmi3Instance instance, size_t *n) {
     return fmi3OK;
 }
 
+#endif
+
 fmi3Status fmi3EnterStepMode(fmi3Instance instance) { UNSUPPORTED("fmi3EnterStepMode (no event mode)"); }
 
 fmi3Status fmi3GetOutputDerivatives(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr,
@@ -592,8 +741,9 @@ fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 t, fmi3Float64 h, fmi3B
     if (terminateSimulation) *terminateSimulation = fmi3False;
     if (earlyReturn) *earlyReturn = fmi3False;
     if (lastSuccessfulTime) *lastSuccessfulTime = c->time;
-    if (c->phase != PHASE_STEP) {
-        log_msg(c, fmi3Error, "fmi3DoStep outside step mode (call fmi3ExitInitializationMode first)");
+    if (c->phase != PHASE_STEP || c->me) {
+        log_msg(c, fmi3Error, c->me ? "fmi3DoStep: instantiated for model exchange"
+                                    : "fmi3DoStep outside step mode (call fmi3ExitInitializationMode first)");
         return fmi3Error;
     }
     int status = model_do_step(c, t, h);

@@ -8,6 +8,10 @@
  * random() and random.gauss) follow the Python code operation by operation, so the two agree to
  * rounding (compiled with -ffp-contract=off). See docs/native.md.
  *
+ * Model exchange (docs/model-exchange.md): the same equations as the RK4 step's `deriv`, integrated by
+ * the importer, with the sensor chain sampled at time events every T_sample (co-simulation samples it
+ * at every doStep). Both interfaces live in this one file and FMU.
+ *
  * The generated header NativePviPlant_vars.h (pvi_cosim/toolchain/native_models.py) defines the variables, the GUID
  * or instantiation token, and which FMI API header (FMI_COMMON) wraps the model.
  */
@@ -46,6 +50,9 @@ typedef struct {
     int mti;
     int has_gauss_next;
     double gauss_next;
+    /* model exchange: the start time, samples taken since it and the next sample instant (a time event) */
+    double me_t0, me_next;
+    long me_k;
 } State;
 
 #include FMI_COMMON
@@ -223,7 +230,7 @@ static void expm(double a[NA][NA], double out[NA][NA]) {
 static int validate(const State *s, char *msg, size_t size) {
     static const int positive[] = {R_mass, R_A_eff, R_V_0, R_p_0, R_R_air, R_T_air, R_kappa, R_tau_valve,
                                    R_dt_max, R_adc_range, R_f_noise_bw, R_gain_cond, R_p_supply, R_p_exhaust,
-                                   R_b_crit, R_zeta_table_mode};
+                                   R_b_crit, R_zeta_table_mode, R_T_sample};
     static const int nonneg[] = {R_k_membrane, R_c_membrane, R_F_hyst, R_k_hyst, R_u_valve_max, R_acc_noise_rms,
                                  R_acc_noise_density, R_f_hp_sensor, R_adc_noise_V, R_f_table_mode};
     static const int finite[] = {R_K_valve, R_acc_sens, R_z_payload_0};
@@ -411,7 +418,8 @@ static double sensor(State *s, double a, double h) {
     return y / s->gain;
 }
 
-static void outputs(State *s, double x_b, double v_b, double F_d, double h) {
+/* The outputs of the states except the sensor's; returns the payload acceleration. */
+static double continuous_outputs(State *s, double x_b, double v_b, double F_d) {
     double F_dia = -s->kd * (s->x - x_b) - s->cd * (s->v - v_b) + s->Fh;
     double a = (s->Ap * s->p + F_d + F_dia) / s->m;
     s->r[R_F_membrane] = F_dia;
@@ -422,6 +430,11 @@ static void outputs(State *s, double x_b, double v_b, double F_d, double h) {
     s->r[R_p_chamber] = s->P0 + s->p;
     s->r[R_mdot_in] = s->q;
     s->r[R_m_air] = s->m_gas0 + s->dm;
+    return a;
+}
+
+static void outputs(State *s, double x_b, double v_b, double F_d, double h) {
+    double a = continuous_outputs(s, x_b, v_b, F_d);
     s->r[R_acc_meas_V] = sensor(s, a, h);
 }
 
@@ -614,5 +627,92 @@ static int model_do_step(Instance *c, double t, double h) {
         return ST_ERROR;
     }
     outputs(s, x_b + (v_b + 0.5 * a_b * h) * h, v_b + a_b * h, F_d, h);
+    return ST_OK;
+}
+
+/* ---- model exchange ---- */
+
+static int reconfigure(Instance *c) {
+    State *s = &c->s;
+    char msg[800];
+    if (!s->dirty) return ST_OK;
+    if (!validate(s, msg, sizeof msg)) return fail(c, "invalid " MODEL_NAME " parameters: ", msg);
+    configure(s);
+    return ST_OK;
+}
+
+static int model_me_init(Instance *c, double start) {
+    State *s = &c->s;
+    s->me_t0 = start;
+    s->me_k = 0;
+    s->me_next = start + s->r[R_T_sample];
+    return ST_OK;
+}
+
+static void model_me_get_x(Instance *c, double x[ME_NX]) {
+    const State *s = &c->s;
+    x[0] = s->x, x[1] = s->v, x[2] = s->p, x[3] = s->q, x[4] = s->dm, x[5] = s->Fh;
+}
+
+static void model_me_set_x(Instance *c, const double x[ME_NX]) {
+    State *s = &c->s;
+    s->x = x[0], s->v = x[1], s->p = x[2], s->q = x[3], s->dm = x[4], s->Fh = x[5];
+}
+
+/* Typical magnitudes of the states in the hammer and levelling runs (CVode's absolute tolerance is
+ * rtol times these). */
+static void model_me_nominals(double n[ME_NX]) {
+    n[0] = 1e-3, n[1] = 1e-2, n[2] = 1e3, n[3] = 1e-5, n[4] = 1e-6, n[5] = 1.0;
+}
+
+/* d/dt [x, v, p, q, dm, Fh] with the inputs as they are: `deriv` of the RK4 step with the base held
+ * at its input values (a co-simulation step moves it on a parabola from ddz_base instead). */
+static int model_me_derivatives(Instance *c, double dx[ME_NX]) {
+    State *s = &c->s;
+    char msg[300];
+    int st = reconfigure(c);
+    if (st != ST_OK) return st;
+    double V_valve = s->r[R_u_valve_V], lim = s->vlim;
+    double Vc = V_valve > lim ? lim : (V_valve < -lim ? -lim : V_valve);
+    Drive d = {s->K * Vc, 1.0 / s->tau, s->r[R_F_dist], s->r[R_z_base], s->r[R_dz_base], 0.0, Vc};
+    double y[5] = {s->x, s->v, s->p, s->q, s->Fh}, out[4];
+    if (!deriv(s, &d, y, 0.0, out, msg, sizeof msg)) return fail(c, "", msg);
+    dx[0] = s->v, dx[1] = out[0], dx[2] = out[1], dx[3] = out[2], dx[4] = s->q, dx[5] = out[3];
+    return ST_OK;
+}
+
+/* The outputs at the current time, states and inputs (all but the sampled acc_meas_V), the states and
+ * their derivatives as variables. */
+static int model_me_outputs(Instance *c) {
+    State *s = &c->s;
+    double dx[ME_NX];
+    int st = model_me_derivatives(c, dx);
+    if (st != ST_OK) return st;
+    continuous_outputs(s, s->r[R_z_base], s->r[R_dz_base], s->r[R_F_dist]);
+    s->r[R_x_s] = s->x, s->r[R_v_s] = s->v, s->r[R_p_s] = s->p;
+    s->r[R_q_s] = s->q, s->r[R_dm_s] = s->dm, s->r[R_Fh_s] = s->Fh;
+    s->r[R_der_x_s] = dx[0], s->r[R_der_v_s] = dx[1], s->r[R_der_p_s] = dx[2];
+    s->r[R_der_q_s] = dx[3], s->r[R_der_dm_s] = dx[4], s->r[R_der_Fh_s] = dx[5];
+    return ST_OK;
+}
+
+/* An event at `time`: at a sample instant the sensor chain and ADC take the payload acceleration, as a
+ * co-simulation doStep ending there does (same draws of the noise generator, in the same order). */
+static int model_me_event(Instance *c, double time, int *next_defined, double *next_time) {
+    State *s = &c->s;
+    int st = reconfigure(c);
+    if (st != ST_OK) return st;
+    if (s->failed) {
+        log_msg(c, ST_ERROR, "cannot continue: the plant failed before");
+        return ST_ERROR;
+    }
+    if (time >= s->me_next) {
+        double a = continuous_outputs(s, s->r[R_z_base], s->r[R_dz_base], s->r[R_F_dist]);
+        s->r[R_acc_meas_V] = sensor(s, a, s->r[R_T_sample]);
+        s->me_k += 1;
+        s->me_next = s->me_t0 + (double)(s->me_k + 1) * s->r[R_T_sample];
+    }
+    *next_defined = 1;
+    *next_time = s->me_next;
     return ST_OK;
 }

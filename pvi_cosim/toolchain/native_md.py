@@ -23,33 +23,58 @@ def model_description(model: NativeModel, guid: str) -> bytes:
         "canGetAndSetFMUstate": "true", "canSerializeFMUstate": "true", "canNotUseMemoryManagementFunctions": "true",
     })
     ET.SubElement(ET.SubElement(cs, "SourceFiles"), "File", name=model.source)
+    if model.states:
+        # both interfaces in one FMU: the same C model, integrated by the importer (docs/model-exchange.md)
+        me = ET.Element("ModelExchange", {
+            "modelIdentifier": model.name, "completedIntegratorStepNotNeeded": "true",
+            "canGetAndSetFMUstate": "true", "canSerializeFMUstate": "true",
+            "canNotUseMemoryManagementFunctions": "true",
+        })
+        ET.SubElement(ET.SubElement(me, "SourceFiles"), "File", name=model.source)
+        root.insert(0, me)
     _common_sections(root, model, [])
     mv = ET.SubElement(root, "ModelVariables")
     vrs = value_references(model)
-    outputs = []
+    index_of = {v.name: i for i, v in enumerate(model.variables, start=1)}
+    outputs, initial, derivatives = [], [], []
     for index, v in enumerate(model.variables, start=1):
         attrs = {"name": v.name, "valueReference": str(vrs[v.name]), "description": v.description,
                  "causality": v.causality, "variability": v.variability}
         if v.type != "Real" and v.variability == "continuous":
             attrs["variability"] = "discrete"
+        if v.name == "acc_meas_V" and model.states:
+            attrs["variability"] = "discrete"  # sampled at time events (a piecewise-constant output)
         if v.causality == "output":
             attrs["initial"] = "calculated"
             outputs.append(index)
+            initial.append(index)
         elif v.causality == "parameter":
             attrs["initial"] = "exact"
-        sv = ET.SubElement(mv, "ScalarVariable", attrs)
+        elif v.causality == "local":
+            attrs["initial"] = "calculated" if v.derivative is None else None
+            if v.derivative is not None:
+                derivatives.append(index)
+            initial.append(index)
+        sv = ET.SubElement(mv, "ScalarVariable", {k: a for k, a in attrs.items() if a is not None})
         tattrs: dict[str, str] = {}
         if v.start is not None:
             tattrs["start"] = ("true" if v.start else "false") if v.type == "Boolean" else \
                 repr(float(v.start)) if v.type == "Real" else str(int(v.start))
         if v.unit:
             tattrs["unit"] = v.unit
+        if v.derivative is not None:
+            tattrs["derivative"] = str(index_of[v.derivative])
         ET.SubElement(sv, v.type, tattrs)
     ms = ET.SubElement(root, "ModelStructure")
     out_el = ET.SubElement(ms, "Outputs")
-    init_el = ET.SubElement(ms, "InitialUnknowns")
     for index in outputs:
         ET.SubElement(out_el, "Unknown", index=str(index))
+    if derivatives:
+        der_el = ET.SubElement(ms, "Derivatives")
+        for index in derivatives:
+            ET.SubElement(der_el, "Unknown", index=str(index))
+    init_el = ET.SubElement(ms, "InitialUnknowns")
+    for index in sorted(initial):
         ET.SubElement(init_el, "Unknown", index=str(index))
     return _xml(root)
 
@@ -89,6 +114,11 @@ def model_description_fmi3(model: NativeModel, token: str) -> bytes:
         "fmiVersion": "3.0", "modelName": model.name, "instantiationToken": token, "description": model.description,
         "generationTool": "pvi-cosim native build (gcc)", "variableNamingConvention": "flat",
     })
+    if model.states:
+        ET.SubElement(root, "ModelExchange", {
+            "modelIdentifier": model.name, "needsCompletedIntegratorStep": "false",
+            "canGetAndSetFMUState": "true", "canSerializeFMUState": "true",
+        })
     ET.SubElement(root, "CoSimulation", {
         "modelIdentifier": model.name, "canHandleVariableCommunicationStepSize": "true",
         "canGetAndSetFMUState": "true", "canSerializeFMUState": "true", "hasEventMode": "false",
@@ -98,27 +128,40 @@ def model_description_fmi3(model: NativeModel, token: str) -> bytes:
     ET.SubElement(mv, "Float64", {"name": "time", "valueReference": "0", "causality": "independent",
                                   "variability": "continuous", "unit": "s", "description": "simulation time"})
     vrs = value_references_fmi3(model)
-    outputs = []
+    outputs, initial, derivatives = [], [], []
     for v in model.variables:
         attrs = {"name": v.name, "valueReference": str(vrs[v.name]), "description": v.description,
                  "causality": v.causality, "variability": v.variability}
         if v.type != "Real" and v.variability == "continuous":
             attrs["variability"] = "discrete"
+        if v.name == "acc_meas_V" and model.states:
+            attrs["variability"] = "discrete"  # sampled at time events (a piecewise-constant output)
         if v.causality == "output":
             attrs["initial"] = "calculated"
             outputs.append(vrs[v.name])
+            initial.append(vrs[v.name])
         elif v.causality == "parameter":
             attrs["initial"] = "exact"
+        elif v.causality == "local":
+            if v.derivative is None:
+                attrs["initial"] = "calculated"
+            else:
+                derivatives.append(vrs[v.name])
+            initial.append(vrs[v.name])
         if v.start is not None:
             attrs["start"] = ("true" if v.start else "false") if v.type == "Boolean" else \
                 repr(float(v.start)) if v.type == "Real" else str(int(v.start))
         if v.unit:
             attrs["unit"] = v.unit
+        if v.derivative is not None:
+            attrs["derivative"] = str(vrs[v.derivative])
         ET.SubElement(mv, _FMI3_TYPE[v.type], attrs)
     ms = ET.SubElement(root, "ModelStructure")
     for vr in outputs:
         ET.SubElement(ms, "Output", valueReference=str(vr))
-    for vr in outputs:
+    for vr in derivatives:
+        ET.SubElement(ms, "ContinuousStateDerivative", valueReference=str(vr))
+    for vr in sorted(initial):
         ET.SubElement(ms, "InitialUnknown", valueReference=str(vr))
     return _xml(root)
 

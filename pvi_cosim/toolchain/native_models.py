@@ -18,8 +18,10 @@ class Var:
     causality: str  # parameter, input, output
     start: float | int | bool | None = None  # None for a calculated output
     unit: str | None = None
-    variability: str = "continuous"  # parameter: fixed or tunable; Real input/output: continuous
+    variability: str = "continuous"  # parameter: fixed or tunable; Real input/output/local: continuous
     description: str = ""
+    #: a local that is the time derivative of the continuous state of this name (model exchange)
+    derivative: str | None = None
 
 
 def _p(name: str, start: float, unit: str, description: str, *, tunable: bool = False) -> Var:
@@ -34,12 +36,27 @@ def _out(name: str, unit: str, description: str) -> Var:
     return Var(name, "Real", "output", None, unit, "continuous", description)
 
 
+def _state(name: str, unit: str, description: str) -> Var:
+    return Var(name, "Real", "local", None, unit, "continuous", description)
+
+
+def _der(state: str, unit: str) -> Var:
+    return Var(f"der({state})", "Real", "local", None, unit, "continuous", f"time derivative of {state}",
+               derivative=state)
+
+
 @dataclass(frozen=True)
 class NativeModel:
     name: str
     source: str  # C file under fmus/native/
     description: str
     variables: tuple[Var, ...]
+
+    @property
+    def states(self) -> list[str]:
+        """The continuous states, in the order of their derivatives (fmi2GetContinuousStates' order);
+        a model with states has a model-exchange interface beside its co-simulation one."""
+        return [v.derivative for v in self.variables if v.derivative is not None]
 
 
 PLANT = NativeModel(
@@ -100,6 +117,17 @@ PLANT = NativeModel(
         _out("F_membrane", "N", "force of the diaphragm on the payload"),
         _out("m_air", "kg", "air mass in the chamber"),
         _out("z_rel", "m", "payload height above the base, z_payload - z_base (the levelling sensor's quantity)"),
+        # Model exchange only (docs/model-exchange.md): the sensor chain's sample period (co-simulation samples
+        # at every doStep) and the six continuous states with their derivatives.
+        _p("T_sample", 1e-3, "s", "model exchange: sample period of the sensor chain and ADC (time events)"),
+        _state("x_s", "m", "state: payload displacement"),
+        _state("v_s", "m/s", "state: payload velocity"),
+        _state("p_s", "Pa", "state: chamber pressure minus p_0"),
+        _state("q_s", "kg/s", "state: valve mass flow"),
+        _state("dm_s", "kg", "state: air mass minus the equilibrium mass"),
+        _state("Fh_s", "N", "state: Dahl hysteresis force"),
+        _der("x_s", "m/s"), _der("v_s", "m/s2"), _der("p_s", "Pa/s"), _der("q_s", "kg/s2"), _der("dm_s", "kg/s"),
+        _der("Fh_s", "N/s"),
     ),
 )
 
@@ -146,7 +174,8 @@ SIGNAL_SOURCE = NativeModel(
 
 
 def _c_name(v: Var) -> str:
-    return {"Real": "R_", "Integer": "I_", "Boolean": "B_"}[v.type] + v.name
+    name = f"der_{v.derivative}" if v.derivative is not None else v.name
+    return {"Real": "R_", "Integer": "I_", "Boolean": "B_"}[v.type] + name
 
 
 def _by_type(model: NativeModel, kind: str) -> list[Var]:
@@ -165,7 +194,8 @@ def value_references(model: NativeModel) -> dict[str, int]:
 def header(model: NativeModel, fmi: int = 2, guid: str | None = None) -> str:
     """The generated C header: names, GUID, the FMI API header, enums of value references, start values and
     kinds per variable; for FMI 3.0 also the map from the (type-unique) value references to them."""
-    kinds = {"parameter": {"fixed": "K_FIXED", "tunable": "K_TUNABLE"}, "input": "K_INPUT", "output": "K_OUTPUT"}
+    kinds = {"parameter": {"fixed": "K_FIXED", "tunable": "K_TUNABLE"}, "input": "K_INPUT", "output": "K_OUTPUT",
+             "local": "K_LOCAL"}
 
     def kind(v: Var) -> str:
         k = kinds[v.causality]
@@ -178,7 +208,11 @@ def header(model: NativeModel, fmi: int = 2, guid: str | None = None) -> str:
     if guid is not None:
         lines.append(f'#define MODEL_GUID "{guid}"')
     lines.append(f'#define FMI_COMMON "fmi{fmi}_common.h"')
-    lines.append("enum { K_FIXED, K_TUNABLE, K_INPUT, K_OUTPUT };")
+    lines.append("enum { K_FIXED, K_TUNABLE, K_INPUT, K_OUTPUT, K_LOCAL };")
+    if model.states:
+        # the model-exchange interface: ME_NX states, in the order of the ModelStructure's derivatives
+        lines.append("#define MODEL_HAS_ME 1")
+        lines.append(f"#define ME_NX {len(model.states)}")
     for kind_name, ctype, suffix in (("Real", "double", "REAL"), ("Integer", "int", "INT"),
                                      ("Boolean", "int", "BOOL")):
         vs = _by_type(model, kind_name)
