@@ -12,7 +12,9 @@ Rows (hammer scenario, TDC case, L = 1 ms):
   c) fmpy.ssp.simulate_ssp on the exported SSP (if `pvi_cosim.io.ssp_export.export_ssp` exists);
   d) the same physics and control law in one plain Python loop, no FMI (the floor for a Python master);
   e) our master with native C FMUs (if `pvi_cosim.toolchain.native.build_native` and
-   scenarios/hammer_native.yaml exist).
+   scenarios/hammer_native.yaml exist);
+  f) the native plant of hammer_native_full.yaml with the TDC FMU, co-simulation, and (f') the same
+   plant FMU through its Model Exchange interface under CVode (scenarios/hammer_native_me.yaml).
 """
 
 from __future__ import annotations
@@ -40,6 +42,8 @@ from pvi_cosim.core.errors import SimulationError
 SCENARIOS = resources.scenarios_dir()
 HAMMER = SCENARIOS / "hammer.yaml"
 NATIVE_SCENARIO = SCENARIOS / "hammer_native.yaml"
+NATIVE_FULL = SCENARIOS / "hammer_native_full.yaml"
+NATIVE_ME = SCENARIOS / "hammer_native_me.yaml"
 
 
 # -- the optional rows' providers (written by other parts of the project) -----------------------
@@ -499,6 +503,12 @@ def measure_rows(stop: float, *, repeat: int = 1, log: Any = print
         except Skipped as exc:
             notes["skipped"]["e"] = str(exc)
             log("  e) ours, native FMUs: skipped: native FMUs not available")
+        if "e" not in notes["skipped"] and NATIVE_ME.is_file():
+            add("f) ours, native plant (hammer_native_full), co-simulation", "ours", scenario=NATIVE_FULL)
+            add("f') ours, the same plant FMU, Model Exchange + CVode", "ours", scenario=NATIVE_ME)
+            notes["native_me_cost_vs_cs"] = rows[-1].us_per_step / rows[-2].us_per_step
+            log(f"     Model Exchange (CVode, rtol 1e-6) costs {notes['native_me_cost_vs_cs']:.2f}x the "
+                "co-simulation step of the same plant")
     by = {r.name[:2]: r for r in rows}
     a_row = rows[0]
     ratios: dict[str, float | None] = {

@@ -1,4 +1,5 @@
-"""`pvi-cosim simulate FMU`: one FMU through our master, as `fmpy simulate` does.
+"""`pvi-cosim simulate FMU`: one FMU through our master, as `fmpy simulate` does (co-simulation, or
+model exchange under our solver: `--interface`, `--solver`, `--relative-tolerance`).
 
 A user can try a vendor FMU before wiring it into a scenario: the grid defaults to the FMU's
 DefaultExperiment, inputs come from a table file (the `table` disturbance's semantics, columns
@@ -19,7 +20,7 @@ import yaml
 
 from pvi_cosim.core.errors import EXIT_INTERRUPTED, EXIT_OK, EXIT_SIMULATION_FAILED, BadInput
 from pvi_cosim.core.results import RunResult
-from pvi_cosim.core.system import Component, System, VarRef
+from pvi_cosim.core.system import INTERFACES, SOLVER_METHODS, Component, SolverOptions, System, VarRef
 from pvi_cosim.core.timegrid import TimeGrid
 from pvi_cosim.cosim.master import simulate
 from pvi_cosim.fmi.checks import fmu_info
@@ -30,7 +31,8 @@ from pvi_cosim.signals.table_kind import TableSource, table_signals
 
 
 def add_parser(sub: Any, epilog: str) -> None:
-    p = sub.add_parser("simulate", help="run one FMU (FMI 2.0 or 3.0 co-simulation) as fmpy simulate does",
+    p = sub.add_parser("simulate", help="run one FMU (FMI 2.0 or 3.0, co-simulation or model exchange) as fmpy "
+                       "simulate does",
                        epilog=epilog)
     p.add_argument("fmu", metavar="FMU", help="the .fmu file")
     p.add_argument("--start", type=float, help="start time [s] (default: DefaultExperiment, else 0)")
@@ -43,8 +45,15 @@ def add_parser(sub: Any, epilog: str) -> None:
     p.add_argument("--record", nargs="+", metavar="NAME", help="variables to record (default: all outputs)")
     p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                    help="set a parameter or start value (repeatable)")
-    p.add_argument("--tolerance", type=float, help="relative tolerance for the FMU's solver "
-                   "(default: DefaultExperiment tolerance)")
+    p.add_argument("--tolerance", "--relative-tolerance", dest="tolerance", type=float, metavar="RTOL",
+                   help="relative tolerance for the FMU's solver, or for ours with model exchange "
+                   "(default: DefaultExperiment tolerance, else 1e-6 for model exchange)")
+    p.add_argument("--interface", choices=INTERFACES, default="auto",
+                   help="co-simulation or model-exchange (default auto: co-simulation when the FMU has it)")
+    p.add_argument("--solver", choices=SOLVER_METHODS, default="cvode",
+                   help="model exchange: CVode (default) or the fixed-step euler / rk4 (docs/model-exchange.md)")
+    p.add_argument("--max-step", type=float, metavar="S",
+                   help="model exchange: CVode's largest step, or the euler / rk4 step (default: the step)")
     p.add_argument("--fmu-log", nargs="?", const="on", metavar="CATEGORIES",
                    help="switch the FMU's logging on (optionally only these comma-separated categories)")
     p.add_argument("-o", "--output", metavar="OUT.csv", help="result file (default: <FMU name>_out.csv)")
@@ -120,7 +129,14 @@ def run(args: argparse.Namespace) -> int:
                                               if info.variables[n].fmi.recordable and not info.variables[n].array]
     for name in record:
         info.variable(name)
-    system = System([Component(comp, path, params)], [], inputs)
+    try:
+        info.interface(args.interface)
+    except BadInput as exc:
+        raise BadInput(f"--interface: {str(exc).partition(': ')[2]}: use --interface auto") from None
+    if args.max_step is not None and not args.max_step > 0:
+        raise BadInput(f"--max-step: {args.max_step!r} must be > 0")
+    solver = SolverOptions(method=args.solver, rtol=args.tolerance, max_step=args.max_step)
+    system = System([Component(comp, path, params, args.interface, solver)], [], inputs)
     formats = parse_formats(args.format) if args.format is not None else None  # refused before the run
     logging: Any = False
     if args.fmu_log:

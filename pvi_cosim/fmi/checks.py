@@ -125,6 +125,6 @@ def check_unit_kind(comp: Component, info: FmuInfo, key: str) -> None:
     try:
         interface = info.interface(comp.interface)
     except BadInput as exc:
-        raise BadInput(f"{key}.interface: {str(exc).partition(': ')[2]}") from None
+        raise BadInput(f"{key}.interface: {str(exc).partition(': ')[2]}: use interface: auto") from None
     if interface == "model-exchange":
         check_solver(comp.solver, f"{key}.solver")

@@ -132,9 +132,7 @@ class FmuInfo:
         if wanted == "auto":
             return have[0]
         if wanted not in have:
-            other = " or ".join(have)
-            raise BadInput(f"{self.path}: FMU has no {wanted} interface (it has {other}): set interface: "
-                           f"{have[0]} or auto")
+            raise BadInput(f"{self.path}: FMU has no {wanted} interface (only {' and '.join(have)})")
         return wanted
 
     @property

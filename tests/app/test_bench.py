@@ -29,6 +29,9 @@ def test_bench_quick_writes_json(tmp_path: Path, capsys: pytest.CaptureFixture[s
         assert row["realtime_factor"] == pytest.approx(1e3 / row["us_per_step"], rel=1e-9)
     assert set(doc["ratios"]) == {"ours_vs_libcosim", "ours_vs_plain_loop", "native_vs_ours"}
     has_native = any(n.startswith("e)") for n in names)
+    if has_native:  # the native plant through both of its interfaces, side by side
+        assert any(n.startswith("f) ") for n in names) and any(n.startswith("f') ") for n in names), names
+        assert doc["notes"]["native_me_cost_vs_cs"] > 0
     for key, value in doc["ratios"].items():
         if key == "native_vs_ours" and not has_native:
             assert value is None
