@@ -145,7 +145,8 @@ def test_interface_choice(c_fmus: dict[str, Path]) -> None:
     ball = FmuInfo(c_fmus["BouncingBall2"])
     assert ball.interfaces == ("model-exchange",) and ball.interface("auto") == "model-exchange"
     assert FmuInfo(c_fmus["Counter2"]).interface("auto") == "co-simulation"
-    with pytest.raises(BadInput, match="components.m.interface: FMU has no co-simulation interface .only model-exchange.: use interface: auto"):
+    only_me = "components.m.interface: FMU has no co-simulation interface .only model-exchange.: use interface: auto"
+    with pytest.raises(BadInput, match=only_me):
         simulate(System([Component("m", c_fmus["BouncingBall2"], interface="co-simulation")], []), stop=0.1)
     with pytest.raises(BadInput, match="components.m.interface: FMU has no model-exchange interface"):
         simulate(System([Component("m", c_fmus["Counter2"], interface="model-exchange")], []), stop=0.1)
