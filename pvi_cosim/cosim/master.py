@@ -126,7 +126,7 @@ def execute(checked: Checked, *, progress: bool | Callable[[int, int], None] = F
                     phase.what, phase.component = f"fmi{checked.infos[comp.name].version[0]}Instantiate", comp.name
                     inst[comp.name] = stack.enter_context(
                         open_unit(checked.infos[comp.name], comp.name, interface=comp.interface, solver=comp.solver,
-                                  logging_on=checked.logging(comp.name), step=grid.step))
+                                  logging_on=checked.logging(comp.name)))
         except SimulationError as exc:
             return RunResult(time=np.zeros(0), columns={}, status="failed", message=str(exc), error=exc)
         except KeyboardInterrupt:

@@ -30,7 +30,7 @@ from fmpy.fmi3 import FMU3Model
 
 from pvi_cosim.core.errors import BadInput, SimulationError
 from pvi_cosim.core.system import SolverOptions
-from pvi_cosim.fmi.fmu import FmuInfo, FmuInstance
+from pvi_cosim.fmi.fmu import FmuInfo, FmuInstance, _raw
 from pvi_cosim.fmi.solvers import CVode, FixedStep, Integrator
 from pvi_cosim.fmi.typed_port import TypedPort
 
@@ -77,14 +77,12 @@ class MeInstance(FmuInstance):
     """An instantiated Model Exchange FMU driven by a solver; a context manager like `FmuInstance`.
 
     `solver`: the method (cvode, euler, rk4) and its tolerances or step (`core.system.SolverOptions`);
-    `step`: the step of euler and rk4 when the options give no `max_step` (the master's communication step).
+    euler and rk4 without `max_step` step over the first communication interval's length.
     """
 
     def __init__(self, info: FmuInfo, instance_name: str, *, solver: SolverOptions | None = None,
-                 logging_on: bool | Sequence[str] = False, log_size: int = 200, step: float = 1e-3) -> None:
+                 logging_on: bool | Sequence[str] = False, log_size: int = 200) -> None:
         self.solver_options = solver or SolverOptions()
-        #: the fixed-step methods' step when `solver.max_step` is not given (the communication step)
-        self._default_step = step
         self.continuous_mode = False
         #: an input changed since the last step (set by the unit's input ports)
         self.inputs_changed = True
@@ -127,21 +125,50 @@ class MeInstance(FmuInstance):
         self._px = self._x.ctypes.data_as(_PD)
         self._discrete_inputs = {v.name for v in self.info.variables.values()
                                  if v.causality == "input" and v.variability == "discrete"}
+        # The solver's callbacks call the C functions directly (GIL kept, arguments ready), as the
+        # co-simulation hot path does: fmpy's wrappers cost more than the plant's equations.
+        v = f"fmi{self.version[0]}"
+        der = "fmi2GetDerivatives" if self.version == "2.0" else "fmi3GetContinuousStateDerivatives"
+        self._raw_calls = {name: _raw(self._fn[name]) for name in
+                           (f"{v}SetTime", f"{v}SetContinuousStates", der, f"{v}GetEventIndicators")}
+        self._set_time_fn = self._raw_calls[f"{v}SetTime"]
+        self._set_x_fn = self._raw_calls[f"{v}SetContinuousStates"]
+        self._der_fn = self._raw_calls[der]
+        self._ind_fn = self._raw_calls[f"{v}GetEventIndicators"]
+        self._nx_arg = ctypes.c_size_t(self.nx)
+        self._nz_arg = ctypes.c_size_t(self.nz)
+        self._t_arg = ctypes.c_double()
 
     # -- the OdeModel the integrators call -------------------------------------------------------
 
+    def _raw_check(self, name: str, status: int) -> None:
+        if status > 1:
+            raise self.fail(name, status)
+
+    def set_time(self, t: float) -> None:
+        self._t_arg.value = t
+        status = self._set_time_fn(self._c_obj, self._t_arg)
+        if status > 1:
+            self._raw_check(f"fmi{self.version[0]}SetTime({t:.9g})", status)
+
     def rhs(self, t: float, x: _PD, dx: _PD) -> None:
-        fmu = self._fmu
-        fmu.setTime(t)
-        fmu.setContinuousStates(x, self.nx)
-        self._derivatives(dx, self.nx)
+        c, n = self._c_obj, self._nx_arg
+        self._t_arg.value = t
+        worst = max(self._set_time_fn(c, self._t_arg), self._set_x_fn(c, x, n), self._der_fn(c, dx, n))
+        if worst > 1:
+            self.time = t
+            self._raw_check(f"evaluating the derivatives at t = {t:.9g} s", worst)
 
     def indicators(self, t: float, x: _PD, z: _PD) -> None:
-        fmu = self._fmu
-        fmu.setTime(t)
+        c = self._c_obj
+        self._t_arg.value = t
+        worst = self._set_time_fn(c, self._t_arg)
         if self.nx:
-            fmu.setContinuousStates(x, self.nx)
-        fmu.getEventIndicators(z, self.nz)
+            worst = max(worst, self._set_x_fn(c, x, self._nx_arg))
+        worst = max(worst, self._ind_fn(c, z, self._nz_arg))
+        if worst > 1:
+            self.time = t
+            self._raw_check(f"evaluating the event indicators at t = {t:.9g} s", worst)
 
     # -- initialization --------------------------------------------------------------------------
 
@@ -165,8 +192,9 @@ class MeInstance(FmuInstance):
             nominals = np.ones(self.nx)
             self._call(f"fmi{self.version[0]}GetNominalsOfContinuousStates", self._fmu.getNominalsOfContinuousStates,
                        nominals.ctypes.data_as(_PD), self.nx)
-            return CVode(self, start, x0, self._rtol, opts.atol, nominals, opts.max_step, self.name)
-        return FixedStep(self, opts.method, opts.max_step or self._default_step, start, x0)
+            return CVode(self, start, x0, self._rtol, opts.atol, nominals, opts.max_step, self.name,
+                         one_step=self._needs_completed)
+        return FixedStep(self, opts.method, opts.max_step, start, x0)
 
     def _read_states(self) -> None:
         if self.nx:
@@ -230,6 +258,8 @@ class MeInstance(FmuInstance):
             self._read_states()
             integ.reset(time, self._x[: self.nx])
         self.inputs_changed = False
+        if isinstance(integ, FixedStep) and integ.h is None:
+            integ.h = t_end - t  # no max_step: one step per communication interval
         while True:
             due = self._next_event
             if due is not None and (due < time or _close(due, time)):
@@ -242,15 +272,16 @@ class MeInstance(FmuInstance):
             state_event = False
             if integ is None:
                 time = target
-                fmu.setTime(time)
+                self.set_time(time)
                 if self.nz:
                     state_event = self._indicators_crossed(time)
             else:
                 state_event = integ.advance(target)
                 time = integ.t
                 self._x[: self.nx] = integ.x
-                fmu.setTime(time)
-                fmu.setContinuousStates(self._px, self.nx)
+                self.set_time(time)
+                self._raw_check("fmi2SetContinuousStates" if self.version == "2.0" else "fmi3SetContinuousStates",
+                                self._set_x_fn(self._c_obj, self._px, self._nx_arg))
             self.time = self._reached = time
             step_event = False
             if self._needs_completed:
@@ -264,7 +295,7 @@ class MeInstance(FmuInstance):
             elif step_event:
                 self._event("step")
         if self._reached < t_end:
-            fmu.setTime(t_end)
+            self.set_time(t_end)
             self._reached = t_end
 
     def _time_event(self, time: float) -> None:
@@ -298,11 +329,10 @@ class MeInstance(FmuInstance):
 
 
 def open_unit(info: FmuInfo, name: str, *, interface: str = "auto", solver: SolverOptions | None = None,
-              logging_on: bool | Sequence[str] = False, step: float = 1e-3) -> FmuInstance:
-    """The unit for component `name`: a co-simulation instance, or a model-exchange one driven by `solver`
-    (euler and rk4 without `max_step` take the communication `step`)."""
+              logging_on: bool | Sequence[str] = False) -> FmuInstance:
+    """The unit for component `name`: a co-simulation instance, or a model-exchange one driven by `solver`."""
     if info.interface(interface) == "model-exchange":
-        return MeInstance(info, name, solver=solver, logging_on=logging_on, step=step)
+        return MeInstance(info, name, solver=solver, logging_on=logging_on)
     return FmuInstance(info, name, logging_on=logging_on)
 
 

@@ -19,6 +19,9 @@ import numpy as np
 from pvi_cosim.core.errors import SimulationError
 
 _PD = ctypes.POINTER(ctypes.c_double)
+#: CVode's right-hand side and root callbacks with the N_Vectors as plain addresses (see CVode)
+_RHS = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_double, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p)
+_ROOT = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_double, ctypes.c_void_p, _PD, ctypes.c_void_p)
 
 
 class OdeModel(Protocol):
@@ -60,7 +63,8 @@ def _crossed(z0: np.ndarray, z1: np.ndarray) -> bool:
 
 
 class FixedStep:
-    """Forward Euler or RK4 with steps of at most `h`, equal within each stretch to a stop time.
+    """Forward Euler or RK4 with steps of at most `h` (set before the first `advance`), equal within each
+    stretch to a stop time.
 
     A state event is located by bisection of the step length (one fresh step from the step's start
     each time) until the crossing is bracketed to `_LOCATE` relative to the time; the step then ends
@@ -69,7 +73,7 @@ class FixedStep:
 
     _LOCATE = 1e-13
 
-    def __init__(self, model: OdeModel, method: str, h: float, t0: float, x0: np.ndarray) -> None:
+    def __init__(self, model: OdeModel, method: str, h: float | None, t0: float, x0: np.ndarray) -> None:
         if method not in ("euler", "rk4"):
             raise ValueError(method)
         self.model, self.method, self.h = model, method, h
@@ -107,6 +111,7 @@ class FixedStep:
 
     def advance(self, t_stop: float) -> bool:
         t, rest = self.t, t_stop - self.t
+        assert self.h is not None
         n = max(1, math.ceil(rest / self.h * (1.0 - 1e-12)))
         dt = rest / n
         x1 = self._step(self.x, t, dt)
@@ -143,10 +148,15 @@ class FixedStep:
 
 class CVode:
     """Sundials CVode (BDF, dense Newton) through fmpy's ctypes bindings, with root finding on the
-    event indicators. `atol` None: rtol times each state's nominal value (`nominals`)."""
+    event indicators. `atol` None: rtol times each state's nominal value (`nominals`).
+
+    `one_step`: return after every internal step (an FMU that needs CompletedIntegratorStep); else
+    run on to the stop time or a root in one call (CV_NORMAL with the stop time: no overshoot).
+    The callbacks take the N_Vectors as addresses and look their data pointers up in a cache: CVode
+    hands over the same few vectors every time, and fmpy's NV_DATA_S costs two casts a call."""
 
     def __init__(self, model: OdeModel, t0: float, x0: np.ndarray, rtol: float, atol: float | None,
-                 nominals: np.ndarray, max_step: float | None, name: str) -> None:
+                 nominals: np.ndarray, max_step: float | None, name: str, *, one_step: bool = True) -> None:
         from fmpy.sundials import (
             CV_BDF,
             NV_DATA_S,
@@ -162,6 +172,7 @@ class CVode:
             CVodeSVtolerances,
             CVRhsFn,
             CVRootFn,
+            N_Vector,
             N_VNew_Serial,
             SUNContext,
             SUNContext_Create,
@@ -174,6 +185,7 @@ class CVode:
 
         self.model, self.name = model, name
         self._data = NV_DATA_S
+        self._nvector = N_Vector
         n = model.nx
         self._error: BaseException | None = None
         self._message = ""
@@ -188,8 +200,12 @@ class CVode:
         tol[:] = atol if atol is not None else rtol * np.where(np.abs(nominals) > 0, np.abs(nominals), 1.0)
         self._mem = ctypes.c_void_p(CVodeCreate(CV_BDF, self.ctx))
         # Kept as members: C holds only the pointers.
-        self._f = CVRhsFn(self._rhs)
-        self._g = CVRootFn(self._roots)
+        self._f_raw = _RHS(self._rhs)
+        self._g_raw = _ROOT(self._roots)
+        self._f = ctypes.cast(self._f_raw, CVRhsFn)
+        self._g = ctypes.cast(self._g_raw, CVRootFn)
+        self._vectors: dict[int, _PD] = {}
+        self._mode = 2 if one_step else 1  # CV_ONE_STEP, CV_NORMAL
         self._eh = SUNErrHandlerFn(self._on_error)
         self._check(SUNContext_PushErrHandler(self.ctx, self._eh, None), "SUNContext_PushErrHandler")
         mem = self._mem
@@ -210,18 +226,25 @@ class CVode:
         self._tret = ctypes.c_double()
         self._nz = model.nz
 
+    def _vector(self, address: int) -> _PD:
+        data = self._vectors.get(address)
+        if data is None:
+            data = self._vectors[address] = self._data(ctypes.cast(address, self._nvector))
+        return data
+
     # C callbacks: an exception must not cross into C, so it is kept and CVode told to stop (-1).
-    def _rhs(self, t: float, y: object, ydot: object, _user: object) -> int:
+    def _rhs(self, t: float, y: int, ydot: int, _user: object) -> int:
         try:
-            self.model.rhs(t, self._data(y), self._data(ydot))
+            vectors = self._vectors
+            self.model.rhs(t, vectors.get(y) or self._vector(y), vectors.get(ydot) or self._vector(ydot))
             return 0
         except BaseException as exc:  # noqa: BLE001 - re-raised by advance()
             self._error = exc
             return -1
 
-    def _roots(self, t: float, y: object, gout: object, _user: object) -> int:
+    def _roots(self, t: float, y: int, gout: _PD, _user: object) -> int:
         try:
-            self.model.indicators(t, self._data(y), gout)
+            self.model.indicators(t, self._vectors.get(y) or self._vector(y), gout)
             return 0
         except BaseException as exc:  # noqa: BLE001 - re-raised by advance()
             self._error = exc
@@ -242,7 +265,7 @@ class CVode:
 
     def advance(self, t_stop: float) -> bool:
         self._check(self._set_stop(self._mem, t_stop), "CVodeSetStopTime")
-        flag = self._cvode(self._mem, ctypes.c_double(t_stop), self._y, ctypes.byref(self._tret), 2)  # CV_ONE_STEP
+        flag = self._cvode(self._mem, ctypes.c_double(t_stop), self._y, ctypes.byref(self._tret), self._mode)
         if self._error is not None:
             error, self._error = self._error, None
             raise error
