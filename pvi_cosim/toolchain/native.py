@@ -5,7 +5,8 @@ Each model's variables are declared once (`native_models`); the build writes the
 API header to include) from that table. The FMUs are what a vendor tool would export: FMI 2.0 (or,
 with `fmi=3`, FMI 3.0) co-simulation, variable names of their own (the scenario maps them onto the
 roles), a linux64 binary from gcc and a win64 DLL from the mingw-w64 cross compiler (when it is
-installed), both with -ffp-contract=off, and `sources/` that compile on their own. See docs/native.md.
+installed), both with -ffp-contract=off, and `sources/` that compile on their own. A model with continuous
+states (the plant) has a Model Exchange interface in the same FMU (docs/model-exchange.md). See docs/native.md.
 """
 
 from __future__ import annotations
