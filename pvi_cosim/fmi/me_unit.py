@@ -120,6 +120,9 @@ class MeInstance(FmuInstance):
         self._instantiated = True
 
     def _bind(self) -> None:
+        # no doStep in C: no fast path (the Real kernel) and no C entry point (a typed kernel)
+        self.fast = None
+        self.c_step = None
         n = max(self.nx, 1)
         self._x = np.zeros(n)
         self._px = self._x.ctypes.data_as(_PD)

@@ -162,3 +162,12 @@ def test_event_counts_and_free(c_fmus: dict[str, Path]) -> None:
         # one impact before t = 1 (0.4515 s) and the crossing back to h > 0 just after it
         assert unit.events == {"time": 0, "state": 2, "step": 0}
     assert unit._fmu is None and unit._integrator is None
+
+
+@pytest.mark.parametrize("name", [f"{m}{v}" for m in ("BouncingBall", "Dahlquist", "Stair", "Integrator")
+                                  for v in VERSIONS])
+def test_me_test_fmus_validate_clean(c_fmus: dict[str, Path], name: str) -> None:
+    from fmpy.validation import validate_fmu
+
+    assert validate_fmu(str(c_fmus[name])) == []
+    assert FmuInfo(c_fmus[name]).interfaces == ("model-exchange",)
