@@ -92,3 +92,19 @@ def test_fmi3_me_plant_computes_what_the_fmi2_one_does(plants: dict[int, Path], 
     # the same C code and the same solver calls: the same numbers to the bit
     for name, values in runs[2].items():
         np.testing.assert_array_equal(runs[3][name], values, err_msg=name)
+
+
+@pytest.mark.parametrize("setting, message", [
+    ("components.plant.solver.method=bdf", "components.plant.solver.method: Input should be 'cvode', 'euler' or 'rk4'"),
+    ("components.plant.solver.rtol=0", "components.plant.solver.rtol: Input should be greater than 0"),
+    ("components.controller.interface=model-exchange",
+     "components.controller.interface: FMU has no model-exchange interface (only co-simulation): use interface: auto"),
+])
+def test_bad_interface_or_solver_is_one_line_exit_2(setting: str, message: str, tmp_path: Path,
+                                                    capsys: pytest.CaptureFixture[str]) -> None:
+    from pvi_cosim.app.cli import main
+
+    code = main(["run", str(SCENARIOS / "hammer_native_me.yaml"), "--set", setting, "--quiet", "--no-plots",
+                 "--out", str(tmp_path / "out")])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and err.endswith(message) and len(err.splitlines()) == 1, err
