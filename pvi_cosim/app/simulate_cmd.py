@@ -194,7 +194,7 @@ def run(args: argparse.Namespace) -> int:
     if args.max_step is not None and not args.max_step > 0:
         raise BadInput(f"--max-step: {args.max_step!r} must be > 0")
     solver = SolverOptions(method=args.solver, rtol=args.tolerance, max_step=args.max_step)
-    system = System([Component(comp, path, params, args.interface, solver)], [], inputs)
+    system = System([Component(comp, path, params, interface=args.interface, solver=solver)], [], inputs)
     formats = parse_formats(args.format) if args.format is not None else None  # refused before the run
     logging: Any = False
     if args.fmu_log:

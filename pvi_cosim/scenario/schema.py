@@ -733,8 +733,8 @@ class Scenario:
                     fmu_value, key = overlay[name].fmu, f"cases.{case}.components.{name}.fmu"
                     params = {}  # a replaced FMU does not inherit parameters meant for another
                 params.update(overlay[name].parameters)
-            components.append(Component(name, self.resolve_fmu(fmu_value, key), params, comp.interface,
-                                        SolverOptions(**comp.solver.model_dump())))
+            components.append(Component(name, self.resolve_fmu(fmu_value, key), params, interface=comp.interface,
+                                        solver=SolverOptions(**comp.solver.model_dump())))
         connections = [Connection(VarRef.parse(c.source), VarRef.parse(c.to), c.convert, c.scale)
                        for c in m.connections]
         inputs = {s: [VarRef.parse(r) for r in refs] for s, refs in m.inputs.routes().items()}
