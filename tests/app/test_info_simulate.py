@@ -26,7 +26,8 @@ def test_info_shows_what_fmpy_reads(capsys, fmu):
     md = fmpy.read_model_description(str(path))
     head = {k: v.strip() for k, _, v in (line.strip().partition("  ") for line in out.splitlines()[2:14])}
     assert head["FMI version"] == md.fmiVersion
-    assert head["Interfaces"] == "Co-Simulation"
+    # the native plant has both interfaces (docs/model-exchange.md), the pythonfmu one co-simulation only
+    assert head["Interfaces"] == ("Co-Simulation, Model Exchange" if fmu == "NativePviPlant" else "Co-Simulation")
     assert head["Platforms"] == ", ".join(fmpy.supported_platforms(str(path)))
     assert head["Generation tool"] == md.generationTool
     assert f"step size   {md.defaultExperiment.stepSize}" in out
