@@ -17,7 +17,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import yaml
 from fmpy.validation import validate_fmu
 
 from pvi_cosim.app.runner import run_scenario
@@ -54,13 +53,14 @@ def test_one_fmu_two_interfaces_validates_and_sources_compile_alone(plants: dict
 
 
 def test_hammer_native_me_is_hammer_native_full_with_the_plant_through_model_exchange() -> None:
-    full = yaml.safe_load((SCENARIOS / "hammer_native_full.yaml").read_text())
-    me = yaml.safe_load((SCENARIOS / "hammer_native_me.yaml").read_text())
+    full = Scenario.load(SCENARIOS / "hammer_native_full.yaml").model.model_dump()
+    me = Scenario.load(SCENARIOS / "hammer_native_me.yaml").model.model_dump()
     plant = me["components"]["plant"]
-    assert plant.pop("interface") == "model-exchange"
-    assert plant.pop("solver")["method"] == "cvode"
+    assert plant["interface"] == "model-exchange" and plant["solver"]["method"] == "cvode"
+    assert full["components"]["plant"]["interface"] == "auto"  # the FMU has both: co-simulation
     for doc in (full, me):
-        del doc["name"], doc["description"]
+        doc.pop("name"), doc.pop("description")
+        doc["components"]["plant"].pop("interface"), doc["components"]["plant"].pop("solver")
     assert me == full
 
 
