@@ -67,8 +67,12 @@ def model_description(model: NativeModel, guid: str) -> bytes:
         ET.SubElement(sv, v.type, tattrs)
     ms = ET.SubElement(root, "ModelStructure")
     out_el = ET.SubElement(ms, "Outputs")
+    position = {v.name: i for i, v in enumerate(model.variables, start=1)}
     for index in outputs:
-        ET.SubElement(out_el, "Unknown", index=str(index))
+        # dependencies="" says what OMSimulator needs to see no algebraic loop; InitialUnknowns keep the
+        # default (all), since exitInitializationMode computes the outputs from the inputs.
+        reads = model.variables[index - 1].reads
+        ET.SubElement(out_el, "Unknown", index=str(index), dependencies=" ".join(str(position[r]) for r in reads))
     if derivatives:
         der_el = ET.SubElement(ms, "Derivatives")
         for index in derivatives:
@@ -157,8 +161,9 @@ def model_description_fmi3(model: NativeModel, token: str) -> bytes:
             attrs["derivative"] = str(vrs[v.derivative])
         ET.SubElement(mv, _FMI3_TYPE[v.type], attrs)
     ms = ET.SubElement(root, "ModelStructure")
+    reads = {vrs[v.name]: v.reads for v in model.variables}
     for vr in outputs:
-        ET.SubElement(ms, "Output", valueReference=str(vr))
+        ET.SubElement(ms, "Output", valueReference=str(vr), dependencies=" ".join(str(vrs[r]) for r in reads[vr]))
     for vr in derivatives:
         ET.SubElement(ms, "ContinuousStateDerivative", valueReference=str(vr))
     for vr in sorted(initial):

@@ -22,6 +22,9 @@ class Var:
     description: str = ""
     #: a local that is the time derivative of the continuous state of this name (model exchange)
     derivative: str | None = None
+    #: output: the inputs it reads directly, without a doStep (FMI `dependencies`). The C models
+    #: compute their outputs in doStep, so none does.
+    reads: tuple[str, ...] = ()
 
 
 def _p(name: str, start: float, unit: str, description: str, *, tunable: bool = False) -> Var:

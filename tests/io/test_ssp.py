@@ -12,7 +12,6 @@ import numpy as np
 import pytest
 from fmpy.ssp.simulation import simulate_ssp
 from fmpy.ssp.ssd import read_ssd
-from fmpy.validation import validate_fmu
 
 from pvi_cosim.app.cli import main
 from pvi_cosim.core.errors import BadInput
@@ -27,7 +26,7 @@ from pvi_cosim.signals import disturbances
 
 ROOT = Path(__file__).resolve().parents[2]
 HAMMER = ROOT / "scenarios" / "hammer.yaml"
-#: fmpy's SSP master and the container FMU do not reproduce our runs once the plant's sensor noise is on
+#: fmpy's SSP master does not reproduce our runs once the plant's sensor noise is on
 #: (relative differences ~2e-4 in a_p from the second sample; with the noise off they agree exactly,
 #: levelling FMU included): the comparisons with them run the realistic rig without its noise.
 NOISE_OFF = ["components.plant.parameters.sensor_noise_psd=0", "components.plant.parameters.adc_noise_rms=0",
@@ -63,6 +62,25 @@ def assert_same(ours: np.ndarray, theirs: np.ndarray, name: str) -> None:
 def hammer_ssp(tmp_path_factory: pytest.TempPathFactory) -> tuple[Scenario, Path]:
     scenario = Scenario.load(HAMMER, SHORT_JACOBI)
     return scenario, export_ssp(scenario, "tdc", tmp_path_factory.mktemp("ssp") / "hammer.ssp")
+
+
+def test_annotations_sit_where_omsimulator_reads_them(hammer_ssp):
+    """OMSimulator 3.0 (Model.cpp getSystemType, SystemWC importFromSSD_SimulationInformation) reads the
+    *first* ssc:Annotation of ssd:System by its literal prefixed names and refuses any root-level element
+    other than System, Units, Enumerations and DefaultExperiment."""
+    _, path = hammer_ssp
+    with zipfile.ZipFile(path) as zf:
+        xml = zf.read("SystemStructure.ssd")
+    root = ET.fromstring(xml)
+    assert [el.tag.rpartition("}")[2] for el in root] == ["System", "Units", "DefaultExperiment"]
+    first, second = root.find(_q("ssd", "System")).find(_q("ssd", "Annotations"))
+    assert first.get("type") == "org.openmodelica" and second.get("type") == "org.pvi-cosim.scenario"
+    info = first.find(f"{_q('oms', 'Annotations')}/{_q('oms', 'SimulationInformation')}")
+    master = info.find(_q("oms", "FixedStepMaster"))
+    assert master.get("description") == "oms-ma" and float(master.get("stepSize")) == 1e-3
+    for literal in (b"<ssc:Annotation type=\"org.openmodelica\">", b"<oms:Annotations>",
+                    b"<oms:SimulationInformation>", b"<oms:FixedStepMaster "):
+        assert literal in xml
 
 
 def test_exported_ssd_validates_and_describes_the_system(hammer_ssp):
@@ -149,9 +167,14 @@ def _rewrite(src: Path, dst: Path, edit) -> Path:  # noqa: ANN001 - edit(root) c
     return dst
 
 
+def _drop_annotations(root: ET.Element) -> None:
+    system = root.find(_q("ssd", "System"))
+    system.remove(system.find(_q("ssd", "Annotations")))
+
+
 def _foreign(root: ET.Element) -> None:
     """What another tool might write: no pvi-cosim annotation, parameters on each component."""
-    root.remove(root.find(_q("ssd", "Annotations")))
+    _drop_annotations(root)
     system = root.find(_q("ssd", "System"))
     bindings = system.find(_q("ssd", "ParameterBindings"))
     system.remove(bindings)
@@ -266,7 +289,7 @@ def test_unsupported_ssd_content_is_a_clear_bad_input(hammer_ssp, tmp_path, edit
 def test_missing_stop_time_names_the_fix(hammer_ssp, tmp_path):
     def edit(root: ET.Element) -> None:
         root.remove(root.find(_q("ssd", "DefaultExperiment")))
-        root.remove(root.find(_q("ssd", "Annotations")))
+        _drop_annotations(root)
 
     bad = _rewrite(hammer_ssp[1], tmp_path / "nostop.ssp", edit)
     with pytest.raises(BadInput, match=r"experiment.stop: required key is missing.*--set experiment.stop="):
@@ -284,36 +307,6 @@ def test_not_an_ssp(tmp_path):
     with zipfile.ZipFile(tmp_path / "y.ssp", "w") as zf:
         zf.writestr("other.xml", "<a/>")
     assert main(["run", str(tmp_path / "y.ssp")]) == 2
-
-
-# seismic: the base is already displaced at t_0, so the inputs' values during initialization matter.
-@pytest.mark.parametrize("name, stop", [("hammer", "2"), ("seismic", "1")])
-def test_container_fmu_validates_and_equals_our_jacobi_master(tmp_path, name, stop):
-    scenario = Scenario.load(ROOT / "scenarios" / f"{name}.yaml",
-                             [f"experiment.stop={stop}", "experiment.algorithm=jacobi", *NOISE_OFF])
-    fmu = export_container_fmu(scenario, "tdc", tmp_path / "closed_loop.fmu")
-    assert validate_fmu(str(fmu)) == []
-    md = fmpy.read_model_description(str(fmu))
-    by = {}
-    for v in md.modelVariables:
-        by.setdefault(v.causality, []).append(v.name)
-    assert by["independent"] == ["time"] and md.modelVariables[0].valueReference == 0
-    assert by["input"] == ["F_d", "x_base", "v_base", "a_base"]
-    assert by["output"][:5] == ["a_p", "v_p", "x_p", "acc_sensor", "V_valve"]
-    start = {v.name: v.start for v in md.modelVariables}
-    assert start["controller.Mbar_p"] == "0.04" and start["controller.enabled"] == "true"
-    # fmpy's container runtime initializes the inner FMUs before it passes on any input, so our
-    # master is compared with its inputs set only from the first step (start_inputs=False).
-    sigs, r = our_jacobi(scenario, "tdc", start_inputs=False)
-    if name == "seismic":
-        assert sigs["base_displacement"][0] != 0.0
-    exp = scenario.model.experiment
-    res = fmpy.simulate_fmu(str(fmu), start_time=exp.start, stop_time=exp.stop, output_interval=exp.step,
-                            input=zoh_input(signal_grid(scenario), sigs),
-                            output=[n.split(".")[1] for n in COMPARED])
-    np.testing.assert_array_equal(res["time"], r.time)
-    for name in COMPARED:
-        assert_same(r.columns[name], res[name.split(".")[1]], name)
 
 
 def test_passive_container_fmu_is_the_exact_passive_response(tmp_path, passive_hammer):

@@ -200,8 +200,24 @@
 
 - id: container-input-not-held
   file: pvi_cosim/io/container.py
-  old: "times = np.concatenate([[t[0] - (t[1] - t[0])], np.repeat(t, 2)[:-1]])"
-  new: "times = np.concatenate([[t[0] - (t[1] - t[0])], np.repeat(t, 2)[1:]])"
-  why: the container FMU's input table shifted by half a sample pair (the value after each grid time comes a step late)
+  old: "times = np.repeat(t, 2)[1:]"
+  new: "times = np.repeat(t, 2)[:-1] + (t[1] - t[0])"
+  why: the container FMU's input table a step late (signal[k-1] held over [t_k, t_k+1))
   tests:
     - tests/io/test_ssp.py::test_passive_container_fmu_is_the_exact_passive_response
+
+- id: container-initial-outputs-not-passed
+  file: pvi_cosim/toolchain/container/pvicontainer.c
+  old: "fmi2Status s = get_outputs(c, &c->inner[c->order[k]]);"
+  new: "fmi2Status s = fmi2OK;"
+  why: the container's first step sees the inner outputs' start values, not the initial outputs (what fmpy's runtime did)
+  tests:
+    - "tests/io/test_container.py::test_container_equals_our_master_bit_for_bit[hammer-sampled-2]"
+
+- id: shim-reads-host-python-variables
+  file: pvi_cosim/toolchain/shim/pvishim.c
+  old: "py.PyConfig_InitIsolatedConfig(&config);"
+  new: "py.PyConfig_InitIsolatedConfig(&config); config.isolated = 0; config.use_environment = 1;"
+  why: the embedded Python reads the host's PYTHONPATH again (a broken encodings there aborts the host)
+  tests:
+    - "tests/toolchain/test_c_host.py::test_host_python_variables_are_ignored[PYTHONPATH]"
