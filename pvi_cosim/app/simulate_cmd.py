@@ -1,4 +1,5 @@
-"""`pvi-cosim simulate FMU`: one FMU through our master, as `fmpy simulate` does.
+"""`pvi-cosim simulate FMU`: one FMU through our master, as `fmpy simulate` does (co-simulation, or
+model exchange under our solver: `--interface`, `--solver`, `--relative-tolerance`).
 
 A user can try a vendor FMU before wiring it into a scenario: the grid defaults to the FMU's
 DefaultExperiment, inputs come from a table file (the `table` disturbance's semantics, columns
@@ -19,7 +20,7 @@ import numpy as np
 
 from pvi_cosim.core.errors import EXIT_INTERRUPTED, EXIT_OK, EXIT_SIMULATION_FAILED, BadInput
 from pvi_cosim.core.results import RunResult
-from pvi_cosim.core.system import Component, System, VarRef
+from pvi_cosim.core.system import INTERFACES, SOLVER_METHODS, Component, SolverOptions, System, VarRef
 from pvi_cosim.core.timegrid import TimeGrid
 from pvi_cosim.cosim.case_files import case_files, remove_rows
 from pvi_cosim.cosim.master import simulate
@@ -58,9 +59,20 @@ class _Values(argparse.Action):
         setattr(namespace, self.dest, [*(getattr(namespace, self.dest) or []), *items])
 
 
+_FMPY_TYPES = {"cosimulation": "co-simulation", "modelexchange": "model-exchange"}
+
+
+def _interface(text: str) -> str:
+    value = _FMPY_TYPES.get(text.lower(), text.lower())
+    if value not in INTERFACES:
+        raise argparse.ArgumentTypeError(f"{text!r} is not one of {', '.join(INTERFACES)}")
+    return value
+
+
 def add_parser(sub: Any, epilog: str) -> None:
     """`simulate`'s options; each of fmpy simulate's names is an alias where it means the same (docs/cli.md)."""
-    p = sub.add_parser("simulate", help="run one FMU (FMI 2.0 or 3.0 co-simulation) as fmpy simulate does",
+    p = sub.add_parser("simulate", help="run one FMU (FMI 2.0 or 3.0, co-simulation or model exchange) as fmpy "
+                       "simulate does",
                        epilog=epilog)
     p.add_argument("fmu", metavar="FMU", nargs="?", help="the .fmu file")
     p.add_argument("--start", "--start-time", type=float, dest="start",
@@ -79,8 +91,17 @@ def add_parser(sub: Any, epilog: str) -> None:
                    help="set a parameter or start value (repeatable)")
     p.add_argument("--start-values", nargs="+", action=_Values, pairs=True, dest="set", metavar="NAME VALUE",
                    help="as fmpy: name-value pairs, the same as --set NAME=VALUE for each")
-    p.add_argument("--tolerance", "--relative-tolerance", type=float, dest="tolerance",
-                   help="relative tolerance for the FMU's solver (default: DefaultExperiment tolerance)")
+    p.add_argument("--tolerance", "--relative-tolerance", type=float, dest="tolerance", metavar="RTOL",
+                   help="relative tolerance for the FMU's solver, or for ours with model exchange "
+                   "(default: DefaultExperiment tolerance, else 1e-6 for model exchange)")
+    p.add_argument("--interface", "--fmi-type", type=_interface, default="auto", dest="interface",
+                   metavar="{auto,co-simulation,model-exchange}",
+                   help="which interface runs (default auto: co-simulation when the FMU has it); fmpy's "
+                   "CoSimulation / ModelExchange are accepted")
+    p.add_argument("--solver", type=str.lower, choices=SOLVER_METHODS, default="cvode",
+                   help="model exchange: CVode (default) or the fixed-step euler / rk4 (docs/model-exchange.md)")
+    p.add_argument("--max-step", type=float, metavar="S",
+                   help="model exchange: CVode's largest step, or the euler / rk4 step (default: the step)")
     p.add_argument("--fmu-log", "--fmi-logging", nargs="?", const="on", action=_Values, dest="fmu_log",
                    metavar="CATEGORIES",
                    help="switch the FMU's logging on (optionally only these comma-separated categories)")
@@ -163,7 +184,14 @@ def run(args: argparse.Namespace) -> int:
     # output is one column per element, y[1], y[2], ...)
     record = args.record if args.record else [n for n in info.names("output") if info.variables[n].fmi.recordable]
     columns = [e for name in record for e in info.variable(name).element_names()]
-    system = System([Component(comp, path, params)], [], inputs)
+    try:
+        info.interface(args.interface)
+    except BadInput as exc:
+        raise BadInput(f"--interface: {str(exc).partition(': ')[2]}: use --interface auto") from None
+    if args.max_step is not None and not args.max_step > 0:
+        raise BadInput(f"--max-step: {args.max_step!r} must be > 0")
+    solver = SolverOptions(method=args.solver, rtol=args.tolerance, max_step=args.max_step)
+    system = System([Component(comp, path, params, interface=args.interface, solver=solver)], [], inputs)
     formats = parse_formats(args.format) if args.format is not None else None  # refused before the run
     logging: Any = False
     if args.fmu_log:

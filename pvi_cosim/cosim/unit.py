@@ -123,9 +123,18 @@ def _cs_in_process(info: FmuInfo, component: Component, logging_on: Any) -> Unit
     return FmuInstance(info, component.name, logging_on=logging_on)
 
 
+def _model_exchange(info: FmuInfo, component: Component, logging_on: Any) -> Unit:
+    from pvi_cosim.fmi.me_unit import MeInstance
+
+    return MeInstance(info, component.name, solver=component.solver, logging_on=logging_on)
+
+
 #: the fmpy-backed co-simulation unit accepts every component it can load: it is tried last
 _FALLBACK = UnitKind("co-simulation", lambda info, comp: True, _cs_in_process)
-_KINDS: list[UnitKind] = []
+#: a Model Exchange FMU (or `interface: model-exchange`) runs through its solver (docs/model-exchange.md)
+_ME = UnitKind("model-exchange", lambda info, comp: info.interface(comp.interface) == "model-exchange",
+               _model_exchange)
+_KINDS: list[UnitKind] = [_ME]
 
 
 def register(kind: UnitKind) -> None:

@@ -184,9 +184,9 @@ class FmuInfo:
         md = read_description(self.path, runnable=True)
         if md.fmiVersion not in ("2.0", "3.0"):
             raise BadInput(f"{self.path}: FMI {md.fmiVersion} FMU; pvi-cosim runs FMI 2.0 and 3.0 co-simulation FMUs")
-        if md.coSimulation is None:
-            raise BadInput(f"{self.path}: FMU has no co-simulation interface (model exchange or scheduled "
-                           "execution only)")
+        if md.coSimulation is None and md.modelExchange is None:
+            raise BadInput(f"{self.path}: FMU has neither a co-simulation nor a model-exchange interface "
+                           "(scheduled execution only), which pvi-cosim cannot run")
         self.version = md.fmiVersion
         self.model_description = md
         self.model_name = md.modelName
@@ -211,6 +211,23 @@ class FmuInfo:
         if clocks:
             raise BadInput(f"{self.path}: FMI 3.0 FMU with clocks ({', '.join(clocks[:3])}): clocks need event "
                            "mode, which pvi-cosim does not use (it runs co-simulation without event mode)")
+
+    @property
+    def interfaces(self) -> tuple[str, ...]:
+        """The FMU's interfaces pvi-cosim can run: "co-simulation", "model-exchange" or both."""
+        md = self.model_description
+        return tuple(name for name, part in (("co-simulation", md.coSimulation), ("model-exchange", md.modelExchange))
+                     if part is not None)
+
+    def interface(self, wanted: str = "auto") -> str:
+        """The interface a run uses: `wanted`, or with "auto" co-simulation when the FMU has it, else
+        model exchange; BadInput when the FMU does not have the one asked for."""
+        have = self.interfaces
+        if wanted == "auto":
+            return have[0]
+        if wanted not in have:
+            raise BadInput(f"{self.path}: FMU has no {wanted} interface (only {' and '.join(have)})")
+        return wanted
 
     @property
     def default_tolerance(self) -> float | None:
@@ -370,20 +387,32 @@ class FmuInstance:
         try:
             with same_cwd():
                 self._load(info, instance_name, logging_on)
-        except SimulationError:
+        except (SimulationError, BadInput):
             self.close()
             raise
         except Exception as exc:
             self.close()
             raise SimulationError(f"{instance_name}: cannot instantiate {info.path.name}: {exc}",
                                   component=instance_name, time=None, log=list(self.log)) from None
+        self._fn = self._fmu._functions
+        self._c_obj = ctypes.c_void_p(self._fmu.component)
         self._bind()
 
     def _load(self, info: FmuInfo, instance_name: str, logging_on: bool | Sequence[str]) -> None:
         """Extract, load and instantiate (fmpy changes into binaries/<platform> to load the library)."""
         assert self._unzipdir is not None
         archive.extract(info.path, Path(self._unzipdir), "FMU")
-        md = info.model_description
+        self._instantiate(instance_name)
+        if not isinstance(logging_on, bool) and list(logging_on):
+            self._call(f"fmi{self.version[0]}SetDebugLogging", self._fmu.setDebugLogging, True,
+                       list(logging_on))
+
+    def _instantiate(self, instance_name: str) -> None:
+        """Load the FMU's co-simulation interface and instantiate it (a model-exchange unit overrides this)."""
+        md = self.info.model_description
+        if md.coSimulation is None:
+            raise BadInput(f"{self.info.path}: FMU has no co-simulation interface (model exchange only): run it "
+                           "with interface: model-exchange (or auto)")
         ident = md.coSimulation.modelIdentifier
         if self.version == "2.0":
             self._fmu = FMU2Slave(guid=md.guid, unzipDirectory=self._unzipdir, modelIdentifier=ident,
@@ -398,15 +427,10 @@ class FmuInstance:
             self._fmu.instantiate(loggingOn=self.logging_on, eventModeUsed=False, earlyReturnAllowed=False,
                                   logMessage=self._log3)
         self._instantiated = True
-        if not isinstance(logging_on, bool) and list(logging_on):
-            self._call(f"fmi{self.version[0]}SetDebugLogging", self._fmu.setDebugLogging, True,
-                       list(logging_on))
 
     def _bind(self) -> None:
-        assert self._fmu is not None
-        fn = self._fmu._functions
-        self._fn = fn
-        self._c_obj = ctypes.c_void_p(self._fmu.component)
+        """The hot path's entry points, after instantiation."""
+        fn = self._fn
 
         def addr(name: str) -> int:
             return ctypes.cast(fn[name], ctypes.c_void_p).value or 0
