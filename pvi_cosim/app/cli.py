@@ -146,19 +146,26 @@ PASSTHROUGH = {
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
     from pvi_cosim.app.sweep import FINAL_STATUSES, run_sweep
+    from pvi_cosim.app.sweep_cluster import TlsFiles
     from pvi_cosim.app.sweepfile import Sweep
 
     sweep = Sweep.load(Path(args.sweep))
     out_dir = Path(args.out) if args.out else Path("results") / "sweeps" / sweep.name
+    tls = TlsFiles(args.tls_ca_file, args.tls_cert, args.tls_key)
     run = run_sweep(sweep, out_dir, scheduler=args.scheduler, workers=args.workers, progress=not args.quiet,
                     keep_series=args.keep_series, plots=not args.no_plots, connect_timeout=args.connect_timeout,
-                    dashboard=args.dashboard)
+                    dashboard=args.dashboard, tls=tls)
     counts = ", ".join(f"{k} {v}" for k, v in sorted(run.counts().items()))
-    print(f"sweep {run.sweep}: {len(run.rows)} points ({run.ran} run now, {run.skipped} already done): {counts}")
+    retried = f"; {run.retried} re-run after their worker died" if run.retried else ""
+    print(f"sweep {run.sweep}: {len(run.rows)} points ({run.ran} run now, {run.skipped} already done{retried}): "
+          f"{counts}")
     for path in run.files:
         print(f"  {path}")
     for row in [r for r in run.rows if r["status"] not in ("ok", "pending")][:5]:
         print(f"  point {row['index']} {row['status']}: {row['reason']}")
+    if run.lost is not None:
+        print(f"pvi-cosim: error: {run.lost}", file=sys.stderr)
+        return EXIT_SIMULATION_FAILED
     if run.interrupted:
         print("pvi-cosim: interrupted; the same command continues with the points not yet run", file=sys.stderr)
         return EXIT_INTERRUPTED
@@ -242,6 +249,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scheduler", metavar="ADDRESS", help="use a running dask cluster (default: a local one)")
     p.add_argument("--connect-timeout", type=float, default=30.0, metavar="SECONDS",
                    help="give up connecting to --scheduler after this long (default: 30)")
+    for flag, what in (("--tls-ca-file", "the cluster's CA certificate (PEM)"),
+                       ("--tls-cert", "this client's certificate (PEM; may hold the key too)"),
+                       ("--tls-key", "this client's private key (PEM)")):
+        p.add_argument(flag, metavar="FILE", help=f"with --scheduler tls://...: {what}")
     p.add_argument("--dashboard", action="store_true",
                    help="start the local cluster's dask dashboard on 127.0.0.1 (off by default)")
     p.add_argument("--workers", type=int, metavar="N", help="local worker processes (default: one per core)")

@@ -11,45 +11,51 @@ filesystem with pvi-cosim installed).
 
 from __future__ import annotations
 
-import contextlib
+__all__ = ["FINAL_STATUSES", "METRIC_ORDER", "SweepRun", "dask_client", "measure_speedup", "read_table",
+           "run_point", "run_sweep", "tail_metrics"]
+
 import json
-import logging
-import math
 import os
-import signal
 import socket
-import threading
 import time
 from collections import Counter
-from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from pvi_cosim.analysis.metrics import metrics
+from pvi_cosim.app.sweep_cluster import TlsFiles, client_security, dask_client, scheduler_address
+from pvi_cosim.app.sweep_table import METRIC_ORDER, PointStore, finite, read_table, write_table
 from pvi_cosim.app.sweepfile import Point, Sweep
 from pvi_cosim.core.errors import BadInput, PviCosimError
-from pvi_cosim.io.atomic import atomic_write, check_output_dir, write_text
+from pvi_cosim.io.atomic import check_output_dir, write_text
 
 #: Statuses of a point that a rerun keeps; "error" (a worker died, an unexpected exception) reruns.
 FINAL_STATUSES = ("ok", "failed", "unstable")
 
-#: Table columns for metrics, in this order first (others follow sorted).
-METRIC_ORDER = (*(m.key for m in metrics()), "tail_saturation", "tail_rms", "limit_cycle")
 
 
 # -- the task a worker runs ----------------------------------------------------------------------
 
 
 def run_point(scenario_path: str, overrides: list[str], case: str, stability: dict[str, Any],
-              keep_series: bool = False) -> dict[str, Any]:
+              keep_series: bool = False, timeout_file: str | None = None) -> dict[str, Any]:
     """Run one case of a scenario with `--set` overrides; never raises (the outcome is in "status").
 
     Returns {"status", "reason", "metrics", "wall_time_s", "sim_wall_time_s", "worker"} (plus
     "series": {column: array} with keep_series). Runs in a dask worker or in-process alike.
+
+    The scenario's `experiment.step_timeout` arms the master's step watchdog, which ends the process
+    when a step hangs (a call into an FMU cannot be abandoned). With `timeout_file`, the watchdog
+    first writes the point's outcome ("failed", the watchdog's message) there; dask then re-runs the
+    task on a restarted worker, and this function returns that outcome at once instead of hanging again.
     """
+    if timeout_file is not None and os.path.isfile(timeout_file):
+        try:
+            return dict(json.loads(Path(timeout_file).read_text()), wall_time_s=0.0)
+        except (OSError, ValueError):
+            pass  # unreadable: run the point again
     from pvi_cosim.app.runner import run_case
     from pvi_cosim.scenario.prepare import case_signals, prepare
     from pvi_cosim.scenario.schema import Scenario
@@ -63,7 +69,10 @@ def run_point(scenario_path: str, overrides: list[str], case: str, stability: di
         system = prepare(scenario, [case])[case]
         sources = disturbances.build_sources(scenario.model.disturbances, scenario.where, scenario.path.parent)
         sigs = case_signals(scenario, sources)
-        result, metrics = run_case(scenario, system, sources, sigs, record=scenario.record_variables(case))
+        timeout = scenario.model.experiment.step_timeout
+        hook = None if timeout is None or timeout_file is None else _timeout_hook(timeout_file, out, t0)
+        result, metrics = run_case(scenario, system, sources, sigs, record=scenario.record_variables(case),
+                                   step_timeout=timeout, on_timeout=hook)
         metrics.pop("status", None)
         metrics.pop("message", None)
         metrics.update(tail_metrics(result.time, result.columns, result.status, stability))
@@ -79,6 +88,15 @@ def run_point(scenario_path: str, overrides: list[str], case: str, stability: di
         out.update(status="error", reason=f"{type(exc).__name__}: {exc}")
     out["wall_time_s"] = time.perf_counter() - t0
     return out
+
+
+def _timeout_hook(path: str, out: dict[str, Any], t0: float) -> Any:
+    def timed_out(partial: Any) -> None:
+        doc = dict(out, status="failed", reason=partial.message, metrics={}, timed_out=True,
+                   wall_time_s=time.perf_counter() - t0)
+        write_text(Path(path), json.dumps(doc, allow_nan=False) + "\n")
+
+    return timed_out
 
 
 def _reason(message: str | None, log: dict[str, list[str]]) -> str | None:
@@ -127,56 +145,15 @@ def tail_metrics(t: np.ndarray, columns: dict[str, np.ndarray], status: str,
             "limit_cycle": bool(sat > stability["max_saturation"])}
 
 
-# -- stored results --------------------------------------------------------------------------------
-
-
-class PointStore:
-    """One JSON file per finished point under `folder`, written atomically."""
-
-    def __init__(self, folder: Path) -> None:
-        self.folder = folder
-
-    def path(self, key: str) -> Path:
-        return self.folder / f"{key}.json"
-
-    def load(self, keys: set[str]) -> dict[str, dict[str, Any]]:
-        out = {}
-        for key in keys:
-            path = self.path(key)
-            if not path.is_file():
-                continue
-            try:
-                doc = json.loads(path.read_text())
-            except (OSError, ValueError):
-                continue  # unreadable: the point simply runs again
-            if isinstance(doc, dict) and doc.get("key") == key:
-                out[key] = doc
-        return out
-
-    def write(self, doc: dict[str, Any]) -> Path:
-        return write_text(self.path(doc["key"]), json.dumps(doc, indent=1, allow_nan=False, default=_plain) + "\n")
-
-
-def _plain(value: Any) -> Any:
-    if isinstance(value, np.generic):
-        return value.item()
-    raise TypeError(f"{type(value).__name__} is not JSON")
-
-
-def _finite(value: Any) -> Any:
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if isinstance(value, dict):
-        return {k: _finite(v) for k, v in value.items()}
-    return value
-
-
 # -- the sweep -------------------------------------------------------------------------------------
 
 
 @dataclass
 class SweepRun:
-    """What `run_sweep` did: `rows` (one per point, as in the table), how many points ran now."""
+    """What `run_sweep` did: `rows` (one per point, as in the table), how many points ran now.
+
+    `lost`: the one-line reason when the scheduler went away mid-sweep (the stored points are kept).
+    """
 
     sweep: str
     out_dir: Path
@@ -186,104 +163,52 @@ class SweepRun:
     interrupted: bool = False
     files: list[Path] = field(default_factory=list)
     wall_time_s: float = 0.0
+    retried: int = 0
+    lost: str | None = None
 
     def counts(self) -> dict[str, int]:
         return dict(Counter(r["status"] for r in self.rows))
 
 
-@contextlib.contextmanager
-def dask_client(scheduler: str | None = None, workers: int | None = None, *, connect_timeout: float = 30.0,
-                dashboard: bool = False) -> Iterator[Any]:
-    """A dask Client: on the cluster at `scheduler`, else on a LocalCluster of `workers` processes
-    (default: one per core) with one thread each. pythonfmu FMUs embed Python in the host process,
-    so every worker process gets its own FMU instances; threads would share one interpreter."""
-    from distributed import Client, LocalCluster
+@dataclass
+class _Progress:
+    """What `_run_points` did: points stored, points dask re-ran after their worker died, why it stopped."""
 
-    if scheduler is not None:
-        if workers is not None:
-            raise BadInput("--workers: sizes the local cluster; an existing cluster (--scheduler) has its own")
-        client = _connect(Client, scheduler, connect_timeout)
-        with client:
-            yield client
-        return
-    n = workers if workers is not None else (os.cpu_count() or 1)
-    if n < 1:
-        raise BadInput(f"--workers: must be at least 1, got {n}")
-    # Worker processes inherit an ignored SIGINT: Ctrl-C in a terminal reaches the whole process
-    # group, and only the client should handle it (stop, keep what finished, close the cluster)
-    # instead of every worker dying with a traceback.
-    main = threading.current_thread() is threading.main_thread()
-    previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
-    try:
-        # Loopback only: the scheduler and workers take pickled tasks from anyone who reaches them.
-        # dashboard_address=None does not turn the dashboard off (dask/distributed#8136): the
-        # scheduler's HTTP server always starts, so it gets a free loopback port and, unless asked
-        # for, no dashboard pages (only dask's health endpoint answers there).
-        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
-                               dashboard_address="127.0.0.1:0", scheduler_kwargs={"dashboard": bool(dashboard)},
-                               silence_logs=logging.ERROR)
-    finally:
-        if main:
-            signal.signal(signal.SIGINT, previous)
-    with cluster, Client(cluster) as client:
-        yield client
-
-
-def _connect(client_cls: Any, scheduler: str, timeout: float) -> Any:
-    """A Client of the cluster at `scheduler`, or BadInput within about `timeout` seconds: dask's own
-    timeout covers the TCP connect but not a peer that accepts and never answers its handshake, so
-    the connection is made on a thread that is given up on when the time is over."""
-    if not (math.isfinite(timeout) and 0 < timeout <= 3600):
-        raise BadInput(f"--connect-timeout: {timeout:g} is not a number of seconds in (0, 3600]")
-    box: dict[str, Any] = {}
-
-    def connect() -> None:
-        try:
-            box["client"] = client_cls(scheduler, timeout=f"{timeout}s", set_as_default=False)
-        except BaseException as exc:  # noqa: BLE001 - handed to the main thread
-            box["error"] = exc
-
-    # A daemon thread: one stuck in a handshake must not keep the process from exiting.
-    worker = threading.Thread(target=connect, name="pvi-connect", daemon=True)
-    worker.start()
-    worker.join(timeout + 1.0)
-    if "client" in box:
-        return box["client"]
-    exc = box.get("error")
-    if exc is None or isinstance(exc, TimeoutError):
-        raise BadInput(f"--scheduler {scheduler}: no answer from a dask scheduler within {timeout:g} s "
-                       "(--connect-timeout); check the address and that the scheduler is running")
-    if isinstance(exc, OSError | ValueError):
-        raise BadInput(f"--scheduler {scheduler}: cannot connect ({' '.join(str(exc).split()) or type(exc).__name__})")
-    raise exc
+    stored: int = 0
+    retried: int = 0
+    interrupted: bool = False
+    lost: str | None = None
 
 
 def run_sweep(sweep: Sweep, out_dir: Path, *, scheduler: str | None = None, workers: int | None = None,
               progress: bool = True, keep_series: bool = False, plots: bool = True,
-              client: Any = None, connect_timeout: float = 30.0, dashboard: bool = False) -> SweepRun:
+              client: Any = None, connect_timeout: float = 30.0, dashboard: bool = False,
+              tls: TlsFiles | None = None) -> SweepRun:
     """Run every point of `sweep` not yet stored in `out_dir`, then write the table and figures.
 
     `client`: an existing dask Client to use (else one is made by `dask_client`). Writes
     `out_dir/points/<key>.json` per point, `sweep.parquet`, `sweep.csv`, the figures, and with
     keep_series `series/<key>.csv`. Ctrl-C stops submitting, keeps what finished and returns with
-    interrupted = True. `connect_timeout` [s] bounds connecting to `scheduler`; `dashboard` starts
-    the local cluster's dashboard (on 127.0.0.1; off by default).
+    interrupted = True; a scheduler that goes away returns with `lost` set. `connect_timeout` [s]
+    bounds connecting to `scheduler`, `tls` its certificates; `dashboard` starts the local
+    cluster's dashboard (on 127.0.0.1; off by default).
     """
     t0 = time.perf_counter()
     if scheduler is not None and workers is not None:
         raise BadInput("--workers: sizes the local cluster; an existing cluster (--scheduler) has its own")
     if workers is not None and workers < 1:
         raise BadInput(f"--workers: must be at least 1, got {workers}")
+    if scheduler is not None and client is None:  # a wrong address fails before the points are checked
+        client_security(scheduler_address(scheduler), tls)
     points = sweep.points()
     sweep.check_points(points)  # also builds the FMUs here, once, before any worker needs them
     check_output_dir(out_dir, ["sweep.parquet", "sweep.csv"])
     store = PointStore(out_dir / "points")
     series_dir = out_dir / "series"
-    done = store.load({p.key for p in points})
+    stored = store.statuses({p.key for p in points})
 
     def finished(p: Point) -> bool:
-        rec = done.get(p.key)
-        if rec is None or rec.get("status") not in FINAL_STATUSES:
+        if stored.get(p.key) not in FINAL_STATUSES:
             return False
         return not keep_series or (series_dir / f"{p.key}.csv").is_file()
 
@@ -292,71 +217,126 @@ def run_sweep(sweep: Sweep, out_dir: Path, *, scheduler: str | None = None, work
         if not finished(p) and p.key not in todo:
             todo[p.key] = p
     skipped = len({p.key for p in points}) - len(todo)
-    interrupted, ran = False, 0
+    done = _Progress()
     if todo:
+        job = _Job(sweep, todo, store, series_dir, keep_series, progress, skipped, len(todo) + skipped)
         if client is not None:
-            interrupted, ran = _run_points(client, sweep, todo, store, done, series_dir, keep_series, progress,
-                                           skipped, len(todo) + skipped)
+            done = job.run(client)
         else:
             n = None if scheduler is not None else min(workers or (os.cpu_count() or 1), len(todo))
-            with dask_client(scheduler, n, connect_timeout=connect_timeout, dashboard=dashboard) as c:
-                interrupted, ran = _run_points(c, sweep, todo, store, done, series_dir, keep_series, progress,
-                                               skipped, len(todo) + skipped)
-    rows = [table_row(sweep, p, done.get(p.key)) for p in points]
-    run = SweepRun(sweep.name, out_dir, rows, ran=ran, skipped=skipped, interrupted=interrupted)
-    run.files += write_table(rows, sweep, out_dir)
+            with dask_client(scheduler, n, connect_timeout=connect_timeout, dashboard=dashboard, tls=tls) as c:
+                done = job.run(c)
+    run = SweepRun(sweep.name, out_dir, [], ran=done.stored, skipped=skipped, interrupted=done.interrupted,
+                   retried=done.retried, lost=done.lost)
+    run.files += write_table(sweep, points, store, out_dir)
+    run.rows = read_table(out_dir / "sweep.parquet")
     if plots:
         from pvi_cosim.app.sweep_plots import sweep_figures
 
-        run.files += sweep_figures(sweep, rows, out_dir)
+        run.files += sweep_figures(sweep, run.rows, out_dir)
     run.wall_time_s = time.perf_counter() - t0
     return run
 
 
-def _run_points(client: Any, sweep: Sweep, todo: dict[str, Point], store: PointStore,
-                done: dict[str, dict[str, Any]], series_dir: Path, keep_series: bool, progress: bool,
-                initial: int, total: int) -> tuple[bool, int]:
-    """Submit `todo`, store each result as it arrives; (interrupted, number of points stored)."""
-    from distributed import as_completed
-    from tqdm import tqdm
+@dataclass
+class _Job:
+    """The points to run now and where their results go."""
 
-    stability = sweep.model.stability.model_dump()
-    path = str(sweep.scenario_path.resolve())
-    futures = {}
-    for key, p in todo.items():
-        # The dask key is the point's: two clients asking the same cluster for one point share its run.
-        fut = client.submit(run_point, path, list(p.overrides), sweep.case, stability, keep_series,
-                            key=f"pvi-point-{key}{'-series' if keep_series else ''}")
-        futures[fut.key] = (fut, p)
-    counts: Counter[str] = Counter()
-    bar = tqdm(total=total, initial=initial, unit="run", desc=sweep.name, disable=not progress,
-               dynamic_ncols=True, smoothing=0.1)
+    sweep: Sweep
+    todo: dict[str, Point]
+    store: PointStore
+    series_dir: Path
+    keep_series: bool
+    progress: bool
+    initial: int
+    total: int
+
+    def run(self, client: Any) -> _Progress:
+        """Submit every point, store each result as it arrives."""
+        from distributed import as_completed
+        from tqdm import tqdm
+
+        stability = self.sweep.model.stability.model_dump()
+        path = str(self.sweep.scenario_path.resolve())
+        futures = {}
+        for key, p in self.todo.items():
+            # The dask key is the point's: two clients asking the same cluster for one point share its run.
+            fut = client.submit(run_point, path, list(p.overrides), self.sweep.case, stability, self.keep_series,
+                                str(self.store.timeout_path(key).resolve()),
+                                key=f"pvi-point-{key}{'-series' if self.keep_series else ''}")
+            futures[fut.key] = (fut, p)
+        counts: Counter[str] = Counter()
+        done = _Progress()
+        bar = tqdm(total=self.total, initial=self.initial, unit="run", desc=self.sweep.name,
+                   disable=not self.progress, dynamic_ncols=True, smoothing=0.1)
+        # as_completed takes its event loop from the *default* client unless told: a client made for
+        # --scheduler is not the default one ("No clients found", issue #27).
+        pending = as_completed([f for f, _ in futures.values()], loop=client.loop)
+        try:
+            for batch in pending.batches():
+                retries = _retries(client, [f.key for f in batch])
+                for fut in batch:
+                    _, p = futures[fut.key]
+                    res = self._outcome(client, fut)
+                    if res is None:
+                        done.lost = _lost_message(client, done.stored + self.initial, self.total,
+                                                  self.store.folder)
+                        break
+                    res["retries"] = retries.get(fut.key, 0)
+                    fut.release()
+                    self._store(p, res)
+                    done.stored += 1
+                    done.retried += res["retries"] > 0
+                    counts[res["status"]] += 1
+                    bar.update(1)
+                    bar.set_postfix_str(" ".join(f"{k}={v}" for k, v in sorted(counts.items())), refresh=False)
+                if done.lost is not None:
+                    break
+        except KeyboardInterrupt:
+            client.cancel([f for f, _ in futures.values()])
+            done.interrupted = True
+        finally:
+            bar.close()
+        return done
+
+    def _outcome(self, client: Any, fut: Any) -> dict[str, Any] | None:
+        """The point's result; None when its future was cancelled because the scheduler went away."""
+        try:
+            return dict(fut.result())
+        except Exception as exc:  # noqa: BLE001 - e.g. KilledWorker: the point is recorded as an error
+            if fut.status == "cancelled" and client.status != "running":
+                return None
+            return {"status": "error", "reason": f"{type(exc).__name__}: {exc}", "metrics": {},
+                    "wall_time_s": None, "sim_wall_time_s": None, "worker": None}
+
+    def _store(self, p: Point, res: dict[str, Any]) -> None:
+        series = res.pop("series", None)
+        if series is not None:
+            _write_series(self.series_dir / f"{p.key}.csv", series)
+        doc = {"key": p.key, "sweep": self.sweep.name, "index": p.index, "values": p.values,
+               "overrides": list(p.overrides), **finite(res),
+               "finished": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+        self.store.write(doc)
+
+
+def _suspicious(keys: list[str], dask_scheduler: Any = None) -> dict[str, int]:
+    # Runs on the scheduler: how often each task was running on a worker that died (dask re-runs it
+    # up to distributed.scheduler.allowed-failures times, then raises KilledWorker).
+    tasks = dask_scheduler.tasks
+    return {k: tasks[k].suspicious for k in keys if k in tasks}
+
+
+def _retries(client: Any, keys: list[str]) -> dict[str, int]:
     try:
-        for fut in as_completed([f for f, _ in futures.values()]):
-            _, p = futures[fut.key]
-            try:
-                res = fut.result()
-            except Exception as exc:  # noqa: BLE001 - e.g. KilledWorker: the point is recorded as an error
-                res = {"status": "error", "reason": f"{type(exc).__name__}: {exc}", "metrics": {},
-                       "wall_time_s": None, "sim_wall_time_s": None, "worker": None}
-            fut.release()
-            series = res.pop("series", None)
-            if series is not None:
-                _write_series(series_dir / f"{p.key}.csv", series)
-            doc = {"key": p.key, "sweep": sweep.name, "index": p.index, "values": p.values,
-                   "overrides": list(p.overrides), **_finite(res),
-                   "finished": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
-            store.write(doc)
-            done[p.key] = doc
-            counts[doc["status"]] += 1
-            bar.update(1)
-            bar.set_postfix_str(" ".join(f"{k}={v}" for k, v in sorted(counts.items())), refresh=False)
-    except KeyboardInterrupt:
-        client.cancel([f for f, _ in futures.values()])
-        return True, sum(counts.values())
-    finally:
-        bar.close()
-    return False, sum(counts.values())
+        return dict(client.run_on_scheduler(_suspicious, keys))
+    except Exception:  # noqa: BLE001 - the scheduler is gone: the futures say so next
+        return {}
+
+
+def _lost_message(client: Any, stored: int, total: int, folder: Path) -> str:
+    address = getattr(client.scheduler, "address", None) or "the scheduler"
+    return (f"--scheduler {address}: the scheduler went away with {total - stored} of {total} points not run; "
+            f"the {stored} finished points are kept in {folder} and the same command runs the rest")
 
 
 def _write_series(path: Path, series: dict[str, np.ndarray]) -> None:
@@ -366,67 +346,6 @@ def _write_series(path: Path, series: dict[str, np.ndarray]) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     cols = {k: np.asarray(v, dtype=float) for k, v in series.items() if k != "time"}
     write_csv(path, RunResult(time=np.asarray(series["time"], dtype=float), columns=cols))
-
-
-# -- the table -------------------------------------------------------------------------------------
-
-
-def table_row(sweep: Sweep, p: Point, rec: dict[str, Any] | None) -> dict[str, Any]:
-    """One table row: index, key, the point's values, its metrics, status, reason, wall time."""
-    row: dict[str, Any] = {"index": p.index, "key": p.key}
-    row.update(p.values)
-    if rec is None:
-        row.update(status="pending", reason=None, wall_time_s=None, sim_wall_time_s=None)
-        return row
-    for name, value in (rec.get("metrics") or {}).items():
-        row[name] = value
-    row.update(status=rec.get("status"), reason=rec.get("reason"), wall_time_s=rec.get("wall_time_s"),
-               sim_wall_time_s=rec.get("sim_wall_time_s"))
-    return row
-
-
-def table_columns(rows: list[dict[str, Any]], sweep: Sweep) -> list[str]:
-    head = ["index", "key", *sweep.keys]
-    tail = ["status", "reason", "wall_time_s", "sim_wall_time_s"]
-    seen = {k for r in rows for k in r} - set(head) - set(tail)
-    metrics = [m for m in METRIC_ORDER if m in seen] + sorted(seen - set(METRIC_ORDER))
-    return head + metrics + tail
-
-
-def _arrow_column(values: list[Any]) -> Any:
-    import pyarrow as pa
-
-    present = [v for v in values if v is not None]
-    if not present:
-        return pa.array(values, type=pa.float64())
-    if all(isinstance(v, bool) for v in present):
-        return pa.array(values, type=pa.bool_())
-    if all(isinstance(v, int) and not isinstance(v, bool) for v in present):
-        return pa.array(values, type=pa.int64())
-    if all(isinstance(v, int | float) and not isinstance(v, bool) for v in present):
-        return pa.array([None if v is None else float(v) for v in values], type=pa.float64())
-    return pa.array([None if v is None else str(v) for v in values], type=pa.string())
-
-
-def write_table(rows: list[dict[str, Any]], sweep: Sweep, out_dir: Path) -> list[Path]:
-    """`sweep.parquet` and `sweep.csv` in `out_dir`, written atomically; returns their paths."""
-    import pyarrow as pa
-    import pyarrow.csv as pacsv
-    import pyarrow.parquet as pq
-
-    names = table_columns(rows, sweep)
-    table = pa.table({n: _arrow_column([r.get(n) for r in rows]) for n in names})
-    out = []
-    for name, write in (("sweep.parquet", pq.write_table), ("sweep.csv", pacsv.write_csv)):
-        out.append(atomic_write(out_dir / name, lambda fh, write=write: write(table, fh), binary=True))
-    return out
-
-
-def read_table(path: Path) -> list[dict[str, Any]]:
-    """The rows of a `sweep.parquet` written by `write_table`."""
-    import pyarrow.parquet as pq
-
-    return pq.read_table(path).to_pylist()
 
 
 # -- benchmark -------------------------------------------------------------------------------------

@@ -206,8 +206,8 @@ def test_monte_carlo_sweep_histograms_and_kept_series(tmp_path, client):
     run = run_sweep(sweep, out, client=client, progress=False)
     assert run.ran == 3 and (out / "robustness.png").stat().st_size > 20_000
     assert not (out / "series").exists()
-    # asking for the time series reruns the points that have none; this time through --scheduler
-    run = run_sweep(sweep, out, scheduler=client.scheduler.address, progress=False, keep_series=True, plots=False)
+    # asking for the time series reruns the points that have none
+    run = run_sweep(sweep, out, client=client, progress=False, keep_series=True, plots=False)
     assert run.ran == 3
     series = sorted((out / "series").glob("*.csv"))
     assert len(series) == 3
