@@ -80,8 +80,10 @@ class _Marks:
         return float(np.median(rates)), (c1 - c0) / (k1 - k0)
 
 
-#: Plant parameters of the realistic rig (issue #17) that the bench leaves out.
-_RIG_KEYS = ("sensor_noise_psd", "sensor_hp_hz", "conditioning_gain", "adc_noise_rms", "noise_seed")
+#: Plant parameters of the realistic rig (issue #17) that the bench leaves out, under the pythonfmu
+#: plant's names and the native plant's (scenarios/hammer_native.yaml): every row runs without noise.
+_RIG_KEYS = ("sensor_noise_psd", "sensor_hp_hz", "conditioning_gain", "adc_noise_rms", "noise_seed",
+             "acc_noise_density", "f_hp_sensor", "gain_cond", "adc_noise_V")
 
 
 def two_fmu_doc(doc: dict[str, Any]) -> dict[str, Any]:
@@ -201,7 +203,7 @@ def _plain_loop(scenario: Path, stop: float) -> tuple[dict, dict[str, np.ndarray
             "total_s": setup + loop}, cols
 
 
-def _ssp_run(scenario: Path, stop: float) -> dict:
+def _ssp_run(scenario: Path, stop: float, save: str | None = None) -> dict:
     export_ssp = _optional("pvi_cosim.io.ssp_export", "export_ssp")
     if export_ssp is None:
         raise RuntimeError("SSP export not available")
@@ -209,12 +211,21 @@ def _ssp_run(scenario: Path, stop: float) -> dict:
 
     from pvi_cosim.scenario.schema import Scenario
 
+    from fmpy.ssp.ssd import read_ssd
+
     sc, _systems, sigs = _load(scenario, stop, ["experiment.algorithm=jacobi"])
     m = sc.model
     h = m.experiment.step
     with tempfile.TemporaryDirectory(prefix="pvi-bench-ssp-") as tmp:
         ssp = Path(tmp) / "hammer.ssp"
-        export_ssp(Scenario.load(scenario, [f"experiment.stop={stop}"]), "tdc", ssp)
+        # The bench's two-FMU system (as row a), and its parameters: simulate_ssp applies only the
+        # ParameterSet it is given, not the archive's bindings; without them the controller would
+        # run its FMU's defaults.
+        export_ssp(sc, "tdc", ssp)
+        bindings = read_ssd(str(ssp)).system.parameterBindings
+        pset = bindings[0].parameterValues[0] if bindings and bindings[0].parameterValues else None
+        if pset is None:
+            raise RuntimeError("the exported SSP has no parameter binding for simulate_ssp")
         marks = _Marks()
         n = round((m.experiment.stop - m.experiment.start) / h)
         mark_every = max(1, n // 200)
@@ -233,8 +244,12 @@ def _ssp_run(scenario: Path, stop: float) -> dict:
         inputs = {name: feeder(v, i == 0) for i, (name, v) in enumerate(sigs.items())}
         t0 = time.perf_counter()
         rows = simulate_ssp(str(ssp), start_time=m.experiment.start, stop_time=m.experiment.stop,
-                            step_size=h, input=inputs)
+                            step_size=h, parameter_set=pset, input=inputs)
         total = time.perf_counter() - t0
+    a_p = next((n for n in (rows.dtype.names or ()) if n.endswith("plant.a_p")), None)
+    if save is not None and a_p is not None:
+        # simulate_ssp records each step's values after the step: row k holds t_(k+1)
+        np.save(save, np.asarray(rows[a_p], dtype=float))
     steps = len(rows)
     timed = len(marks.marks) >= 2
     if timed:
@@ -245,12 +260,12 @@ def _ssp_run(scenario: Path, stop: float) -> dict:
             "total_s": total, "timed_by_marks": timed}
 
 
-def _native_run(stop: float) -> tuple[dict, Any]:
+def _native_run(stop: float, sets: list[str] | None = None) -> tuple[dict, Any]:
     build_native = _optional("pvi_cosim.toolchain.native", "build_native")
     if build_native is None or not NATIVE_SCENARIO.is_file():
         raise RuntimeError("native FMUs not available")
     build_native()
-    return _run_master(NATIVE_SCENARIO, stop, [], "ours")
+    return _run_master(NATIVE_SCENARIO, stop, list(sets or []), "ours")
 
 
 def _call_costs(n: int = 20000) -> list[dict[str, Any]]:
@@ -324,16 +339,24 @@ def _worker(args: argparse.Namespace) -> int:
             np.save(args.save, result.columns["plant.a_p"])
     elif args.worker == "libcosim":
         out, result = _run_master(scenario, args.stop, ["experiment.algorithm=jacobi", *args.set], "libcosim")
+        if args.save:
+            np.save(args.save, result.columns["plant.a_p"])
     elif args.worker == "plain":
         out, cols = _plain_loop(scenario, args.stop)
         if args.save:
             np.save(args.save, cols["plant.a_p"])
+    elif args.worker.startswith("peer-"):
+        from pvi_cosim.app.bench_peers import run_peer
+
+        out = run_peer(args.worker, scenario, args.stop, args.save)
     elif args.worker == "ssp":
-        out = _ssp_run(scenario, args.stop)
+        out = _ssp_run(scenario, args.stop, args.save)
     elif args.worker == "calls":
         out = {"calls": _call_costs()}
     elif args.worker == "native":
-        out, result = _native_run(args.stop)
+        out, result = _native_run(args.stop, args.set)
+        if args.save:
+            np.save(args.save, next(v for k, v in result.columns.items() if k in ("plant.a_p", "plant.acc_payload")))
     else:
         raise SystemExit(f"unknown worker {args.worker}")
     out["self_maxrss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
@@ -461,44 +484,99 @@ def _group(filename: str, func: str) -> str:
     return _SETUP
 
 
+#: What each row's master exchanges per step (printed with the table).
+COUPLING = {
+    "a)": "sampled: controller samples the plant at t_k, the plant then steps holding the new command",
+    "a'": "as a)",
+    "j)": "Jacobi: both FMUs step on the values of t_k, exchanged after the step (one step of delay)",
+    "b)": "Jacobi, as j)",
+    "c)": "Jacobi, as j) (simulate_ssp exchanges after every step)",
+    "d)": "sampled, as a), in one Python loop without FMI",
+    "e)": "sampled, as a)",
+    "e'": "sampled, as a)",
+    "jn": "Jacobi, as j)",
+    "p)": "Jacobi, as j) (Ecos's fixed-step algorithm)",
+}
+
+#: Largest relative difference of plant.a_p from the reference run of its coupling that a row may show.
+#: The same Python physics in the same order agrees to rounding (1e-12 covers a few ulp summed over
+#: the run); the native twins repeat the Python arithmetic operation by operation (docs/native.md), but
+#: call the C library's exp/log/sqrt, which may differ from Python's in the last bit (1e-9).
+SAME_PHYSICS, NATIVE_TWIN = 1e-12, 1e-9
+
+
+def agreement(row: np.ndarray, ref: np.ndarray) -> float:
+    """max |row - ref| / max |ref| over the common length (simulate_ssp records after each step)."""
+    n = min(row.size, ref.size)
+    if n < ref.size - 1:
+        raise SimulationError(f"recorded {row.size} samples of plant.a_p against {ref.size}")
+    return float(np.max(np.abs(row[:n] - ref[:n])) / max(float(np.max(np.abs(ref[:n]))), 1e-300))
+
+
 def measure_rows(stop: float, *, repeat: int = 1, log: Any = print
                  ) -> tuple[list[Row], dict[str, float | None], dict[str, Any]]:
-    """The comparison table: rows, ratios and notes (agreement of (a) and (d), skipped rows)."""
-    rows: list[Row] = []
-    notes: dict[str, Any] = {"skipped": {}}
+    """The comparison table: rows, ratios and notes (agreement of each row with ours, skipped rows).
 
-    def add(name: str, worker: str, **kw: Any) -> None:
-        data, rss = _best(repeat, worker, stop, **kw)
-        rows.append(_row(name, data, rss))
-        log(_fmt(rows[-1]))
+    Every row is checked to compute the plant acceleration of our master in the same coupling
+    (sampled rows against a), Jacobi rows against j)) before its time counts."""
+    rows: list[Row] = []
+    notes: dict[str, Any] = {"skipped": {}, "agreement": {}}
 
     with tempfile.TemporaryDirectory(prefix="pvi-bench-") as tmp:
-        a_path, d_path = Path(tmp) / "a.npy", Path(tmp) / "d.npy"
-        add("a) ours, pythonfmu, [controller, plant]", "ours", save=a_path)
+        saved = {k: Path(tmp) / f"{k}.npy" for k in ("a", "j", "b", "c", "d", "e")}
+
+        def add(name: str, worker: str, *, check: tuple[str, str, float] | None = None, **kw: Any) -> None:
+            data, rss = _best(repeat, worker, stop, **kw)
+            row = _row(name, data, rss)
+            if check is not None:
+                mine, ref, tol = check
+                if not saved[mine].is_file():
+                    raise SimulationError(f"row {name}: no plant.a_p recorded to check against ours")
+                rel = agreement(np.load(saved[mine]), np.load(saved[ref]))
+                notes["agreement"][name] = rel
+                if not rel <= tol:
+                    raise SimulationError(f"row {name} does not compute what our master computes: plant.a_p "
+                                          f"differs by {rel:.3g} of its peak (allowed {tol:g})")
+            rows.append(row)
+            log(_fmt(row) + ("" if check is None else f"   a_p vs {check[1]}): {notes['agreement'][name]:.1e}"))
+
+        add("a) ours, pythonfmu, [controller, plant]", "ours", save=saved["a"])
+        notes["a_max_abs_a_p"] = float(np.max(np.abs(np.load(saved["a"]))))  # 0 before the blow: no check
         add("a) ours, pythonfmu, [plant, controller]", "ours", order="plant,controller")
         add("a') ours, pythonfmu, [controller, plant], Python loop (kernel off)", "ours", kernel=False)
-        add("b) libcosim (libcosimpy 0.0.6), Jacobi", "libcosim")
+        add("j) ours, pythonfmu, Jacobi", "ours", save=saved["j"], sets=["experiment.algorithm=jacobi"])
+        add("b) libcosim (libcosimpy 0.0.6), Jacobi", "libcosim", save=saved["b"], check=("b", "j", SAME_PHYSICS))
         try:
-            add("c) fmpy.ssp.simulate_ssp, Jacobi", "ssp")
+            add("c) fmpy.ssp.simulate_ssp, Jacobi", "ssp", save=saved["c"], check=("c", "j", SAME_PHYSICS))
         except Skipped as exc:
             notes["skipped"]["c"] = str(exc)
             log("  c) fmpy.ssp.simulate_ssp: skipped: SSP export not available")
-        add("d) plain Python loop, no FMI", "plain", save=d_path)
-        a, d = np.load(a_path), np.load(d_path)
-        if a.shape != d.shape:
-            raise SimulationError(f"plain loop recorded {d.shape} samples of plant.a_p, the master {a.shape}")
-        rel = float(np.max(np.abs(a - d)) / max(float(np.max(np.abs(a))), 1e-300))
-        notes["a_vs_d_max_rel_diff_a_p"] = rel
-        notes["a_max_abs_a_p"] = float(np.max(np.abs(a)))  # 0 before the blow: the agreement would be trivial
-        log(f"     agreement (a) vs (d): max |a_p diff| / max |a_p| = {rel:.3g} over {a.size} samples")
-        if not rel <= 1e-12:
-            raise SimulationError(f"the plain loop does not compute what the master computes (rel. diff {rel:.3g})")
+        add("d) plain Python loop, no FMI", "plain", save=saved["d"], check=("d", "a", SAME_PHYSICS))
+        notes["a_vs_d_max_rel_diff_a_p"] = notes["agreement"][rows[-1].name]
         try:
-            add("e) ours, native C FMUs", "native")
+            add("e) ours, native C FMUs", "native", save=saved["e"], check=("e", "a", NATIVE_TWIN))
             add("e') ours, native C FMUs, Python loop (kernel off)", "native", kernel=False)
         except Skipped as exc:
             notes["skipped"]["e"] = str(exc)
             log("  e) ours, native FMUs: skipped: native FMUs not available")
+        from pvi_cosim.app.bench_peers import peer_rows
+
+        peers = peer_rows()
+        if any(ref == "jn" for _, _, ref in peers) and "e)" in {r.name[:2] for r in rows}:
+            add("jn) ours, native C FMUs, Jacobi", "native", save=saved.setdefault("jn", Path(tmp) / "jn.npy"),
+                sets=["experiment.algorithm=jacobi"])
+        for name, worker, ref in peers:
+            if ref not in saved or not saved[ref].is_file():
+                continue
+            try:
+                add(name, worker, save=saved.setdefault(worker, Path(tmp) / f"{worker}.npy"),
+                    check=(worker, ref, NATIVE_TWIN if "native" in name else SAME_PHYSICS))
+            except Skipped as exc:
+                notes["skipped"][worker] = str(exc)
+                log(f"  {name}: skipped: {exc}")
+    log("coupling of each row:")
+    for key, text in COUPLING.items():
+        log(f"  {key} {text}")
     by = {r.name[:2]: r for r in rows}
     a_row = rows[0]
     ratios: dict[str, float | None] = {
@@ -506,6 +584,9 @@ def measure_rows(stop: float, *, repeat: int = 1, log: Any = print
         "ours_vs_plain_loop": by["d)"].us_per_step / a_row.us_per_step,
         "native_vs_ours": a_row.us_per_step / by["e)"].us_per_step if "e)" in by else None,
     }
+    for r in rows:
+        if r.name.startswith("p") and "native" in r.name and "e)" in by:
+            ratios["native_vs_ecos_native"] = r.us_per_step / by["e)"].us_per_step
     return rows, ratios, notes
 
 

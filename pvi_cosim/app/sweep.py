@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from pvi_cosim.app.sweep_cluster import TlsFiles, client_security, dask_client, scheduler_address
+from pvi_cosim.app.sweep_cluster import TlsFiles, client_security, dask_client, scheduler_address, silence_dask
 from pvi_cosim.app.sweep_table import METRIC_ORDER, PointStore, finite, read_table, write_table
 from pvi_cosim.app.sweepfile import Point, Sweep
 from pvi_cosim.core.errors import BadInput, PviCosimError
@@ -279,6 +279,7 @@ class _Job:
                     _, p = futures[fut.key]
                     res = self._outcome(client, fut)
                     if res is None:
+                        silence_dask()
                         done.lost = _lost_message(client, done.stored + self.initial, self.total,
                                                   self.store.folder)
                         break

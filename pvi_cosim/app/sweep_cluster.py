@@ -198,16 +198,18 @@ def local_cluster(workers: int | None, dashboard: bool) -> Iterator[Any]:
         yield cluster
 
 
+def silence_dask() -> None:
+    """Mute dask's loggers for the rest of the process: once the sweep has said in one line that the
+    scheduler went away, dask's reconnect attempts and their tracebacks on close are noise."""
+    names = [n for n in logging.root.manager.loggerDict if n == "distributed" or n.startswith("distributed.")]
+    for name in ["distributed", *names]:
+        logging.getLogger(name).setLevel(logging.CRITICAL + 1)
+
+
 def _close(client: Any) -> None:
-    # A client whose scheduler went away keeps trying to reconnect for its whole timeout on close;
-    # dask logs that as errors on the way out, which are noise once the sweep has said why it ended.
-    quiet = logging.getLogger("distributed")
-    level = quiet.level
     if client.status != "running":
-        quiet.setLevel(logging.CRITICAL)
+        silence_dask()
     try:
         client.close(timeout=5)
     except Exception:  # noqa: BLE001 - closing a client of a dead scheduler; nothing left to save
         pass
-    finally:
-        quiet.setLevel(level)

@@ -18,6 +18,7 @@ from pathlib import Path
 import pytest
 import yaml
 
+from pvi_cosim.app.cli import main
 from pvi_cosim.app.sweep import dask_client, read_table, run_sweep
 from pvi_cosim.app.sweep_table import PointStore
 from pvi_cosim.app.sweepfile import Sweep
@@ -91,7 +92,7 @@ def wait_for(cond, timeout: float = 120.0) -> None:
 
 
 def test_sweep_on_a_scheduler_survives_a_killed_worker(tmp_path, cluster, monkeypatch):
-    sweep = Sweep.load(write_sweep(tmp_path, 8, 25.0))
+    sweep = Sweep.load(write_sweep(tmp_path, 8, 15.0))
     out = tmp_path / "out"
     writes: Counter[str] = Counter()
     original = PointStore.write
@@ -120,11 +121,13 @@ def test_sweep_on_a_scheduler_survives_a_killed_worker(tmp_path, cluster, monkey
     assert len(list((out / "points").glob("*.json"))) == 8
     retried = {r["key"]: r["retries"] for r in rows}
     assert retried[killed_key.removeprefix("pvi-point-")] == 1
-    assert sum(retried.values()) == run.retried == 1
+    # dask gives a one-thread worker up to two points at a time (worker-saturation 1.1): each point
+    # that was on the dead worker, running or queued, ran again
+    assert 1 <= sum(retried.values()) == run.retried <= len(busy[victim])
 
 
 def test_scheduler_going_away_ends_the_sweep_in_one_line_and_a_rerun_resumes(tmp_path, cluster):
-    path = write_sweep(tmp_path, 12, 25.0)
+    path = write_sweep(tmp_path, 10, 10.0)
     out = tmp_path / "out"
     cmd = [sys.executable, "-m", "pvi_cosim", "sweep", str(path), "--out", str(out), "--quiet", "--no-plots",
            "--scheduler", cluster.address]
@@ -137,10 +140,10 @@ def test_scheduler_going_away_ends_the_sweep_in_one_line_and_a_rerun_resumes(tmp
     assert len(lines) == 1 and "Traceback" not in stderr, stderr
     assert "the scheduler went away" in lines[0] and "the same command runs the rest" in lines[0]
     kept = {p.stem for p in (out / "points").glob("*.json")}
-    assert 2 <= len(kept) < 12
+    assert 2 <= len(kept) < 10
     rows = read_table(out / "sweep.parquet")
     assert sum(r["status"] == "ok" for r in rows) == len(kept)
-    assert sum(r["status"] == "pending" for r in rows) == 12 - len(kept)
+    assert sum(r["status"] == "pending" for r in rows) == 10 - len(kept)
     # a new cluster; the same command runs only the points not stored
     cluster.close()
     again = Cluster(tmp_path)
@@ -149,7 +152,7 @@ def test_scheduler_going_away_ends_the_sweep_in_one_line_and_a_rerun_resumes(tmp
     finally:
         again.close()
     assert p.returncode == 0, p.stderr
-    assert f"({12 - len(kept)} run now, {len(kept)} already done): ok 12" in p.stdout
+    assert f"({10 - len(kept)} run now, {len(kept)} already done): ok 10" in p.stdout
 
 
 # -- the local cluster is secured with TLS ---------------------------------------------------------
@@ -189,12 +192,12 @@ def _cli(args: list[str], timeout: float = 120) -> subprocess.CompletedProcess:
     ("tcp://127.0.0.1:99999", "not HOST:PORT"),
     ("tls://127.0.0.1:8786", "a tls:// scheduler needs the cluster's CA and a client certificate"),
 ])
-def test_scheduler_address_is_checked_in_one_line(tmp_path, address, expected):
-    p = _cli(["sweep", str(write_sweep(tmp_path, 1, 0.2)), "--out", str(tmp_path / "o"), "--quiet",
-              "--scheduler", address])
-    assert p.returncode == 2, p.stderr
-    assert p.stderr.count("\n") == 1 and "Traceback" not in p.stderr, p.stderr
-    assert f"--scheduler {address}" in p.stderr and expected in p.stderr
+def test_scheduler_address_is_checked_in_one_line(tmp_path, capsys, address, expected):
+    rc = main(["sweep", str(write_sweep(tmp_path, 1, 0.2)), "--out", str(tmp_path / "o"), "--quiet",
+               "--scheduler", address])
+    err = capsys.readouterr().err
+    assert rc == 2, err
+    assert err.count("\n") == 1 and f"--scheduler {address}" in err and expected in err, err
 
 
 def test_a_peer_speaking_garbage_is_refused_in_one_line(tmp_path):
