@@ -241,7 +241,13 @@ def _ssp_run(scenario: Path, stop: float, save: str | None = None) -> dict:
 
             return f
 
-        inputs = {name: feeder(v, i == 0) for i, (name, v) in enumerate(sigs.items())}
+        # The archive's system inputs are named after the variables the signals drive (F_d, ...).
+        ssd = read_ssd(str(ssp))
+        names = {c.name for c in ssd.system.connectors if c.kind == "input"}
+        system = _systems["tdc"]
+        routed = {(ref.variable if ref.variable in names else name): sigs[name]
+                  for name, refs in system.inputs.items() for ref in refs if name in sigs}
+        inputs = {name: feeder(v, i == 0) for i, (name, v) in enumerate(routed.items()) if name in names}
         t0 = time.perf_counter()
         rows = simulate_ssp(str(ssp), start_time=m.experiment.start, stop_time=m.experiment.stop,
                             step_size=h, parameter_set=pset, input=inputs)
