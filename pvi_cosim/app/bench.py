@@ -208,10 +208,8 @@ def _ssp_run(scenario: Path, stop: float, save: str | None = None) -> dict:
     if export_ssp is None:
         raise RuntimeError("SSP export not available")
     from fmpy.ssp.simulation import simulate_ssp
-
-    from pvi_cosim.scenario.schema import Scenario
-
     from fmpy.ssp.ssd import read_ssd
+
 
     sc, _systems, sigs = _load(scenario, stop, ["experiment.algorithm=jacobi"])
     m = sc.model
