@@ -159,6 +159,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     retried = f"; {run.retried} re-run after their worker died" if run.retried else ""
     print(f"sweep {run.sweep}: {len(run.rows)} points ({run.ran} run now, {run.skipped} already done{retried}): "
           f"{counts}")
+    print(f"  {run.wall_time_s:.1f} s wall; this process's peak memory {run.peak_rss_mb:.0f} MB")
     for path in run.files:
         print(f"  {path}")
     for row in [r for r in run.rows if r["status"] not in ("ok", "pending")][:5]:

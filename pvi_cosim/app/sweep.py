@@ -165,6 +165,7 @@ class SweepRun:
     wall_time_s: float = 0.0
     retried: int = 0
     lost: str | None = None
+    peak_rss_mb: float = 0.0  # this (the client's) process, at the end
 
     def counts(self) -> dict[str, int]:
         return dict(Counter(r["status"] for r in self.rows))
@@ -235,7 +236,14 @@ def run_sweep(sweep: Sweep, out_dir: Path, *, scheduler: str | None = None, work
 
         run.files += sweep_figures(sweep, run.rows, out_dir)
     run.wall_time_s = time.perf_counter() - t0
+    run.peak_rss_mb = _peak_rss_mb()
     return run
+
+
+def _peak_rss_mb() -> float:
+    import resource
+
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
 @dataclass

@@ -74,15 +74,20 @@ def whole_steps(span: float, step: float, limit: int) -> int | None:
 
 #: Largest memory a run's record may need (docs/reliability.md). The record is preallocated, rows x
 #: columns doubles, and the CSV writer stacks one more copy; a ground-motion signal is an array over
-#: the whole grid, three of them, with about as much again of FFT work while they are made.
+#: the whole grid, three of them, with its FFT work and the transmissibility analysis on top.
 MAX_RUN_BYTES = 4 << 30
+#: Doubles per step a ground-motion run allocates besides its record, measured: seismic.yaml's tdc
+#: case at 100 s and 600 s simulated grows by 123 B per step with record.interval = 10 ms (25.6 B of
+#: it the record) and by 343 B per step at 1 ms (256 B the record): 12 and 11 doubles, 13 to cover both. With 6, the
+#: estimate let seismic at experiment.stop = 45000 s (10 ms record) pass as 3.3 GB; it peaked at 5 GB.
+GROUND_MOTION_DOUBLES_PER_STEP = 13
 
 
 def run_bytes(n_steps: int, stride: int, n_columns: int, ground_motion: bool) -> int:
     """Bytes a run of `n_steps` recording `n_columns` columns every `stride` steps will allocate."""
     rows = n_steps // stride + 1
     record = 2 * rows * (n_columns + 1) * 8
-    signals = 6 * (n_steps + 1) * 8 if ground_motion else 0
+    signals = GROUND_MOTION_DOUBLES_PER_STEP * (n_steps + 1) * 8 if ground_motion else 0
     return record + signals
 
 
