@@ -25,6 +25,7 @@ class FastReals:
             return self._fr_get, self._fr_set, self._fr_get_plans, self._fr_set_plans
         except AttributeError:
             self._fr_get, self._fr_set, self._fr_get_plans, self._fr_set_plans = {}, {}, {}, {}
+            self._fr_alive = [True]
             return self._fr_get, self._fr_set, self._fr_get_plans, self._fr_set_plans
 
     def fast_get(self, vr: int, obj: Any, attr: str) -> None:
@@ -32,12 +33,37 @@ class FastReals:
         self._fast_tables()[0][vr] = (obj, attr)
         self._fr_get_plans.clear()
         self._fr_last_get = (None, None)
+        self._retire_direct_plans()
 
     def fast_set(self, vr: int, obj: Any, attr: str) -> None:
         """Writing Real `vr` is `setattr(obj, attr, value)` (no side effect)."""
         self._fast_tables()[1][vr] = (obj, attr)
         self._fr_set_plans.clear()
         self._fr_last_set = (None, None)
+        self._retire_direct_plans()
+
+    def _retire_direct_plans(self) -> None:
+        self._fr_alive[0] = False
+        self._fr_alive = [True]
+
+    def _pvi_direct_plan(self, kind: int, vrs: list[int]) -> tuple[tuple[tuple[dict, str], ...], list] | None:
+        """For pvi-cosim's export layer (toolchain/lean/pvilean.c): the batch `vrs` of Real value
+        references to get (kind 0) or set (kind 1) as (obj.__dict__, attribute) pairs, when every
+        one is a plain instance attribute that no class attribute (a property) intercepts; the layer
+        then moves the doubles itself, with no Python call, until `alive[0]` turns False (the tables
+        changed). None: the layer calls get_real / set_real as usual."""
+        table = self._fast_tables()[0 if kind == 0 else 1]
+        pairs = []
+        for vr in vrs:
+            entry = table.get(vr)
+            if entry is None:
+                return None
+            obj, attr = entry
+            d = getattr(obj, "__dict__", None)
+            if not isinstance(d, dict) or attr not in d or hasattr(type(obj), attr):
+                return None
+            pairs.append((d, attr))
+        return (tuple(pairs), self._fr_alive) if pairs else None
 
     # The batch of the previous call is tried first (comparing two short lists is cheaper than
     # hashing a tuple of them), then the table of plans.

@@ -68,8 +68,28 @@ def source_files(name: str) -> list[Path]:
     return [script, *helpers, *shared]
 
 
+_HASHES: dict[tuple, str] = {}
+
+
 def source_hash(name: str) -> str:
-    """Hash of everything that determines the built FMU's content."""
+    """Hash of everything that determines the built FMU's content.
+
+    Remembered per process while the sources' stat and the build environment stay the same: a
+    sweep resolves every built-in FMU for each of its points, on the client and in each worker, and
+    hashing the sources and asking sysconfig for the compiler's paths each time cost 17 ms per FMU.
+    """
+    files = source_files(name)
+    stats = tuple((str(p), st.st_mtime_ns, st.st_size) for p in files for st in [p.stat()])
+    env = tuple(os.environ.get(k) for k in ("CC", "PATH", lean.ENV))
+    key = (name, stats, env)
+    if key not in _HASHES:
+        if len(_HASHES) > 256:
+            _HASHES.clear()
+        _HASHES[key] = _source_hash(name)
+    return _HASHES[key]
+
+
+def _source_hash(name: str) -> str:
     digest = hashlib.sha256()
     recipe = f"{_BUILD_RECIPE}:{pythonfmu.__version__}:{sys.version_info[:2]}:{shim.recipe()}:{lean.recipe()}"
     digest.update(recipe.encode())

@@ -65,6 +65,20 @@ static const char *const METHOD_NAMES[N_METHODS] = {
     "get_string", "do_step", "setup_experiment", "enter_initialization_mode", "exit_initialization_mode",
     "terminate", "_get_fmu_state", "_set_fmu_state"};
 
+/* One batch of Real value references that the slave says are plain entries of Python objects'
+ * __dict__ (FastReals._pvi_direct_plan): fmi2SetReal / fmi2GetReal of that batch move the doubles in
+ * C, with no Python call. A batch is planned the second time in a row it comes (a master repeats its
+ * batches every step; one-off batches cost a memcmp only). */
+typedef struct {
+    fmi2ValueReference *vr;
+    size_t n, cap;
+    int state; /* D_SEEN: met once; D_PLANNED: pairs valid; D_NONE: the slave has no plan for it */
+    PyObject *pairs; /* tuple of (dict, name) */
+    PyObject *alive; /* a list [True] the slave sets to [False] when its tables change */
+} Direct;
+enum { D_SEEN = 1, D_PLANNED = 2, D_NONE = 3 };
+enum { D_GET = 0, D_SET = 1 };
+
 typedef struct {
     char *name;
     char *resources;
@@ -84,6 +98,8 @@ typedef struct {
     fmi2ValueReference *vr_cache;
     size_t vr_cap;
     PyObject *strings; /* bytes objects behind the char pointers fmi2GetString returned last */
+    PyObject *plan_method; /* the slave's _pvi_direct_plan, or NULL */
+    Direct direct[2];      /* [D_GET], [D_SET] */
 } Instance;
 
 /* ---- logging ---- */
@@ -241,6 +257,13 @@ static PyObject *find_slave_class(PyObject *module) {
 }
 
 static void release_slave(Instance *in) {
+    for (int d = 0; d < 2; d++) {
+        Py_CLEAR(in->direct[d].pairs);
+        Py_CLEAR(in->direct[d].alive);
+        in->direct[d].state = 0;
+        in->direct[d].n = 0;
+    }
+    Py_CLEAR(in->plan_method);
     for (int m = 0; m < N_METHODS; m++) Py_CLEAR(in->methods[m]);
     Py_CLEAR(in->log_queue);
     Py_CLEAR(in->slave);
@@ -264,6 +287,8 @@ static fmi2Status construct(Instance *in) {
         in->methods[m] = PyObject_GetAttrString(in->slave, METHOD_NAMES[m]);
         if (!in->methods[m]) PyErr_Clear();
     }
+    in->plan_method = PyObject_GetAttrString(in->slave, "_pvi_direct_plan");
+    if (!in->plan_method) PyErr_Clear();
     return fmi2OK;
 }
 
@@ -274,6 +299,8 @@ static void free_instance(Instance *in) {
     for (size_t i = 0; i < in->n_categories; i++) free(in->categories[i]);
     free(in->categories);
     free(in->vr_cache);
+    free(in->direct[D_GET].vr);
+    free(in->direct[D_SET].vr);
     free(in);
 }
 
@@ -494,10 +521,110 @@ static PyObject *to_python(ValueType type, const void *values, size_t i) {
     }
 }
 
+/* Ask the slave for the batch's plan (GIL held); leaves D_PLANNED or D_NONE. */
+static void direct_plan(Instance *in, int d, const fmi2ValueReference vr[], size_t nvr) {
+    Direct *D = &in->direct[d];
+    D->state = D_NONE;
+    PyObject *vrs = vr_list(in, vr, nvr);
+    PyObject *r = vrs ? PyObject_CallFunction(in->plan_method, "iO", d, vrs) : NULL;
+    Py_XDECREF(vrs);
+    if (!r) {
+        PyErr_Clear();
+        return;
+    }
+    if (PyTuple_Check(r) && PyTuple_GET_SIZE(r) == 2 && PyTuple_Check(PyTuple_GET_ITEM(r, 0)) &&
+        (size_t)PyTuple_GET_SIZE(PyTuple_GET_ITEM(r, 0)) == nvr && PyList_Check(PyTuple_GET_ITEM(r, 1)) &&
+        PyList_GET_SIZE(PyTuple_GET_ITEM(r, 1)) == 1) {
+        PyObject *pairs = PyTuple_GET_ITEM(r, 0);
+        int ok = 1;
+        for (size_t i = 0; ok && i < nvr; i++) {
+            PyObject *pair = PyTuple_GET_ITEM(pairs, (Py_ssize_t)i);
+            ok = PyTuple_Check(pair) && PyTuple_GET_SIZE(pair) == 2 && PyDict_Check(PyTuple_GET_ITEM(pair, 0)) &&
+                 PyUnicode_Check(PyTuple_GET_ITEM(pair, 1));
+        }
+        if (ok) {
+            D->pairs = Py_NewRef(pairs);
+            D->alive = Py_NewRef(PyTuple_GET_ITEM(r, 1));
+            D->state = D_PLANNED;
+        }
+    }
+    Py_DECREF(r);
+}
+
+/* Move a Real batch through its direct plan (GIL held): 1 done, 0 take the Python path. */
+static int direct_try(Instance *in, int d, const fmi2ValueReference vr[], size_t nvr, void *values) {
+    Direct *D = &in->direct[d];
+    if (!in->plan_method || nvr == 0) return 0;
+    if (!(D->n == nvr && D->state && memcmp(D->vr, vr, nvr * sizeof *vr) == 0)) {
+        Py_CLEAR(D->pairs);
+        Py_CLEAR(D->alive);
+        if (nvr > D->cap) {
+            fmi2ValueReference *grown = realloc(D->vr, nvr * sizeof *grown);
+            if (!grown) {
+                D->state = 0;
+                return 0;
+            }
+            D->vr = grown;
+            D->cap = nvr;
+        }
+        memcpy(D->vr, vr, nvr * sizeof *vr);
+        D->n = nvr;
+        D->state = D_SEEN;
+        return 0;
+    }
+    if (D->state == D_PLANNED && PyList_GET_ITEM(D->alive, 0) != Py_True) {
+        Py_CLEAR(D->pairs);
+        Py_CLEAR(D->alive);
+        D->state = D_SEEN; /* the slave's tables changed: plan again */
+    }
+    if (D->state == D_SEEN) direct_plan(in, d, vr, nvr);
+    if (D->state != D_PLANNED) return 0;
+    PyObject *pairs = D->pairs;
+    if (d == D_SET) {
+        const fmi2Real *v = values;
+        for (size_t i = 0; i < nvr; i++) {
+            PyObject *pair = PyTuple_GET_ITEM(pairs, (Py_ssize_t)i);
+            PyObject *f = PyFloat_FromDouble(v[i]);
+            if (!f || PyDict_SetItem(PyTuple_GET_ITEM(pair, 0), PyTuple_GET_ITEM(pair, 1), f) < 0) {
+                Py_XDECREF(f);
+                PyErr_Clear();
+                D->state = D_NONE;
+                return 0;
+            }
+            Py_DECREF(f);
+        }
+        return 1;
+    }
+    fmi2Real *out = values;
+    for (size_t i = 0; i < nvr; i++) {
+        PyObject *pair = PyTuple_GET_ITEM(pairs, (Py_ssize_t)i);
+        PyObject *item = PyDict_GetItemWithError(PyTuple_GET_ITEM(pair, 0), PyTuple_GET_ITEM(pair, 1));
+        if (item && PyFloat_CheckExact(item)) {
+            out[i] = PyFloat_AS_DOUBLE(item);
+            continue;
+        }
+        double x = item ? PyFloat_AsDouble(item) : -1.0;
+        if (!item || (x == -1.0 && PyErr_Occurred())) {
+            /* gone or not a number: the slave's own get_real says what is wrong */
+            PyErr_Clear();
+            Py_CLEAR(D->pairs);
+            Py_CLEAR(D->alive);
+            D->state = D_SEEN;
+            return 0;
+        }
+        out[i] = x;
+    }
+    return 1;
+}
+
 static fmi2Status set_values(Instance *in, int m, const char *where, ValueType type, const fmi2ValueReference vr[],
                              size_t nvr, const void *values) {
     PyGILState_STATE gil = PyGILState_Ensure();
     fmi2Status status = fmi2OK;
+    if (type == T_REAL && direct_try(in, D_SET, vr, nvr, (void *)values)) {
+        PyGILState_Release(gil);
+        return fmi2OK;
+    }
     PyObject *slots[3] = {NULL, vr_list(in, vr, nvr), PyList_New((Py_ssize_t)nvr)}, **args = slots + 1;
     int ok = args[0] && args[1];
     for (size_t i = 0; ok && i < nvr; i++) {
@@ -521,6 +648,10 @@ static fmi2Status get_values(Instance *in, int m, const char *where, ValueType t
                              size_t nvr, void *values) {
     PyGILState_STATE gil = PyGILState_Ensure();
     fmi2Status status = fmi2OK;
+    if (type == T_REAL && direct_try(in, D_GET, vr, nvr, values)) {
+        PyGILState_Release(gil);
+        return fmi2OK;
+    }
     PyObject *slots[2] = {NULL, vr_list(in, vr, nvr)};
     PyObject *r = slots[1] ? call(in, m, slots + 1, 1) : NULL;
     Py_XDECREF(slots[1]);
