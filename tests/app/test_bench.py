@@ -27,7 +27,9 @@ def test_bench_quick_writes_json(tmp_path: Path, capsys: pytest.CaptureFixture[s
             assert math.isfinite(row[key]) and row[key] > 0, (row["name"], key, row[key])
         # the realtime factor is the step (1 ms) over the time per step
         assert row["realtime_factor"] == pytest.approx(1e3 / row["us_per_step"], rel=1e-9)
-    assert set(doc["ratios"]) == {"ours_vs_libcosim", "ours_vs_plain_loop", "native_vs_ours"}
+    # native_vs_ecos_native only with the optional peers installed (pip install .[peers])
+    assert set(doc["ratios"]) - {"native_vs_ecos_native"} == {"ours_vs_libcosim", "ours_vs_plain_loop",
+                                                              "native_vs_ours"}
     has_native = any(n.startswith("e)") for n in names)
     for key, value in doc["ratios"].items():
         if key == "native_vs_ours" and not has_native:
@@ -40,9 +42,12 @@ def test_bench_quick_writes_json(tmp_path: Path, capsys: pytest.CaptureFixture[s
     assert doc["formats"]["mf4_read_one_channel"]["peak_mb"] > 0
     # the plain loop computes what the master computes
     assert doc["notes"]["a_vs_d_max_rel_diff_a_p"] <= 1e-12
+    # every row but ours was checked against our master in its coupling before it was timed
+    checked = doc["notes"]["agreement"]
+    assert {n[:2] for n in checked} >= {"b)", "d)"} and all(v <= 1e-9 for v in checked.values()), checked
     assert doc["notes"]["a_max_abs_a_p"] > 1.0  # the blow (peak 2.2 m/s2) is in the compared record
     text = capsys.readouterr().out
-    assert "ratios" in text and "where a step of (a) goes" in text
+    assert "ratios" in text and "where a step of (a) goes" in text and "coupling of each row" in text
 
 
 def test_bench_rejects_bad_stop(capsys: pytest.CaptureFixture[str]) -> None:
