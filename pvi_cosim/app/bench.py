@@ -6,13 +6,16 @@ peak RSS from `os.wait4`. A worker times the stepping loop only (between two mar
 loop, after the FMUs are extracted, instantiated and initialized, and after the first steps);
 setup = total wall time - per-step time x steps.
 
-Rows (hammer scenario, TDC case, L = 1 ms):
-  a) our master with the pythonfmu FMUs, order [controller, plant] and [plant, controller];
+Rows (hammer scenario, TDC case, L = 1 ms; the two-FMU system of `two_fmu_doc`, no sensor noise):
+  a) our master with the pythonfmu FMUs, order [controller, plant] and [plant, controller] (sampled);
+  j) the same, Jacobi: the reference of the Jacobi rows;
   b) OSP libcosim (libcosimpy) with the same FMUs (Jacobi: its only fixed-step algorithm);
-  c) fmpy.ssp.simulate_ssp on the exported SSP (if `pvi_cosim.io.ssp_export.export_ssp` exists);
+  c) fmpy.ssp.simulate_ssp on the exported SSP of the same system, with its parameter set (Jacobi);
   d) the same physics and control law in one plain Python loop, no FMI (the floor for a Python master);
-  e) our master with native C FMUs (if `pvi_cosim.toolchain.native.build_native` and
-   scenarios/hammer_native.yaml exist).
+  e) our master with the native C FMUs, jn) the same, Jacobi (when a peer needs it);
+  p) peers when installed (`pvi_cosim.app.bench_peers`: Ecos).
+Each row's plant acceleration is checked against ours in the same coupling before its time counts
+(`agreement`), and the output states each row's coupling (`COUPLING`).
 """
 
 from __future__ import annotations
