@@ -41,20 +41,26 @@ def write_sweep(tmp_path: Path, n: int, stop: float) -> Path:
 class Cluster:
     """`dask scheduler` and `dask worker --nworkers 2` as a lab would start them, on 127.0.0.1."""
 
-    def __init__(self, folder: Path) -> None:
+    def __init__(self, folder: Path, tls: dict[str, str] | None = None) -> None:
         self.file = folder / f"scheduler-{time.monotonic_ns()}.json"
         quiet = {"stdout": subprocess.DEVNULL, "stderr": subprocess.DEVNULL}
+        secure = [] if tls is None else ["--protocol", "tls", "--tls-ca-file", tls["ca"], "--tls-cert", tls["cert"],
+                                         "--tls-key", tls["key"]]
         self.scheduler = subprocess.Popen([str(BIN / "dask"), "scheduler", "--host", "127.0.0.1", "--port", "0",
-                                           "--no-dashboard", "--scheduler-file", str(self.file)], **quiet)
+                                           "--no-dashboard", "--scheduler-file", str(self.file), *secure], **quiet)
         deadline = time.monotonic() + 60
         while not self.file.is_file() and time.monotonic() < deadline:
             time.sleep(0.1)
         self.address = json.loads(self.file.read_text())["address"]
         self.workers = subprocess.Popen([str(BIN / "dask"), "worker", self.address, "--nworkers", "2",
-                                         "--nthreads", "1", "--host", "127.0.0.1", "--no-dashboard"], **quiet)
+                                         "--nthreads", "1", "--host", "127.0.0.1", "--no-dashboard", *secure[2:]],
+                                        **quiet)
         from distributed import Client
+        from distributed.security import Security
 
-        self.client = Client(self.address, timeout="30s", set_as_default=False)
+        security = None if tls is None else Security(tls_ca_file=tls["ca"], tls_client_cert=tls["cert"],
+                                                     tls_client_key=tls["key"], require_encryption=True)
+        self.client = Client(self.address, timeout="30s", set_as_default=False, security=security)
         self.client.wait_for_workers(2, timeout=60)
 
     def kill_scheduler(self) -> None:
@@ -153,6 +159,32 @@ def test_scheduler_going_away_ends_the_sweep_in_one_line_and_a_rerun_resumes(tmp
         again.close()
     assert p.returncode == 0, p.stderr
     assert f"({10 - len(kept)} run now, {len(kept)} already done): ok 10" in p.stdout
+
+
+def test_sweep_on_a_tls_scheduler_with_certificate_flags(tmp_path):
+    from distributed.security import Security
+
+    # One self-signed certificate as the cluster's CA and everyone's certificate, as dask's own
+    # Security.temporary() does; the key file is the user's alone.
+    sec = Security.temporary()
+    files = {"ca": tmp_path / "ca.pem", "cert": tmp_path / "cert.pem", "key": tmp_path / "key.pem"}
+    for name, text in (("ca", sec.tls_ca_file), ("cert", sec.tls_client_cert), ("key", sec.tls_client_key)):
+        files[name].touch(mode=0o600)
+        files[name].write_text(text)
+    tls = {k: str(v) for k, v in files.items()}
+    cluster = Cluster(tmp_path, tls)
+    try:
+        assert cluster.address.startswith("tls://")
+        args = ["sweep", str(write_sweep(tmp_path, 2, 0.3)), "--out", str(tmp_path / "o"), "--quiet", "--no-plots",
+                "--scheduler", cluster.address]
+        p = _cli([*args, "--tls-ca-file", tls["ca"], "--tls-cert", tls["cert"], "--tls-key", tls["key"]])
+        assert p.returncode == 0, p.stderr
+        assert "2 points (2 run now, 0 already done): ok 2" in p.stdout
+        # without the flags: one line naming them
+        p = _cli([*args, "--out", str(tmp_path / "o2")])
+        assert p.returncode == 2 and "--tls-ca-file" in p.stderr and p.stderr.count("\n") == 1, p.stderr
+    finally:
+        cluster.close()
 
 
 # -- the local cluster is secured with TLS ---------------------------------------------------------
