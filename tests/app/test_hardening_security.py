@@ -299,8 +299,9 @@ def test_local_cluster_binds_loopback_without_dashboard():
 
     with dask_client(None, 1) as client:
         info = client.scheduler_info()
-        assert client.scheduler.address.startswith("tcp://127.0.0.1:")
-        assert all(w.startswith("tcp://127.0.0.1:") for w in info["workers"])
+        # TLS since issue #25 (tests/app/test_sweep_cluster.py: a client without the certificate is refused)
+        assert client.scheduler.address.startswith("tls://127.0.0.1:")
+        assert all(w.startswith("tls://127.0.0.1:") for w in info["workers"])
         # The scheduler's HTTP server (health, metrics) always runs: on loopback, without the dashboard.
         http = client.cluster.scheduler.http_server
         assert {s.getsockname()[0] for s in http._sockets.values()} == {"127.0.0.1"}
