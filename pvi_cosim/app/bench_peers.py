@@ -48,7 +48,7 @@ def _typed(kind: str, value: Any) -> Any:
 
 def run_peer(worker: str, scenario: Path, stop: float, save: str | None) -> dict[str, Any]:
     """One peer measurement in this process, as the bench's workers report it."""
-    from pvi_cosim.app import bench
+    from pvi_cosim.app import bench_common as bench
 
     if worker not in ("peer-ecos", "peer-ecos-native"):
         raise RuntimeError(f"unknown peer {worker}")
@@ -64,7 +64,7 @@ def run_peer(worker: str, scenario: Path, stop: float, save: str | None) -> dict
 def _ecos(scenario: Path, stop: float, save: str | None) -> dict[str, Any]:
     from ecospy import EcosSimulation, EcosSimulationStructure
 
-    from pvi_cosim.app import bench
+    from pvi_cosim.app import bench_common as bench
     from pvi_cosim.fmi.checks import fmu_info
 
     sc, systems, sigs = bench._load(scenario, stop, ["experiment.algorithm=jacobi"])
