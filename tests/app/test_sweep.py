@@ -135,6 +135,8 @@ def test_override_values_read_back_exactly(x):
 def test_shipped_sweeps_load():
     grid = Sweep.load(ROOT / "scenarios" / "sweep_mbar_fn.yaml")
     assert len(grid.points()) == 14 * 8 and grid.case == "tdc"
+    big = Sweep.load(ROOT / "scenarios" / "sweep_monte_carlo.yaml")
+    assert big.model.monte_carlo is not None and big.model.monte_carlo.draws == 10_000
     mc = Sweep.load(ROOT / "scenarios" / "sweep_robustness.yaml")
     points = mc.points()
     assert len(points) == 50 and len({p.key for p in points}) == 50
