@@ -72,7 +72,7 @@ def run_point(scenario_path: str, overrides: list[str], case: str, stability: di
         timeout = scenario.model.experiment.step_timeout
         hook = None if timeout is None or timeout_file is None else _timeout_hook(timeout_file, out, t0)
         result, metrics = run_case(scenario, system, sources, sigs, record=scenario.record_variables(case),
-                                   step_timeout=timeout, on_timeout=hook)
+                                   case=case, step_timeout=timeout, on_timeout=hook)
         metrics.pop("status", None)
         metrics.pop("message", None)
         metrics.update(tail_metrics(result.time, result.columns, result.status, stability))
@@ -116,13 +116,13 @@ _DOCS: dict[tuple[str, int, int], dict[str, Any]] = {}
 
 def _scenario_doc(path: Path) -> dict[str, Any]:
     # A worker runs many points of one base scenario: parse its YAML (pure-Python, ~20 ms) once per version.
-    from pvi_cosim.scenario.schema import load_yaml
+    from pvi_cosim.scenario.schema import load_scenario_doc
 
     st = path.stat()
     key = (str(path), st.st_mtime_ns, st.st_size)
     if key not in _DOCS:
         _DOCS.clear()
-        _DOCS[key] = load_yaml(path)
+        _DOCS[key] = load_scenario_doc(path)
     return _DOCS[key]
 
 
