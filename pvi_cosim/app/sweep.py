@@ -403,8 +403,6 @@ def measure_speedup(n_runs: int = 40, workers: int = 2, stop: float = 8.0, repea
     machine; every time is in serial_runs_s / parallel_runs_s). `reference_speedup` (a plain CPU
     loop, measured just before) says how much parallelism the machine gave at the time.
     """
-    from distributed import wait
-
     from pvi_cosim.core import resources
     from pvi_cosim.toolchain.build import build_all
 
@@ -435,9 +433,8 @@ def measure_speedup(n_runs: int = 40, workers: int = 2, stop: float = 8.0, repea
             t0 = time.perf_counter()
             futs = [client.submit(run_point, path, t, "tdc", stability, key=f"bench-{rep}-{i}")
                     for i, t in enumerate(tasks)]
-            wait(futs)
+            parallel_res = client.gather(futs)  # the client's own, not dask's default client
             parallel_times.append(time.perf_counter() - t0)
-            parallel_res = [f.result() for f in futs]
             for name, res in (("serial", serial_res), ("parallel", parallel_res)):
                 task_sums[name].append(sum(r["wall_time_s"] for r in res))
                 statuses.update(r["status"] for r in res)
