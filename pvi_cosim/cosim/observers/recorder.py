@@ -2,11 +2,30 @@
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
+import os
 
 import numpy as np
 
+from pvi_cosim.core.atomic import check_target
+from pvi_cosim.cosim import case_files
 from pvi_cosim.fmi.fmu import RealPort, doubles
+
+
+def _record(rows: int, width: int, columns: dict[str, int], start: float, dt: float) -> np.ndarray:
+    """The record, NaN until written: in memory, or memory-mapped to the case's rows file when the
+    caller asked for one (`pvi_cosim.cosim.case_files`), so that every row is on disk as it comes."""
+    path = case_files.rows_file()
+    if path is None or rows * width == 0:
+        return np.full((rows, width), np.nan)
+    check_target(path)  # never through a link someone put there
+    with contextlib.suppress(FileNotFoundError):
+        os.unlink(path)  # a rows file left by a run that was killed
+    data = np.lib.format.open_memmap(path, mode="w+", dtype=np.float64, shape=(rows, width))
+    data[:] = np.nan
+    case_files.describe_rows(path, columns, start, dt)
+    return data
 
 
 class Recorder:
@@ -37,7 +56,8 @@ class Recorder:
                 width += port.size
         self._cols = [offsets[id(port)] + idx for _, port, idx in sources]
         self.width = width
-        self.data = np.full((rows, width), np.nan)
+        self.data = _record(rows, width, {name: col for (name, _, _), col in zip(sources, self._cols, strict=True)},
+                            start, step * stride)
         self._flat = memoryview(self.data.reshape(-1))
         self._rows = 0
         self._shared: ctypes.c_int64 | None = None
@@ -74,13 +94,26 @@ class Recorder:
         if (k + 1) % self.stride == 0:
             self.record(k + 1)
 
+    def close(self) -> None:
+        """Unmap a memory-mapped record (its descriptor closes now, not whenever the GC gets to it)."""
+        if isinstance(self.data, np.memmap):
+            self._flat.release()
+            mm = self.data._mmap
+            self.data = np.zeros((0, self.width))
+            self._flat = memoryview(self.data.reshape(-1))
+            if mm is not None:
+                with contextlib.suppress(BufferError):  # a view still alive: its GC closes it instead
+                    mm.close()
+
     def result_columns(self) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         """Recorded columns as views on the record (no second copy of a long run's data; the record
-        belongs to this result alone); signal columns as copies, so that a change to a result never
-        reaches the caller's signals, which the next case of a scenario reuses."""
+        belongs to this result alone; a memory-mapped record is copied once); signal columns as copies,
+        so that a change to a result never reaches the caller's signals, which the next case of a scenario reuses."""
         n = self.rows
         times = self.start + np.arange(n) * self.stride * self.step
-        columns = {name: self.data[:n, col] for (name, _, _), col in zip(self.sources, self._cols, strict=True)}
+        # a memory-mapped record (case_files) is copied out, so that the result does not hold its file
+        data = np.array(self.data[:n]) if isinstance(self.data, np.memmap) else self.data
+        columns = {name: data[:n, col] for (name, _, _), col in zip(self.sources, self._cols, strict=True)}
         for name, values in self.signals:
             if isinstance(values, np.ndarray):
                 columns[name] = values[: n * self.stride: self.stride].copy()
