@@ -35,9 +35,11 @@ def _python_calls(fn) -> list[str]:  # noqa: ANN001
 
 
 def test_repeated_batches_skip_python_and_follow_the_slave():
-    with FmuInstance(fmu_info(builtin_path("PviPlant")), "plant") as plant:
+    # a name of its own: other tests' slaves may still be alive in this interpreter
+    with FmuInstance(fmu_info(builtin_path("PviPlant")), "plant_direct_test") as plant:
         plant.initialize(0.0, None, {})
-        slave = next(o for o in gc.get_objects() if type(o).__name__ == "PviPlant")
+        slave = next(o for o in gc.get_objects()
+                     if type(o).__name__ == "PviPlant" and getattr(o, "instance_name", None) == "plant_direct_test")
         inputs = plant.port(["V_valve", "x_base", "F_d"])
         outputs = plant.port(["a_p", "x_p", "acc_sensor"])
         inputs.values[:3] = [1.25, -3e-4, 17.5]
