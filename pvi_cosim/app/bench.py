@@ -6,24 +6,25 @@ peak RSS from `os.wait4`. A worker times the stepping loop only (between two mar
 loop, after the FMUs are extracted, instantiated and initialized, and after the first steps);
 setup = total wall time - per-step time x steps.
 
-Rows (hammer scenario, TDC case, L = 1 ms):
-  a) our master with the pythonfmu FMUs, order [controller, plant] and [plant, controller];
+Rows (hammer scenario, TDC case, L = 1 ms; the two-FMU system of `two_fmu_doc`, no sensor noise):
+  a) our master with the pythonfmu FMUs, order [controller, plant] and [plant, controller] (sampled);
+  j) the same, Jacobi: the reference of the Jacobi rows;
   b) OSP libcosim (libcosimpy) with the same FMUs (Jacobi: its only fixed-step algorithm);
-  c) fmpy.ssp.simulate_ssp on the exported SSP (if `pvi_cosim.io.ssp_export.export_ssp` exists);
+  c) fmpy.ssp.simulate_ssp on the exported SSP of the same system, with its parameter set (Jacobi);
   d) the same physics and control law in one plain Python loop, no FMI (the floor for a Python master);
-  e) our master with native C FMUs (if `pvi_cosim.toolchain.native.build_native` and
-   scenarios/hammer_native.yaml exist);
+  e) our master with the native C FMUs, jn) the same, Jacobi (when a peer needs it);
   t) and t3) rows a) and e) through the typed path (a `scale: 1.0` connection; the native FMUs'
    FMI 3.0 twins), against the Real-only kernel of rows a) and e).
   f) the native plant of hammer_native_full.yaml with the TDC FMU, co-simulation, and (f') the same
    plant FMU through its Model Exchange interface under CVode (scenarios/hammer_native_me.yaml).
+  p) peers when installed (`pvi_cosim.app.bench_peers`: Ecos).
+Each row's plant acceleration is checked against ours in the same coupling before its time counts
+(`agreement`), and the output states each row's coupling (`COUPLING`).
 """
 
 from __future__ import annotations
 
 import argparse
-import copy
-import importlib
 import json
 import math
 import os
@@ -37,91 +38,14 @@ from typing import Any
 
 import numpy as np
 
+from pvi_cosim.app.bench_common import HAMMER, NATIVE_SCENARIO, SCENARIOS, _load, _Marks, _optional, two_fmu_doc
 from pvi_cosim.core import resources
 from pvi_cosim.core.atomic import write_text
 from pvi_cosim.core.errors import SimulationError
 
-SCENARIOS = resources.scenarios_dir()
-HAMMER = SCENARIOS / "hammer.yaml"
-NATIVE_SCENARIO = SCENARIOS / "hammer_native.yaml"
+__all__ = ["HAMMER", "NATIVE_SCENARIO", "SCENARIOS", "measure_rows", "run_bench", "two_fmu_doc"]
 NATIVE_FULL = SCENARIOS / "hammer_native_full.yaml"
 NATIVE_ME = SCENARIOS / "hammer_native_me.yaml"
-
-
-# -- the optional rows' providers (written by other parts of the project) -----------------------
-
-
-def _optional(module: str, name: str) -> Any | None:
-    """`module.name` if that module can be imported and has it, else None."""
-    try:
-        mod = importlib.import_module(module)
-    except ImportError:
-        return None
-    return getattr(mod, name, None)
-
-
-# -- worker side: one measurement per process ---------------------------------------------------
-
-
-class _Marks:
-    """Progress callback that timestamps the loop every n/200 steps (wall and process CPU time).
-
-    The per-step wall time is the median over those chunks, which a burst of load from another
-    process on a shared machine does not move the way it moves a mean; CPU time is the mean.
-    """
-
-    def __init__(self) -> None:
-        self.marks: list[tuple[int, float, float]] = []
-
-    def __call__(self, k: int, n: int) -> None:
-        if k > 0:
-            self.marks.append((k, time.perf_counter(), time.process_time()))
-
-    def per_step(self) -> tuple[float, float]:
-        """(median wall seconds per step over the chunks, mean CPU seconds per step)."""
-        if len(self.marks) < 2:
-            raise RuntimeError("the run was too short to time its loop (fewer than two progress marks)")
-        rates = [(t1 - t0) / (k1 - k0) for (k0, t0, _), (k1, t1, _) in zip(self.marks, self.marks[1:], strict=False)]
-        (k0, _, c0), (k1, _, c1) = self.marks[0], self.marks[-1]
-        return float(np.median(rates)), (c1 - c0) / (k1 - k0)
-
-
-#: Plant parameters of the realistic rig (issue #17) that the bench leaves out.
-_RIG_KEYS = ("sensor_noise_psd", "sensor_hp_hz", "conditioning_gain", "adc_noise_rms", "noise_seed")
-
-
-def two_fmu_doc(doc: dict[str, Any]) -> dict[str, Any]:
-    """The bench's system: the scenario's plant and controller only, on the idealised sensor (no levelling
-    FMU, no noise), so that every row times the same two-FMU loop as the plain loop (d) and the native
-    FMUs (e) compute, and the timings stay comparable with the earlier ones (docs/performance.md)."""
-    doc = copy.deepcopy(doc)
-    if "levelling" not in doc.get("components", {}):
-        return doc
-    del doc["components"]["levelling"]
-    plant = doc["components"]["plant"].get("parameters") or {}
-    doc["components"]["plant"]["parameters"] = {k: v for k, v in plant.items() if k not in _RIG_KEYS}
-    doc["connections"] = [c for c in doc.get("connections", []) if "levelling." not in f"{c['from']} {c['to']}"]
-    doc["experiment"]["order"] = [c for c in doc["experiment"].get("order", []) if c != "levelling"]
-    doc["record"]["variables"] = [v for v in doc["record"]["variables"] if not v.startswith("levelling.")]
-    for case in doc.get("cases", {}).values():
-        case.get("components", {}).pop("levelling", None)
-        if "record" in case:
-            case["record"] = [v for v in case["record"] if not v.startswith("levelling.")]
-    return doc
-
-
-def _load(scenario: Path, stop: float, overrides: list[str], case: str = "tdc") -> tuple[Any, dict, dict[str, Any]]:
-    """The scenario, its prepared case (`systems[case]`) and its signals as `pvi-cosim run` makes them (arrays or
-    streams, `runner.case_signals`; `np.asarray` gives the samples)."""
-    from pvi_cosim.scenario.prepare import case_signals, prepare
-    from pvi_cosim.scenario.schema import Scenario, load_scenario_doc
-    from pvi_cosim.signals import disturbances
-
-    sc = Scenario.from_doc(two_fmu_doc(load_scenario_doc(scenario)), scenario, [f"experiment.stop={stop}", *overrides])
-    systems = prepare(sc, [case])
-    m = sc.model
-    sources = disturbances.build_sources(m.disturbances, sc.where, sc.path.parent)
-    return sc, systems, case_signals(sc, sources)
 
 
 def _options(m: Any, sigs: dict[str, Any], **kw: Any) -> Any:
@@ -213,20 +137,27 @@ def _plain_loop(scenario: Path, stop: float) -> tuple[dict, dict[str, np.ndarray
             "total_s": setup + loop}, cols
 
 
-def _ssp_run(scenario: Path, stop: float) -> dict:
+def _ssp_run(scenario: Path, stop: float, save: str | None = None) -> dict:
     export_ssp = _optional("pvi_cosim.io.ssp_export", "export_ssp")
     if export_ssp is None:
         raise RuntimeError("SSP export not available")
     from fmpy.ssp.simulation import simulate_ssp
+    from fmpy.ssp.ssd import read_ssd
 
-    from pvi_cosim.scenario.schema import Scenario
 
     sc, _systems, sigs = _load(scenario, stop, ["experiment.algorithm=jacobi"])
     m = sc.model
     h = m.experiment.step
     with tempfile.TemporaryDirectory(prefix="pvi-bench-ssp-") as tmp:
         ssp = Path(tmp) / "hammer.ssp"
-        export_ssp(Scenario.load(scenario, [f"experiment.stop={stop}"]), "tdc", ssp)
+        # The bench's two-FMU system (as row a), and its parameters: simulate_ssp applies only the
+        # ParameterSet it is given, not the archive's bindings; without them the controller would
+        # run its FMU's defaults.
+        export_ssp(sc, "tdc", ssp)
+        bindings = read_ssd(str(ssp)).system.parameterBindings
+        pset = bindings[0].parameterValues[0] if bindings and bindings[0].parameterValues else None
+        if pset is None:
+            raise RuntimeError("the exported SSP has no parameter binding for simulate_ssp")
         marks = _Marks()
         n = round((m.experiment.stop - m.experiment.start) / h)
         mark_every = max(1, n // 200)
@@ -242,11 +173,21 @@ def _ssp_run(scenario: Path, stop: float) -> dict:
 
             return f
 
-        inputs = {name: feeder(v, i == 0) for i, (name, v) in enumerate(sigs.items())}
+        # The archive's system inputs are named after the variables the signals drive (F_d, ...).
+        ssd = read_ssd(str(ssp))
+        names = {c.name for c in ssd.system.connectors if c.kind == "input"}
+        system = _systems["tdc"]
+        routed = {(ref.variable if ref.variable in names else name): sigs[name]
+                  for name, refs in system.inputs.items() for ref in refs if name in sigs}
+        inputs = {name: feeder(v, i == 0) for i, (name, v) in enumerate(routed.items()) if name in names}
         t0 = time.perf_counter()
         rows = simulate_ssp(str(ssp), start_time=m.experiment.start, stop_time=m.experiment.stop,
-                            step_size=h, input=inputs)
+                            step_size=h, parameter_set=pset, input=inputs)
         total = time.perf_counter() - t0
+    a_p = next((n for n in (rows.dtype.names or ()) if n.endswith("plant.a_p")), None)
+    if save is not None and a_p is not None:
+        # simulate_ssp records each step's values after the step: row k holds t_(k+1)
+        np.save(save, np.asarray(rows[a_p], dtype=float))
     steps = len(rows)
     timed = len(marks.marks) >= 2
     if timed:
@@ -257,12 +198,12 @@ def _ssp_run(scenario: Path, stop: float) -> dict:
             "total_s": total, "timed_by_marks": timed}
 
 
-def _native_run(stop: float) -> tuple[dict, Any]:
+def _native_run(stop: float, sets: list[str] | None = None) -> tuple[dict, Any]:
     build_native = _optional("pvi_cosim.toolchain.native", "build_native")
     if build_native is None or not NATIVE_SCENARIO.is_file():
         raise RuntimeError("native FMUs not available")
     build_native()
-    return _run_master(NATIVE_SCENARIO, stop, [], "ours")
+    return _run_master(NATIVE_SCENARIO, stop, list(sets or []), "ours")
 
 
 def _native3_run(stop: float) -> tuple[dict, Any]:
@@ -346,16 +287,24 @@ def _worker(args: argparse.Namespace) -> int:
             np.save(args.save, result.columns["plant.a_p"])
     elif args.worker == "libcosim":
         out, result = _run_master(scenario, args.stop, ["experiment.algorithm=jacobi", *args.set], "libcosim")
+        if args.save:
+            np.save(args.save, result.columns["plant.a_p"])
     elif args.worker == "plain":
         out, cols = _plain_loop(scenario, args.stop)
         if args.save:
             np.save(args.save, cols["plant.a_p"])
+    elif args.worker.startswith("peer-"):
+        from pvi_cosim.app.bench_peers import run_peer
+
+        out = run_peer(args.worker, scenario, args.stop, args.save)
     elif args.worker == "ssp":
-        out = _ssp_run(scenario, args.stop)
+        out = _ssp_run(scenario, args.stop, args.save)
     elif args.worker == "calls":
         out = {"calls": _call_costs()}
     elif args.worker == "native":
-        out, result = _native_run(args.stop)
+        out, result = _native_run(args.stop, args.set)
+        if args.save:
+            np.save(args.save, next(v for k, v in result.columns.items() if k in ("plant.a_p", "plant.acc_payload")))
     elif args.worker == "native3":
         out, result = _native3_run(args.stop)
     else:
@@ -483,41 +432,82 @@ def _group(filename: str, func: str) -> str:
     return _SETUP
 
 
+#: What each row's master exchanges per step (printed with the table).
+COUPLING = {
+    "a)": "sampled: controller samples the plant at t_k, the plant then steps holding the new command",
+    "a'": "as a)",
+    "j)": "Jacobi: both FMUs step on the values of t_k, exchanged after the step (one step of delay)",
+    "b)": "Jacobi, as j)",
+    "c)": "Jacobi, as j) (simulate_ssp exchanges after every step)",
+    "d)": "sampled, as a), in one Python loop without FMI",
+    "e)": "sampled, as a)",
+    "e'": "sampled, as a)",
+    "jn": "Jacobi, as j)",
+    "t)": "sampled, as a) (the typed path)",
+    "t3": "sampled, as a) (the typed path, FMI 3.0)",
+    "f)": "sampled, as a)",
+    "f'": "sampled, as a); the plant integrated by CVode between the communication points",
+    "p)": "Jacobi, as j) (Ecos's fixed-step algorithm)",
+}
+
+#: Largest relative difference of plant.a_p from the reference run of its coupling that a row may show.
+#: The same Python physics in the same order agrees to rounding (1e-12 covers a few ulp summed over
+#: the run); the native twins repeat the Python arithmetic operation by operation (docs/native.md), but
+#: call the C library's exp/log/sqrt, which may differ from Python's in the last bit (1e-9).
+SAME_PHYSICS, NATIVE_TWIN = 1e-12, 1e-9
+
+
+def agreement(row: np.ndarray, ref: np.ndarray) -> float:
+    """max |row - ref| / max |ref| over the common length (simulate_ssp records after each step)."""
+    n = min(row.size, ref.size)
+    if n < ref.size - 1:
+        raise SimulationError(f"recorded {row.size} samples of plant.a_p against {ref.size}")
+    return float(np.max(np.abs(row[:n] - ref[:n])) / max(float(np.max(np.abs(ref[:n]))), 1e-300))
+
+
 def measure_rows(stop: float, *, repeat: int = 1, log: Any = print
                  ) -> tuple[list[Row], dict[str, float | None], dict[str, Any]]:
-    """The comparison table: rows, ratios and notes (agreement of (a) and (d), skipped rows)."""
-    rows: list[Row] = []
-    notes: dict[str, Any] = {"skipped": {}}
+    """The comparison table: rows, ratios and notes (agreement of each row with ours, skipped rows).
 
-    def add(name: str, worker: str, **kw: Any) -> None:
-        data, rss = _best(repeat, worker, stop, **kw)
-        rows.append(_row(name, data, rss))
-        log(_fmt(rows[-1]))
+    Every row is checked to compute the plant acceleration of our master in the same coupling
+    (sampled rows against a), Jacobi rows against j)) before its time counts."""
+    rows: list[Row] = []
+    notes: dict[str, Any] = {"skipped": {}, "agreement": {}}
 
     with tempfile.TemporaryDirectory(prefix="pvi-bench-") as tmp:
-        a_path, d_path = Path(tmp) / "a.npy", Path(tmp) / "d.npy"
-        add("a) ours, pythonfmu, [controller, plant]", "ours", save=a_path)
+        saved = {k: Path(tmp) / f"{k}.npy" for k in ("a", "j", "b", "c", "d", "e")}
+
+        def add(name: str, worker: str, *, check: tuple[str, str, float] | None = None, **kw: Any) -> None:
+            data, rss = _best(repeat, worker, stop, **kw)
+            row = _row(name, data, rss)
+            if check is not None:
+                mine, ref, tol = check
+                if not saved[mine].is_file():
+                    raise SimulationError(f"row {name}: no plant.a_p recorded to check against ours")
+                rel = agreement(np.load(saved[mine]), np.load(saved[ref]))
+                notes["agreement"][name] = rel
+                if not rel <= tol:
+                    raise SimulationError(f"row {name} does not compute what our master computes: plant.a_p "
+                                          f"differs by {rel:.3g} of its peak (allowed {tol:g})")
+            rows.append(row)
+            log(_fmt(row) + ("" if check is None else f"   a_p vs {check[1]}): {notes['agreement'][name]:.1e}"))
+
+        add("a) ours, pythonfmu, [controller, plant]", "ours", save=saved["a"])
+        notes["a_max_abs_a_p"] = float(np.max(np.abs(np.load(saved["a"]))))  # 0 before the blow: no check
         add("a) ours, pythonfmu, [plant, controller]", "ours", order="plant,controller")
         add("a') ours, pythonfmu, [controller, plant], Python loop (kernel off)", "ours", kernel=False)
+        add("j) ours, pythonfmu, Jacobi", "ours", save=saved["j"], sets=["experiment.algorithm=jacobi"])
+        add("b) libcosim (libcosimpy 0.0.6), Jacobi", "libcosim", save=saved["b"], check=("b", "j", SAME_PHYSICS))
         add("t) as a), typed path (a scale: 1.0 connection)", "ours", sets=["connections.0.scale=1.0"])
-        add("b) libcosim (libcosimpy 0.0.6), Jacobi", "libcosim")
         try:
-            add("c) fmpy.ssp.simulate_ssp, Jacobi", "ssp")
+            add("c) fmpy.ssp.simulate_ssp, Jacobi", "ssp", save=saved["c"], check=("c", "j", SAME_PHYSICS))
         except Skipped as exc:
             notes["skipped"]["c"] = str(exc)
             log("  c) fmpy.ssp.simulate_ssp: skipped: SSP export not available")
-        add("d) plain Python loop, no FMI", "plain", save=d_path)
-        a, d = np.load(a_path), np.load(d_path)
-        if a.shape != d.shape:
-            raise SimulationError(f"plain loop recorded {d.shape} samples of plant.a_p, the master {a.shape}")
-        rel = float(np.max(np.abs(a - d)) / max(float(np.max(np.abs(a))), 1e-300))
-        notes["a_vs_d_max_rel_diff_a_p"] = rel
-        notes["a_max_abs_a_p"] = float(np.max(np.abs(a)))  # 0 before the blow: the agreement would be trivial
-        log(f"     agreement (a) vs (d): max |a_p diff| / max |a_p| = {rel:.3g} over {a.size} samples")
-        if not rel <= 1e-12:
-            raise SimulationError(f"the plain loop does not compute what the master computes (rel. diff {rel:.3g})")
+        add("d) plain Python loop, no FMI", "plain", save=saved["d"], check=("d", "a", SAME_PHYSICS))
+        notes["a_vs_d_max_rel_diff_a_p"] = notes["agreement"][rows[-1].name]
         try:
-            add("e) ours, native C FMUs", "native")
+            add("e) ours, native C FMUs", "native", save=saved["e"], check=("e", "a", NATIVE_TWIN))
             add("e') ours, native C FMUs, Python loop (kernel off)", "native", kernel=False)
             add("t3) ours, native C FMUs as FMI 3.0 (typed path)", "native3")
         except Skipped as exc:
@@ -529,6 +519,24 @@ def measure_rows(stop: float, *, repeat: int = 1, log: Any = print
             notes["native_me_cost_vs_cs"] = rows[-1].us_per_step / rows[-2].us_per_step
             log(f"     Model Exchange (CVode, rtol 1e-6) costs {notes['native_me_cost_vs_cs']:.2f}x the "
                 "co-simulation step of the same plant")
+        from pvi_cosim.app.bench_peers import peer_rows
+
+        peers = peer_rows()
+        if any(ref == "jn" for _, _, ref in peers) and "e)" in {r.name[:2] for r in rows}:
+            add("jn) ours, native C FMUs, Jacobi", "native", save=saved.setdefault("jn", Path(tmp) / "jn.npy"),
+                sets=["experiment.algorithm=jacobi"])
+        for name, worker, ref in peers:
+            if ref not in saved or not saved[ref].is_file():
+                continue
+            try:
+                add(name, worker, save=saved.setdefault(worker, Path(tmp) / f"{worker}.npy"),
+                    check=(worker, ref, NATIVE_TWIN if "native" in name else SAME_PHYSICS))
+            except Skipped as exc:
+                notes["skipped"][worker] = str(exc)
+                log(f"  {name}: skipped: {exc}")
+    log("coupling of each row:")
+    for key, text in COUPLING.items():
+        log(f"  {key} {text}")
     by = {r.name[:2]: r for r in rows}
     a_row = rows[0]
     ratios: dict[str, float | None] = {
@@ -539,6 +547,9 @@ def measure_rows(stop: float, *, repeat: int = 1, log: Any = print
         "typed_vs_kernel_pythonfmu": by["t)"].us_per_step / a_row.us_per_step,
         "typed_vs_kernel_native": by["t3"].us_per_step / by["e)"].us_per_step if "t3" in by and "e)" in by else None,
     }
+    for r in rows:
+        if r.name.startswith("p") and "native" in r.name and "e)" in by:
+            ratios["native_vs_ecos_native"] = r.us_per_step / by["e)"].us_per_step
     return rows, ratios, notes
 
 

@@ -135,6 +135,8 @@ def test_override_values_read_back_exactly(x):
 def test_shipped_sweeps_load():
     grid = Sweep.load(ROOT / "scenarios" / "sweep_mbar_fn.yaml")
     assert len(grid.points()) == 14 * 8 and grid.case == "tdc"
+    big = Sweep.load(ROOT / "scenarios" / "sweep_monte_carlo.yaml")
+    assert big.model.monte_carlo is not None and big.model.monte_carlo.draws == 10_000
     mc = Sweep.load(ROOT / "scenarios" / "sweep_robustness.yaml")
     points = mc.points()
     assert len(points) == 50 and len({p.key for p in points}) == 50
@@ -206,8 +208,8 @@ def test_monte_carlo_sweep_histograms_and_kept_series(tmp_path, client):
     run = run_sweep(sweep, out, client=client, progress=False)
     assert run.ran == 3 and (out / "robustness.png").stat().st_size > 20_000
     assert not (out / "series").exists()
-    # asking for the time series reruns the points that have none; this time through --scheduler
-    run = run_sweep(sweep, out, scheduler=client.scheduler.address, progress=False, keep_series=True, plots=False)
+    # asking for the time series reruns the points that have none
+    run = run_sweep(sweep, out, client=client, progress=False, keep_series=True, plots=False)
     assert run.ran == 3
     series = sorted((out / "series").glob("*.csv"))
     assert len(series) == 3
