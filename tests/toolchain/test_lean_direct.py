@@ -18,12 +18,21 @@ pytestmark = pytest.mark.skipif(lean.unavailable_reason() is not None or lean.la
                                 reason="the lean layer is not built here")
 
 
-def _python_calls(fn) -> list[str]:  # noqa: ANN001
-    """The Python functions of the FMU (its resources folder) that `fn` calls."""
+def _slave(name: str):  # noqa: ANN202
+    return next(o for o in gc.get_objects()
+                if type(o).__name__ == "PviPlant" and getattr(o, "instance_name", None) == name)
+
+
+def _python_calls(fn, slave) -> list[str]:  # noqa: ANN001
+    """The methods of the slave's classes that `fn` calls. By code object, not by file: the FMU's
+    modules may come from another folder than its resources/ when an earlier test imported the same
+    stdlib-only modules from fmus/ (toolchain/physics.py), and a file filter would then see nothing."""
+    codes = {v.__code__ for cls in type(slave).__mro__ for v in vars(cls).values() if hasattr(v, "__code__")}
+    assert codes, "the slave's classes have no methods to watch"
     calls: list[str] = []
 
     def hook(frame, event, arg) -> None:  # noqa: ANN001
-        if event == "call" and "/resources/" in frame.f_code.co_filename:
+        if event == "call" and frame.f_code in codes:
             calls.append(frame.f_code.co_name)
 
     sys.setprofile(hook)
@@ -38,8 +47,7 @@ def test_repeated_batches_skip_python_and_follow_the_slave():
     # a name of its own: other tests' slaves may still be alive in this interpreter
     with FmuInstance(fmu_info(builtin_path("PviPlant")), "plant_direct_test") as plant:
         plant.initialize(0.0, None, {})
-        slave = next(o for o in gc.get_objects()
-                     if type(o).__name__ == "PviPlant" and getattr(o, "instance_name", None) == "plant_direct_test")
+        slave = _slave("plant_direct_test")
         inputs = plant.port(["V_valve", "x_base", "F_d"])
         outputs = plant.port(["a_p", "x_p", "acc_sensor"])
         inputs.values[:3] = [1.25, -3e-4, 17.5]
@@ -47,10 +55,10 @@ def test_repeated_batches_skip_python_and_follow_the_slave():
             plant.set_real(inputs)
             plant.get_real(outputs)
         inputs.values[:3] = [2.5, 1e-5, -40.0]
-        assert _python_calls(lambda: plant.set_real(inputs)) == []
+        assert _python_calls(lambda: plant.set_real(inputs), slave) == []
         assert (slave.V_valve, slave.x_base, slave.F_d) == (2.5, 1e-5, -40.0)
         plant.do_step(0.0, 1e-3)
-        assert _python_calls(lambda: plant.get_real(outputs)) == []
+        assert _python_calls(lambda: plant.get_real(outputs), slave) == []
         model = slave.model
         assert list(outputs.values[:3]) == [model.a_p, model.x_p, model.acc_sensor]
         # the slave re-registers F_d onto another attribute: the layer must notice and use the new one
@@ -63,10 +71,11 @@ def test_repeated_batches_skip_python_and_follow_the_slave():
 
 def test_a_batch_with_a_side_effect_goes_through_python():
     # parameters are not in the fast tables (their setters reconfigure the model): never direct
-    with FmuInstance(fmu_info(builtin_path("PviPlant")), "plant") as plant:
+    with FmuInstance(fmu_info(builtin_path("PviPlant")), "plant_side_effect_test") as plant:
         plant.initialize(0.0, None, {})
+        slave = _slave("plant_side_effect_test")
         port = plant.port(["m_p"])
         port.values[0] = 90.0
         for _ in range(3):
             plant.set_real(port)
-        assert "set_real" in _python_calls(lambda: plant.set_real(port))
+        assert "set_real" in _python_calls(lambda: plant.set_real(port), slave)
