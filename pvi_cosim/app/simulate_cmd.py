@@ -15,6 +15,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import yaml
 
 from pvi_cosim.core.errors import EXIT_INTERRUPTED, EXIT_OK, EXIT_SIMULATION_FAILED, BadInput
@@ -50,6 +51,11 @@ def add_parser(sub: Any, epilog: str) -> None:
     p.add_argument("-o", "--output", metavar="OUT.csv", help="result file (default: <FMU name>_out.csv)")
     p.add_argument("--format", metavar="LIST", help="result files, any of csv,mat,mf4,parquet (default csv): "
                    "OUT with each format's suffix (docs/scenarios.md, Result files)")
+    p.add_argument("--isolation", choices=["in-process", "process", "wine"],
+                   help="run the FMU in our process, in a server process of ours, or its win64 binary under "
+                   "wine (default: our process; wine when the FMU has win64 binaries only)")
+    p.add_argument("--step-timeout", type=float, metavar="SECONDS", help="end the run (exit 1) when one call "
+                   "into the FMU (also instantiation and initialization) takes longer")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
 
@@ -89,6 +95,19 @@ def _parameters(info: FmuInfo, items: list[str]) -> dict[str, Any]:
     return out
 
 
+def _write(out: Path, formats: tuple[str, ...] | None, system: System, comp: str, record: list[str],
+           result: RunResult) -> Path:
+    """Write the (possibly partial) result; the file written, or OUT.* for several formats."""
+    empty = np.zeros(0)  # a run that failed before its first row has no columns
+    own = RunResult(time=result.time, columns={n: result.columns.get(f"{comp}.{n}", empty) for n in record})
+    if formats is None:
+        return write_csv(out, own)
+    described = describe_columns(system, [f"{comp}.{n}" for n in record])
+    named = [dataclasses.replace(c, name=n) for n, c in zip(record, described, strict=True)]
+    written = write_files(out, formats, comp, own.time, own.columns, named)
+    return written[0] if len(written) == 1 else out.with_suffix(".*")
+
+
 def run(args: argparse.Namespace) -> int:
     path = Path(args.fmu)
     info = fmu_info(path)
@@ -120,7 +139,9 @@ def run(args: argparse.Namespace) -> int:
                                               if info.variables[n].fmi.recordable and not info.variables[n].array]
     for name in record:
         info.variable(name)
-    system = System([Component(comp, path, params)], [], inputs)
+    system = System([Component(comp, path, params, args.isolation)], [], inputs)
+    if args.step_timeout is not None and not (0 < args.step_timeout <= 86400):
+        raise BadInput(f"--step-timeout: {args.step_timeout:g} is not a number of seconds in (0, 86400]")
     formats = parse_formats(args.format) if args.format is not None else None  # refused before the run
     logging: Any = False
     if args.fmu_log:
@@ -129,15 +150,10 @@ def run(args: argparse.Namespace) -> int:
     check_target(out)  # a folder, FIFO or device there: refused before the run
     result = simulate(system, start=start, stop=stop, step=step, signals=signals,
                       record=[f"{comp}.{n}" for n in record], output_interval=interval,
-                      tolerance=args.tolerance, fmu_logging={comp: logging}, progress=not args.quiet)
-    own = RunResult(time=result.time, columns={n: result.columns[f"{comp}.{n}"] for n in record})
-    if formats is None:
-        write_csv(out, own)
-    else:
-        described = describe_columns(system, [f"{comp}.{n}" for n in record])
-        named = [dataclasses.replace(c, name=n) for n, c in zip(record, described, strict=True)]
-        written = write_files(out, formats, comp, own.time, own.columns, named)
-        out = written[0] if len(written) == 1 else out.with_suffix(".*")
+                      tolerance=args.tolerance, fmu_logging={comp: logging}, progress=not args.quiet,
+                      step_timeout=args.step_timeout, on_timeout=lambda partial: _write(out, formats, system, comp,
+                                                                                       record, partial))
+    out = _write(out, formats, system, comp, record, result)
     if result.status == "interrupted":
         print(f"pvi-cosim: interrupted: {result.message} (partial results in {out})", file=sys.stderr)
         return EXIT_INTERRUPTED

@@ -31,11 +31,16 @@ class VarRef:
 
 @dataclass
 class Component:
-    """One FMU in the system: its instance name, file and parameter values (by variable name)."""
+    """One FMU in the system: its instance name, file and parameter values (by variable name).
+
+    `isolation`: where it runs, "in-process", "process" (a server process of ours) or "wine" (the
+    win64 binary in our win64 server under wine); None decides from the FMU's binaries (docs/fmu-hosts.md).
+    """
 
     name: str
     fmu: Path
     parameters: dict[str, Any] = field(default_factory=dict)
+    isolation: str | None = None
 
 
 @dataclass(frozen=True)

@@ -31,6 +31,7 @@ from pvi_cosim.core.errors import SimulationError
 from pvi_cosim.core.results import RunResult
 from pvi_cosim.core.system import System, VarRef
 from pvi_cosim.cosim import kernel as _kernel
+from pvi_cosim.cosim.isolation import open_unit, waiting_on_server
 from pvi_cosim.cosim.loop import run_loop
 from pvi_cosim.cosim.observers import Observer
 from pvi_cosim.cosim.observers.guards import InterruptCheck, Unstable
@@ -123,8 +124,7 @@ def execute(checked: Checked, *, progress: bool | Callable[[int, int], None] = F
             with interrupts.region("breakable"):
                 for comp in checked.system.components:
                     phase.what, phase.component = f"fmi{checked.infos[comp.name].version[0]}Instantiate", comp.name
-                    inst[comp.name] = stack.enter_context(
-                        FmuInstance(checked.infos[comp.name], comp.name, logging_on=checked.logging(comp.name)))
+                    inst[comp.name] = stack.enter_context(open_unit(checked, comp.name, checked.logging(comp.name)))
         except SimulationError as exc:
             return RunResult(time=np.zeros(0), columns={}, status="failed", message=str(exc), error=exc)
         except KeyboardInterrupt:
@@ -229,6 +229,6 @@ def _watchdog(timeout: float, on_timeout: Callable[[RunResult], None] | None, ph
                              error=SimulationError(message, component=comp, time=t), failed_at=t,
                              steps=wd.beat + 1, log={c: list(i.log) for c, i in inst.items()}))
 
-    wd = StepWatchdog(timeout, describe, hook)
+    wd = StepWatchdog(timeout, describe, hook, defer=lambda: waiting_on_server(inst))
     phase.watchdog = wd
     return wd

@@ -20,6 +20,8 @@ from pvi_cosim.core.system import System, VarRef
 from pvi_cosim.core.timegrid import TimeGrid, stride
 from pvi_cosim.fmi.checks import check_system, load_infos
 from pvi_cosim.fmi.fmu import FmuInfo
+from pvi_cosim.fmi.platforms import isolation_modes
+from pvi_cosim.toolchain import server
 
 ALGORITHMS = ("sampled", "jacobi")
 
@@ -60,6 +62,8 @@ class Checked:
     record: list[VarRef]
     limits: dict[VarRef, tuple[float, float]]
     system: System
+    #: where each component runs: "in-process", "process" or "wine" (`fmi.platforms.isolation_modes`)
+    isolation: dict[str, str] = field(default_factory=dict)
 
     @property
     def connections(self) -> list:
@@ -148,4 +152,5 @@ def validate(system: System, spec: RunSpec, signals: dict[str, Any] | None = Non
             if comp not in infos:
                 raise BadInput(f"fmu_logging.{comp}: no component named {comp!r} (components: {', '.join(infos)})")
     order = system.order or [c.name for c in system.components]
-    return Checked(spec, grid, rows_stride, infos, order, signals, record_refs, limit_refs, system)
+    modes = isolation_modes(system, infos, server.wine() is not None)
+    return Checked(spec, grid, rows_stride, infos, order, signals, record_refs, limit_refs, system, modes)

@@ -35,16 +35,19 @@ class StepWatchdog:
     """Ends the process when no macro step completes within `timeout` seconds.
 
     `describe()` returns the one-line reason (called on the monitor thread when the timeout fires);
-    `on_timeout(message)` should write the partial results and must not block for long.
+    `on_timeout(message)` should write the partial results and must not block for long. While
+    `defer()` is true the watchdog holds off: the master is waiting on an FMU server process, whose
+    own timeout ends that call without ending the process (`pvi_cosim.fmi.remote`).
     """
 
     def __init__(self, timeout: float, describe: Callable[[], str],
-                 on_timeout: Callable[[str], None] | None = None) -> None:
+                 on_timeout: Callable[[str], None] | None = None, defer: Callable[[], bool] | None = None) -> None:
         if not timeout > 0:
             raise ValueError("step timeout must be positive")
         self.timeout = float(timeout)
         self.describe = describe
         self.on_timeout = on_timeout
+        self.defer = defer
         self._beat = -1  # the master writes the index of the last completed step here
         self._counter: ctypes.c_int64 | None = None
         self._stop = threading.Event()
@@ -91,7 +94,7 @@ class StepWatchdog:
             now = time.monotonic()
             if beat != last:
                 last, since = beat, now
-            elif now - since > self.timeout:
+            elif now - since > self.timeout and not (self.defer is not None and self.defer()):
                 self._fire()
                 return
 

@@ -12,9 +12,11 @@ from pvi_cosim.core.limits import run_memory_problem
 from pvi_cosim.core.system import System, VarRef
 from pvi_cosim.core.timegrid import TimeGrid, stride
 from pvi_cosim.fmi.checks import check_system, fmu_info, load_infos
+from pvi_cosim.fmi.platforms import isolation_modes
 from pvi_cosim.scenario.schema import SIGNALS, Scenario
 from pvi_cosim.signals import disturbances
 from pvi_cosim.signals.table_kind import table_signals
+from pvi_cosim.toolchain import server
 
 
 def prepare(scenario: Scenario, cases: list[str] | None = None) -> dict[str, System]:
@@ -26,6 +28,7 @@ def prepare(scenario: Scenario, cases: list[str] | None = None) -> dict[str, Sys
         infos = load_infos(system)
         check_system(system, infos, where=scenario.where)
         scenario.check_roles(case, infos)
+        isolation_modes(system, infos, server.wine() is not None, where=scenario.where)
         key = "record.variables" if scenario.model.cases[case].record is None else f"cases.{case}.record"
         for ref in scenario.record_variables(case):
             r = VarRef.parse(ref)

@@ -80,6 +80,9 @@ class ComponentModel(_Strict):
         default=None, description="checked by roles.check_role")
     map: dict[str, str] = Field(default_factory=dict, description="role variable name -> the FMU's name")
     parameters: dict[str, Scalar] = Field(default_factory=dict)
+    isolation: Literal["in-process", "process", "wine"] | None = Field(
+        default=None, description="where the FMU runs: our process, a server process of ours, or the win64 "
+        "binary under wine (default: our process, or wine for an FMU with win64 binaries only)")
 
     @field_validator("parameters")
     @classmethod
@@ -629,7 +632,7 @@ class Scenario:
                     fmu_value, key = overlay[name].fmu, f"cases.{case}.components.{name}.fmu"
                     params = {}  # a replaced FMU does not inherit parameters meant for another
                 params.update(overlay[name].parameters)
-            components.append(Component(name, self.resolve_fmu(fmu_value, key), params))
+            components.append(Component(name, self.resolve_fmu(fmu_value, key), params, comp.isolation))
         connections = [Connection(VarRef.parse(c.source), VarRef.parse(c.to), c.convert, c.scale)
                        for c in m.connections]
         inputs = {s: [VarRef.parse(r) for r in refs] for s, refs in m.inputs.routes().items()}

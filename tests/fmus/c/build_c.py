@@ -1,4 +1,5 @@
-"""Build the C test FMUs of this folder (FMI 2.0 in fmi2/, FMI 3.0 in fmi3/) with gcc.
+"""Build the C test FMUs of this folder (FMI 2.0 in fmi2/, FMI 3.0 in fmi3/) with gcc, and their win64
+binaries with the mingw-w64 cross compiler when it is installed.
 
 Each model folder holds `model.c` and `modelDescription.xml`; the frame of its FMI version
 (`frame.h`) and `stubs.c` supply the rest of the API. The headers are fmpy's (`fmpy/c-code`).
@@ -20,6 +21,7 @@ import fmpy
 HERE = Path(__file__).parent
 HEADERS = Path(fmpy.__file__).parent / "c-code"
 PLATFORM = {"2.0": "linux64", "3.0": "x86_64-linux"}
+WIN64 = {"2.0": "win64", "3.0": "x86_64-windows"}
 
 
 def compiler() -> str | None:
@@ -27,13 +29,19 @@ def compiler() -> str | None:
     return shutil.which(os.environ.get("CC", "gcc"))
 
 
+def cross_compiler() -> str | None:
+    """The win64 cross compiler ($CC_WIN64 or x86_64-w64-mingw32-gcc), or None."""
+    return shutil.which(os.environ.get("CC_WIN64", "x86_64-w64-mingw32-gcc"))
+
+
 def models() -> dict[str, Path]:
     """Every model folder, by model identifier (= folder name)."""
     return {p.parent.name: p.parent for p in sorted(HERE.glob("fmi*/*/model.c"))}
 
 
-def build(model_dir: Path, out_dir: Path) -> Path:
-    """Compile one model into `out_dir/<identifier>-<hash>.fmu`, reusing a build of the same sources."""
+def build(model_dir: Path, out_dir: Path, *, linux: bool = True) -> Path:
+    """Compile one model into `out_dir/<identifier>-<hash>.fmu`, reusing a build of the same sources.
+    `linux=False` leaves the linux64 binary out (an FMU that only runs here under wine)."""
     cc = compiler()
     if cc is None:
         raise RuntimeError("no C compiler ($CC or gcc) on PATH")
@@ -44,26 +52,31 @@ def build(model_dir: Path, out_dir: Path) -> Path:
     ident = cs.attrib["modelIdentifier"]
     frame = model_dir.parent
     sources = [model_dir / "model.c", HERE / "stubs.c"]
-    digest = hashlib.sha256()
+    win_cc = cross_compiler()
+    digest = hashlib.sha256(f"win64={win_cc is not None}:linux={linux}".encode())
     for f in [*sources, frame / "frame.h", model_dir / "modelDescription.xml"]:
         digest.update(f.read_bytes())
     fmu = out_dir / ident / f"{digest.hexdigest()[:12]}" / f"{ident}.fmu"
     if fmu.is_file():
         return fmu
     with tempfile.TemporaryDirectory() as tmp:
-        lib = Path(tmp) / "binaries" / PLATFORM[version] / f"{ident}.so"
-        lib.parent.mkdir(parents=True)
-        flags = ["-DFMI3"] if version == "3.0" else []
-        subprocess.run(
-            [cc, "-shared", "-fPIC", "-O1", "-std=gnu99", "-Wall", "-Werror", *flags,
-             f"-I{frame}", f"-I{HEADERS}", *map(str, sources), "-o", str(lib)],
-            check=True, capture_output=True, text=True,
-        )
+        flags = ["-O1", "-std=gnu99", "-Wall", "-Werror", *(["-DFMI3"] if version == "3.0" else []),
+                 f"-I{frame}", f"-I{HEADERS}", *map(str, sources)]
+        libs = []
+        if linux:
+            libs.append((Path(tmp) / f"{ident}.so", f"binaries/{PLATFORM[version]}/{ident}.so"))
+            subprocess.run([cc, "-shared", "-fPIC", *flags, "-o", str(libs[-1][0])],
+                           check=True, capture_output=True, text=True)
+        if win_cc is not None:
+            libs.append((Path(tmp) / f"{ident}.dll", f"binaries/{WIN64[version]}/{ident}.dll"))
+            subprocess.run([win_cc, "-shared", "-static-libgcc", *flags, "-o", str(libs[-1][0])],
+                           check=True, capture_output=True, text=True)
         fmu.parent.mkdir(parents=True, exist_ok=True)
         part = fmu.with_suffix(".part")
         with zipfile.ZipFile(part, "w", zipfile.ZIP_DEFLATED) as z:
             z.write(model_dir / "modelDescription.xml", "modelDescription.xml")
-            z.write(lib, f"binaries/{PLATFORM[version]}/{ident}.so")
+            for lib, arcname in libs:
+                z.write(lib, arcname)
         part.replace(fmu)
     return fmu
 

@@ -2,7 +2,11 @@
  * fmpy resolves every function of the standard by name when it loads an FMU, so each must exist.
  * This file deliberately includes no FMI header: the definitions take no declared parameters and
  * return the error status (3 in FMI 2.0 and 3.0), which is safe under the C calling convention. */
+#ifdef _WIN32
+#define STUB(name) __declspec(dllexport) int name(void) { return 3; }
+#else
 #define STUB(name) int name(void) { return 3; }
+#endif
 #ifdef FMI3
 STUB(fmi3InstantiateModelExchange)
 STUB(fmi3InstantiateScheduledExecution)

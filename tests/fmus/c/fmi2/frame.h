@@ -5,6 +5,8 @@
  *   static void model_start(Inst *m);                 start values
  *   static void model_calc(Inst *m);                  outputs from inputs and parameters
  *   static int  model_step(Inst *m, double t, double h);  0 = ok, else fmi2Error
+ * Optional: MODEL_INSTANTIATE_CHECK names an `int f(void)` that may refuse an instance (0: fmi2Instantiate
+ * returns NULL), MODEL_FREE_HOOK a `void f(void)` called when an instance so admitted is freed.
  */
 #include <stdarg.h>
 #include <stdio.h>
@@ -61,6 +63,15 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
     m->cb = *cb;
     m->logging_on = on;
     model_start(m);
+#ifdef MODEL_INSTANTIATE_CHECK
+    if (!MODEL_INSTANTIATE_CHECK()) {
+        m->logging_on = 1;
+        flog(m, fmi2Error, "logStatusError", "refused: this FMU can be instantiated only once per process");
+        free(m->name);
+        free(m);
+        return NULL;
+    }
+#endif
     flog(m, fmi2OK, "logEvents", "instantiated");
     return m;
 }
@@ -72,6 +83,9 @@ void fmi2FreeInstance(fmi2Component c) {
     for (k = 0; k < NVR; k++) free(m->s[k]);
     free(m->name);
     free(m);
+#ifdef MODEL_FREE_HOOK
+    MODEL_FREE_HOOK();
+#endif
 }
 
 fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean tolDef, fmi2Real tol, fmi2Real start,

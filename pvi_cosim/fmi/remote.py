@@ -1,0 +1,599 @@
+"""An FMU instance in a server process of ours: `RemoteInstance` has `FmuInstance`'s call surface.
+
+The server (`pvi_cosim/toolchain/server/fmuserver.c`) loads the FMU's binary and makes the FMI calls;
+this client sends it batches of requests over two pipes (its standard input and output) and reads one
+reply per batch (docs/fmu-hosts.md, "Isolation", has the frame layout). A crash, an `abort()` or an
+`exit()` in the FMU ends the server, not us: the pipe closes, and the call raises `SimulationError`
+naming the component, the FMU, how the process ended and in which call (the server tells which one
+with a last frame written from its signal handler or atexit hook), and the FMU's last log lines. A
+call that does not answer within `timeout` seconds has its server killed and raises the same way.
+
+Cost: one round trip per batch. Inputs set with `set_real` (or a typed port's `set()`) are queued and
+go with the next call; a `do_step` also reads back every output port read since, so the `get_real`
+that follows costs a copy and no round trip. The values are those a direct call would give: the
+outputs are read right after the step, before any other call to that FMU, and a queued set or any
+other call between the step and the read discards them.
+
+The master's Python loop calls the hot-path callables of `fast` (FMI 2.0) and the typed loop the
+typed ports' functions; both are Python functions here, so the C kernel, which calls FMU functions
+by address, is never used for a remote unit (`FastPath.is_native()` is False: the Python loop runs).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import os
+import select
+import shutil
+import signal
+import struct
+import subprocess
+import tempfile
+import time
+from collections import deque
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+from pvi_cosim.core import archive
+from pvi_cosim.core.errors import SimulationError
+from pvi_cosim.fmi.fmu import _STATUS, FastPath, FmuInfo, RealPort, coerce
+from pvi_cosim.fmi.typed_port import TypedPort
+
+OP_BATCH, OP_LOAD, OP_INSTANTIATE, OP_DEBUG_LOGGING, OP_SETUP_EXPERIMENT, OP_ENTER_INIT = 100, 1, 2, 3, 4, 5
+OP_EXIT_INIT, OP_SET, OP_GET, OP_DO_STEP, OP_GET_STATE, OP_SET_STATE, OP_FREE_STATE = 6, 7, 8, 9, 10, 11, 12
+OP_TERMINATE, OP_FREE, OP_QUIT = 13, 14, 15
+FRAME_REPLY, FRAME_LOG, FRAME_DIED = 1, 2, 3
+DIED_SIGNAL, DIED_EXIT, DIED_EXCEPTION = 1, 2, 3
+_WARNING, _FATAL = 1, 4
+
+#: wire code of each (FMI version, accessor)
+TYPE_CODES = {("2.0", "Real"): 0, ("2.0", "Integer"): 1, ("2.0", "Boolean"): 2, ("2.0", "String"): 3,
+              **{("3.0", a): 10 + i for i, a in enumerate(
+                  ["Float64", "Float32", "Int8", "UInt8", "Int16", "UInt16", "Int32", "UInt32", "Int64", "UInt64",
+                   "Boolean", "String", "Binary"])}}
+_VARIABLE_SIZE = {3, 21, 22}  # strings and binaries: a u32 length before each value
+
+#: Windows exception codes a crashing win64 FMU may end with
+_EXCEPTIONS = {0xC0000005: "access violation", 0xC0000094: "integer division by zero", 0xC00000FD: "stack overflow",
+               0xC000001D: "illegal instruction", 0xC0000409: "stack buffer overrun", 0x80000003: "breakpoint"}
+_U32 = struct.Struct("<I")
+_HEAD = struct.Struct("<II")
+_REPLY = struct.Struct("<ii")
+
+
+def sub(op: int, payload: bytes = b"") -> bytes:
+    """One sub-request of a batch."""
+    return _HEAD.pack(op, len(payload)) + payload
+
+
+class ServerGone(Exception):
+    """The server process ended (or was killed for not answering); `reason` says how, `index` is the
+    sub-request it was running when it said so (None: it did not say)."""
+
+    def __init__(self, reason: str, index: int | None = None) -> None:
+        super().__init__(reason)
+        self.reason = reason
+        self.index = index
+
+
+class Channel:
+    """The pipes to one server process, and the process."""
+
+    def __init__(self, argv: list[str], env: dict[str, str] | None,
+                 on_log: Callable[[int, str, str], None]) -> None:
+        self.stderr = tempfile.TemporaryFile(prefix="pvi-server-")
+        # its own session: a Ctrl-C at the terminal reaches the master, which ends the run itself
+        self.proc = subprocess.Popen([*argv, str(os.getpid())], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                     stderr=self.stderr, env=env, close_fds=True, start_new_session=True)
+        assert self.proc.stdin is not None and self.proc.stdout is not None
+        self._out = self.proc.stdin.fileno()
+        self._in = self.proc.stdout.fileno()
+        self._poll = select.poll()
+        self._poll.register(self._in, select.POLLIN)
+        self._buf = bytearray()
+        self._on_log = on_log
+        self.died: tuple[int, int, int] | None = None
+        self.gone: ServerGone | None = None
+        #: True while a request waits for its reply (the master's step watchdog leaves it to our timeout)
+        self.busy = False
+
+    def call(self, payload: bytes, timeout: float | None) -> tuple[int, int, memoryview]:
+        """Send one batch; (sub-requests run, worst status, their outputs). ServerGone if the process ends."""
+        if self.gone is not None:
+            raise self.gone
+        self.busy = True
+        try:
+            data = _HEAD.pack(OP_BATCH, len(payload)) + payload
+            try:
+                while data:
+                    data = data[os.write(self._out, data):]
+            except (BrokenPipeError, OSError):
+                self._ended(None)
+            deadline = None if timeout is None else time.monotonic() + timeout
+            while True:
+                kind, body = self._frame(deadline, timeout)
+                if kind == FRAME_REPLY:
+                    n, status = _REPLY.unpack_from(body)
+                    return n, status, body[8:]
+                if kind == FRAME_LOG:
+                    (status,) = struct.unpack_from("<i", body)
+                    category, _, rest = bytes(body[4:]).partition(b"\0")
+                    self._on_log(status, category.decode("utf-8", "replace"),
+                                 rest.rstrip(b"\0").decode("utf-8", "replace"))
+                elif kind == FRAME_DIED:
+                    self.died = struct.unpack_from("<IIi", body)
+        finally:
+            self.busy = False
+
+    def _frame(self, deadline: float | None, timeout: float | None) -> tuple[int, memoryview]:
+        buf = self._buf
+        while True:
+            if len(buf) >= 8:
+                kind, length = _HEAD.unpack_from(buf)
+                if len(buf) >= 8 + length:
+                    body = memoryview(bytes(buf[8:8 + length]))
+                    del buf[:8 + length]
+                    return kind, body
+            if deadline is not None:
+                left = deadline - time.monotonic()
+                if left <= 0 or not self._poll.poll(max(1, int(left * 1000) + 1)):
+                    if time.monotonic() >= deadline:
+                        self.kill()
+                        self._ended(f"did not answer within the step timeout of {timeout:g} s and was killed")
+                    continue
+            chunk = os.read(self._in, 1 << 16)
+            if not chunk:
+                self._ended(None)
+            buf += chunk
+
+    def _ended(self, reason: str | None) -> None:
+        """Reap the process and raise ServerGone saying how it ended."""
+        try:
+            rc = self.proc.wait(timeout=5)
+        except subprocess.TimeoutExpired:  # it closed the pipe but lives on
+            self.kill()
+            rc = self.proc.returncode
+        index = None
+        if self.died is not None:
+            how, code, at = self.died
+            index = at if at >= 0 else None
+            if how == DIED_EXCEPTION and reason is None:
+                reason = f"crashed with exception 0x{code:08x} ({_EXCEPTIONS.get(code, 'unhandled')})"
+        if reason is None:
+            if rc is not None and rc < 0:
+                try:
+                    name = signal.Signals(-rc).name
+                except ValueError:
+                    name = f"signal {-rc}"
+                reason = f"was killed by {name}"
+            else:
+                reason = f"exited with code {rc}"
+        self.gone = ServerGone(reason, index)
+        raise self.gone
+
+    def stderr_tail(self, lines: int = 3, limit: int = 400) -> str:
+        """The last lines the server (and the FMU in it) wrote on standard error, on one line."""
+        try:
+            self.stderr.seek(0, os.SEEK_END)
+            size = self.stderr.tell()
+            self.stderr.seek(max(0, size - 4096))
+            text = self.stderr.read().decode("utf-8", "replace")
+        except (OSError, ValueError):
+            return ""
+        kept = [" ".join(x.split()) for x in text.splitlines() if x.strip()][-lines:]
+        out = " | ".join(kept)
+        return out if len(out) <= limit else "..." + out[-limit:]
+
+    def kill(self) -> None:
+        if self.proc.poll() is None:
+            with contextlib.suppress(OSError):
+                self.proc.kill()
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                self.proc.wait(timeout=5)
+
+    def close(self, payload: bytes | None, timeout: float) -> None:
+        """Send the last batch (if the process lives), wait for it to exit, kill it if it does not."""
+        if self.gone is None and payload is not None:
+            with contextlib.suppress(ServerGone, OSError):
+                self.call(payload, timeout)
+        for f in (self.proc.stdin, self.proc.stdout):
+            with contextlib.suppress(OSError):
+                f.close()  # type: ignore[union-attr]
+        try:
+            self.proc.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            self.kill()
+        self.stderr.close()
+
+
+class _Port:
+    """One (type, value references, buffer) batch the master set or reads, with its prepared requests."""
+
+    def __init__(self, version: str, access: str, vrs: ctypes.Array, size: int, values: ctypes.Array) -> None:
+        code = TYPE_CODES[(version, access)]
+        self.values = values
+        self.nbytes = ctypes.sizeof(values) // len(values) * size
+        vr_bytes = bytes(vrs)[: 4 * size]
+        body = _HEAD.pack(code, size) + vr_bytes
+        self.set_head = _HEAD.pack(OP_SET, len(body) + self.nbytes) + body
+        self.get_op = sub(OP_GET, body)
+        v = version[0]
+        self.setter, self.getter = f"fmi{v}Set{access}", f"fmi{v}Get{access}"
+        self.prefetch = False
+        self.pre_epoch = -1
+        self.pre_status = 0
+        self.pre_data: bytes = b""
+
+
+class RemoteState:
+    """An FMU state held by the server (`get_state`): a handle, valid while the instance lives."""
+
+    def __init__(self, handle: int) -> None:
+        self.handle = handle
+
+
+class RemoteInstance:
+    """An FMU instance in a server process (`argv`, `env`: how to start it; `platform`: the binaries
+    folder to load; `host_path`: a path as the server sees it). `timeout` [s] bounds every call
+    (instantiation and initialization too); `startup_timeout` the server's start (wine's first start
+    creates its prefix). Otherwise as `FmuInstance`; use it as a context manager."""
+
+    remote = True
+
+    def __init__(self, info: FmuInfo, instance_name: str, *, argv: list[str], env: dict[str, str] | None,
+                 platform: str, host_path: Callable[[Path], str], logging_on: bool | Sequence[str] = False,
+                 log_size: int = 200, timeout: float | None = None, startup_timeout: float = 120.0) -> None:
+        self.info = info
+        self.name = instance_name
+        self.version = info.version
+        self.platform = platform
+        self.log: deque[str] = deque(maxlen=log_size)
+        self.logging_on = bool(logging_on)
+        self.time = 0.0
+        self.in_step = False
+        self.timeout = timeout
+        self.fast: FastPath | None = None
+        self._unzipdir: str | None = tempfile.mkdtemp(prefix="pvi-fmu-")
+        self._channel: Channel | None = None
+        self._instantiated = self._initialized = self._failed = self._fatal = False
+        self._pending: list[bytes] = []
+        self._pending_what: list[str] = []
+        self._ports: dict[int, _Port] = {}
+        self._prefetch: list[_Port] = []
+        self._epoch = 0
+        self._c_obj = ctypes.c_void_p(id(self))
+        v = self.version[0]
+        try:
+            archive.extract(info.path, Path(self._unzipdir), "FMU")
+            md = info.model_description
+            ident = md.coSimulation.modelIdentifier
+            folder = Path(self._unzipdir)
+            lib = folder / "binaries" / platform / f"{ident}{'.dll' if 'win' in platform else '.so'}"
+            if not lib.is_file():
+                raise SimulationError(f"{instance_name}: {info.path.name} has no {platform} binary "
+                                      f"(binaries/{platform}/{lib.name})", component=instance_name, time=None)
+            self._channel = Channel(argv, env, self._on_log)
+            self._run([], [], "starting the FMU server", startup_timeout)
+            resources = folder / "resources"
+            where = host_path(resources)
+            if self.version == "2.0":
+                location = "file:///" + where.replace("\\", "/").lstrip("/")
+            else:
+                location = where + ("\\" if "win" in platform else "/")
+            ops = [sub(OP_LOAD, _U32.pack(int(v)) + host_path(lib).encode() + b"\0"),
+                   sub(OP_INSTANTIATE, _U32.pack(int(self.logging_on)) + b"\0".join(
+                       s.encode() for s in (instance_name, md.guid or "", location)) + b"\0")]
+            whats = [f"loading {platform}/{lib.name}", f"fmi{v}Instantiate"]
+            if not isinstance(logging_on, bool) and list(logging_on):
+                cats = list(logging_on)
+                ops.append(sub(OP_DEBUG_LOGGING, _HEAD.pack(1, len(cats)) + b"".join(c.encode() + b"\0" for c in cats)))
+                whats.append(f"fmi{v}SetDebugLogging")
+            self._run(ops, whats, f"fmi{v}Instantiate", timeout)
+            self._instantiated = True
+        except SimulationError:
+            self.close()
+            raise
+        except Exception as exc:
+            self.close()
+            raise SimulationError(f"{instance_name}: cannot instantiate {info.path.name} in a server process: "
+                                  f"{exc}", component=instance_name, time=None, log=list(self.log)) from None
+        if self.version == "2.0":
+            self.fast = FastPath(self._c_obj, self._setter("Real"), self._getter("Real"), self._fast_step, 0, 0, 0)
+
+    # -- the channel -------------------------------------------------------------------------------
+
+    def _on_log(self, status: int, category: str, message: str) -> None:
+        label = _STATUS[status] if 0 <= status < len(_STATUS) else str(status)
+        self.log.append(f"[{label}] {message}" if category != "pvi-server" else f"[server] {message}")
+
+    def _run(self, ops: list[bytes], whats: list[str], main: str, timeout: float | None) -> tuple[int, int, memoryview]:
+        """Send the queued sets and `ops` as one batch. A failing queued set raises its own error; a
+        failing op of `ops` is returned as (index in ops, status, outputs) for the caller to report."""
+        pending, names = self._pending, self._pending_what
+        self._pending, self._pending_what = [], []
+        self._epoch += 1
+        assert self._channel is not None
+        try:
+            n, status, out = self._channel.call(b"".join(pending) + b"".join(ops), timeout)
+        except ServerGone as gone:
+            all_whats = [*names, *whats]
+            what = all_whats[gone.index] if gone.index is not None and gone.index < len(all_whats) else main
+            raise self._gone(gone, what) from None
+        if pending and n <= len(pending) and status > _WARNING:
+            raise self.fail(names[max(n, 1) - 1], status)
+        return n - len(pending), status, out
+
+    def _gone(self, gone: ServerGone, what: str) -> SimulationError:
+        self._failed = self._fatal = True
+        msg = f"{self.name}: {self.info.path.name}: its server process {gone.reason} in {what} at t = {self.time:.6g} s"
+        tail = self.log_tail()
+        err = self._channel.stderr_tail() if self._channel is not None else ""
+        if tail:
+            msg += f"; FMU log: {tail}"
+        elif not self.logging_on:
+            msg += f"; FMU logging is off (--fmu-log or `fmu_logging: {{{self.name}: on}}` shows its messages)"
+        if err:
+            msg += f"; its stderr: {err}"
+        return SimulationError(msg, component=self.name, time=self.time, log=list(self.log))
+
+    def _call(self, ops: list[bytes], whats: list[str], main: str) -> memoryview:
+        """Run `ops`; raise the instance's error for the first that fails."""
+        n, status, out = self._run(ops, whats, main, self.timeout)
+        if status > _WARNING:
+            raise self.fail(whats[n - 1] if 0 < n <= len(whats) else main, status)
+        return out
+
+    @property
+    def busy(self) -> bool:
+        """True while a call waits for the server (its own timeout ends it)."""
+        return self._channel is not None and self._channel.busy
+
+    # -- errors, as FmuInstance's ------------------------------------------------------------------
+
+    def fail(self, what: str, status: int | None = None, detail: str | None = None) -> SimulationError:
+        self._failed = True
+        self._fatal = self._fatal or status == _FATAL
+        label = f" returned {_STATUS[status] if status is not None and 0 <= status < 6 else status}"
+        msg = f"{self.name}: {what}{label if status is not None else ''} at t = {self.time:.6g} s"
+        if detail:
+            msg += f": {' '.join(detail.split()).rstrip('.')}"
+        if self.log:
+            msg += f"; FMU log: {self.log_tail()}"
+        elif not self.logging_on:
+            msg += (f"; FMU logging is off: switch it on with --fmu-log (or `fmu_logging: {{{self.name}: on}}` "
+                    "in the scenario) to see the FMU's messages")
+        return SimulationError(msg, component=self.name, time=self.time, log=list(self.log))
+
+    def log_tail(self, n: int = 3) -> str:
+        return " | ".join(" ".join(m.split()) for m in list(self.log)[-n:])
+
+    # -- values ------------------------------------------------------------------------------------
+
+    def _encode(self, name: str, value: Any) -> bytes:
+        var = self.info.variable(name)
+        value = coerce(var, value)
+        code = TYPE_CODES[(self.version, var.fmi.access)]
+        head = _HEAD.pack(code, 1) + _U32.pack(var.vr)
+        if code in _VARIABLE_SIZE:
+            data = value if isinstance(value, bytes | bytearray) else str(value).encode() + b"\0"
+            return sub(OP_SET, head + _U32.pack(len(data)) + bytes(data))
+        return sub(OP_SET, head + bytes((var.fmi.ctype * 1)(value)))
+
+    def set_values(self, values: dict[str, Any]) -> None:
+        """Set variables by name with their declared types (parameters, start values, inputs)."""
+        ops = [self._encode(n, v) for n, v in values.items()]
+        if ops:
+            self._call(ops, [f"setting {n}" for n in values], "setting values")
+
+    def get_values(self, names: Sequence[str]) -> list[Any]:
+        """Read variables of any type by name (not for the hot path): floats, ints, bools, str, bytes."""
+        ops, kinds = [], []
+        for name in names:
+            var = self.info.variable(name)
+            code = TYPE_CODES[(self.version, var.fmi.access)]
+            ops.append(sub(OP_GET, _HEAD.pack(code, 1) + _U32.pack(var.vr)))
+            kinds.append((code, var))
+        out = self._call(ops, [f"getting {n}" for n in names], "getting values")
+        values, at = [], 0
+        for code, var in kinds:
+            if code in _VARIABLE_SIZE:
+                (length,) = _U32.unpack_from(out, at)
+                data = bytes(out[at + 4:at + 4 + length])
+                at += 4 + length
+                values.append(data if code == 22 else data.decode("utf-8", "replace"))
+            else:
+                size = ctypes.sizeof(var.fmi.ctype)
+                item = var.fmi.ctype.from_buffer_copy(bytes(out[at:at + size])).value
+                at += size
+                values.append(bool(item) if var.fmi.kind == "bool" else item)
+        return values
+
+    def _port(self, access: str, vrs: ctypes.Array, size: int, values: ctypes.Array) -> _Port:
+        rec = self._ports.get(id(values))
+        if rec is None or rec.values is not values:
+            rec = self._ports[id(values)] = _Port(self.version, access, vrs, size, values)
+        return rec
+
+    def _setter(self, access: str) -> Callable[..., int]:
+        def set_values(_c: Any, vrs: ctypes.Array, size: Any, values: ctypes.Array, *_n: Any) -> int:
+            rec = self._port(access, vrs, _int(size), values)
+            self._pending.append(rec.set_head + bytes(values)[: rec.nbytes])
+            self._pending_what.append(rec.setter)
+            self._epoch += 1
+            return 0
+
+        return set_values
+
+    def _getter(self, access: str) -> Callable[..., int]:
+        def get_values(_c: Any, vrs: ctypes.Array, size: Any, values: ctypes.Array, *_n: Any) -> int:
+            rec = self._port(access, vrs, _int(size), values)
+            if rec.pre_epoch == self._epoch:
+                rec.pre_epoch = -1
+                if rec.pre_status <= _WARNING:
+                    ctypes.memmove(values, rec.pre_data, rec.nbytes)
+                return rec.pre_status
+            if not rec.prefetch:
+                rec.prefetch = True
+                self._prefetch.append(rec)
+            n, status, out = self._run([rec.get_op], [rec.getter], rec.getter, self.timeout)
+            if status <= _WARNING:
+                ctypes.memmove(values, bytes(out[: rec.nbytes]), rec.nbytes)
+            return status
+
+        return get_values
+
+    def port(self, names: Sequence[str]) -> RealPort:
+        """A reusable batch of FMI 2.0 Real variables (the Python loop's port)."""
+        from pvi_cosim.core.errors import BadInput
+
+        for n in names:
+            if self.info.variable(n).type != "Real":
+                raise BadInput(f"{self.name}.{n}: only Real variables can be connected or recorded")
+        return RealPort(self, names)
+
+    def typed_port(self, names: Sequence[str]) -> TypedPort:
+        """A reusable batch of variables of any scalar type (the typed loop's port)."""
+        variables = [(n, (v := self.info.variable(n)).vr, v.fmi) for n in names]
+        prefix = f"fmi{self.version[0]}"
+        functions: dict[str, Any] = {}
+        for _, _, t in variables:
+            functions[f"{prefix}Set{t.access}"] = self._setter(t.access)
+            functions[f"{prefix}Get{t.access}"] = self._getter(t.access)
+        return TypedPort(self.version, self._c_obj, functions, variables, lambda f: f)
+
+    def set_real(self, port: RealPort) -> None:
+        if port.size:
+            self._check(port.names, "fmi2SetReal", self.fast.set_real(*port.call_args))  # type: ignore[union-attr]
+
+    def get_real(self, port: RealPort) -> None:
+        if port.size:
+            self._check(port.names, "fmi2GetReal", self.fast.get_real(*port.call_args))  # type: ignore[union-attr]
+
+    def _check(self, _names: Any, what: str, status: int) -> None:
+        if status > _WARNING:
+            raise self.fail(what, status)
+
+    def get_reals(self, names: Sequence[str]) -> list[float]:
+        port = self.port(names)
+        self.get_real(port)
+        return [port.values[i] for i in range(port.size)]
+
+    # -- stepping ----------------------------------------------------------------------------------
+
+    def _step(self, t: float, h: float) -> tuple[int, int]:
+        """doStep, and the outputs read back; (status of the step, FMI 3.0 flags)."""
+        self.time = t
+        ops = [sub(OP_DO_STEP, struct.pack("<ddI", t, h, 1)), *[p.get_op for p in self._prefetch]]
+        whats = [f"fmi{self.version[0]}DoStep", *[p.getter for p in self._prefetch]]
+        n, status, out = self._run(ops, whats, whats[0], self.timeout)
+        if n == 1 and status > _WARNING:
+            return status, 0
+        at, flags = 0, 0
+        if self.version == "3.0":
+            (flags,) = _U32.unpack_from(out, 0)
+            at = 12
+        epoch = self._epoch
+        for i, p in enumerate(self._prefetch, start=1):
+            if i >= n:
+                break  # not read: the batch stopped at the read before
+            if i == n - 1 and status > _WARNING:
+                p.pre_epoch, p.pre_status = epoch, status  # this read failed: reported when it is asked for
+                break
+            p.pre_data = bytes(out[at:at + p.nbytes])
+            p.pre_epoch, p.pre_status = epoch, 0
+            at += p.nbytes
+        return 0, flags
+
+    def _fast_step(self, _c: Any, t: ctypes.c_double, h: ctypes.c_double, _no_prior: Any) -> int:
+        return self._step(t.value, h.value)[0]
+
+    def do_step(self, t: float, h: float) -> None:
+        self.in_step = True
+        try:
+            status, flags = self._step(t, h)
+        finally:
+            self.in_step = False
+        call = f"fmi{self.version[0]}DoStep({t:.6g}, {h:.6g})"
+        if status > _WARNING:
+            raise self.fail(call, status)
+        if flags & 2:
+            raise self.fail(f"{call} asked to terminate the simulation")
+        self.time = t + h
+
+    def initialize(self, start: float, stop: float | None, parameters: dict[str, Any],
+                   inputs: dict[str, Any] | None = None, tolerance: float | None = None) -> None:
+        """As FmuInstance.initialize, in one round trip."""
+        self.time = start
+        v = f"fmi{self.version[0]}"
+        experiment = struct.pack("<IIddd", tolerance is not None, stop is not None, tolerance or 0.0, start,
+                                 stop if stop is not None else 0.0)
+        ops, whats = [], []
+        if self.version == "2.0":
+            ops.append(sub(OP_SETUP_EXPERIMENT, experiment))
+            whats.append("fmi2SetupExperiment")
+        for name, value in parameters.items():
+            ops.append(self._encode(name, value))
+            whats.append(f"setting {name}")
+        ops.append(sub(OP_ENTER_INIT, experiment))
+        whats.append(f"{v}EnterInitializationMode")
+        for name, value in (inputs or {}).items():
+            ops.append(self._encode(name, value))
+            whats.append(f"setting {name}")
+        ops.append(sub(OP_EXIT_INIT))
+        whats.append(f"{v}ExitInitializationMode")
+        self._call(ops, whats, "initialization")
+        self._initialized = True
+
+    # -- state -------------------------------------------------------------------------------------
+
+    def get_state(self) -> RemoteState:
+        out = self._call([sub(OP_GET_STATE)], [f"fmi{self.version[0]}GetFMUState"], "GetFMUState")
+        return RemoteState(struct.unpack_from("<Q", out)[0])
+
+    def set_state(self, state: RemoteState) -> None:
+        self._call([sub(OP_SET_STATE, struct.pack("<Q", state.handle))], [f"fmi{self.version[0]}SetFMUState"],
+                   "SetFMUState")
+
+    def free_state(self, state: RemoteState) -> None:
+        self._call([sub(OP_FREE_STATE, struct.pack("<Q", state.handle))], [f"fmi{self.version[0]}FreeFMUState"],
+                   "FreeFMUState")
+
+    # -- tear-down ---------------------------------------------------------------------------------
+
+    def close(self) -> None:
+        """Terminate and free the instance, end the server (killed if it does not end within the
+        timeout) and remove the extracted files; safe to call twice."""
+        channel, self._channel = self._channel, None
+        try:
+            if channel is not None:
+                ops = []
+                if not self._fatal:
+                    if self._initialized and not self._failed:
+                        ops.append(sub(OP_TERMINATE))
+                    if self._instantiated:
+                        ops.append(sub(OP_FREE))
+                ops.append(sub(OP_QUIT))
+                channel.close(b"".join(ops), self.timeout or 10.0)
+        finally:
+            if self._unzipdir is not None:
+                shutil.rmtree(self._unzipdir, ignore_errors=True)
+                self._unzipdir = None
+
+    def remove_files(self) -> None:
+        """For a process about to exit without unwinding (the step watchdog): end the server, remove the files."""
+        if self._channel is not None:
+            self._channel.kill()
+        if self._unzipdir is not None:
+            shutil.rmtree(self._unzipdir, ignore_errors=True)
+
+    def __enter__(self) -> RemoteInstance:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def _int(size: Any) -> int:
+    return size.value if hasattr(size, "value") else int(size)
