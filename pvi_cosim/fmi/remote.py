@@ -141,7 +141,7 @@ class Channel:
                 if left <= 0 or not self._poll.poll(max(1, int(left * 1000) + 1)):
                     if time.monotonic() >= deadline:
                         self.kill()
-                        self._ended(f"did not answer within the step timeout of {timeout:g} s and was killed")
+                        self._ended(f"did not answer within the step timeout of {timeout:g} s")
                     continue
             chunk = os.read(self._in, 1 << 16)
             if not chunk:
@@ -161,6 +161,8 @@ class Channel:
             index = at if at >= 0 else None
             if how == DIED_EXCEPTION and reason is None:
                 reason = f"crashed with exception 0x{code:08x} ({_EXCEPTIONS.get(code, 'unhandled')})"
+            elif how == DIED_SIGNAL and reason is None and (rc is None or rc >= 0):  # Windows: abort()
+                reason = "was ended by abort() (SIGABRT)" if code == 22 else f"was ended by signal {code}"
         if reason is None:
             if rc is not None and rc < 0:
                 try:
@@ -328,6 +330,8 @@ class RemoteInstance:
     def _gone(self, gone: ServerGone, what: str) -> SimulationError:
         self._failed = self._fatal = True
         msg = f"{self.name}: {self.info.path.name}: its server process {gone.reason} in {what} at t = {self.time:.6g} s"
+        if gone.reason.startswith("did not answer"):
+            msg += " (killed)"
         tail = self.log_tail()
         err = self._channel.stderr_tail() if self._channel is not None else ""
         if tail:

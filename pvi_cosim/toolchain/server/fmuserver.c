@@ -630,10 +630,13 @@ int main(int argc, char **argv) {
     dup2(2, 1);
 #endif
     setvbuf(stdout, NULL, _IONBF, 0);
-    signal(SIGSEGV, on_signal);
     signal(SIGABRT, on_signal);
+#ifndef _WIN32 /* on Windows the exception filter reports these, with the exception's code */
+    signal(SIGSEGV, on_signal);
     signal(SIGFPE, on_signal);
     signal(SIGILL, on_signal);
+    signal(SIGBUS, on_signal);
+#endif
     atexit(on_exit_call);
     serve();
     return 0;
