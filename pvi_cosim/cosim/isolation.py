@@ -14,6 +14,7 @@ from typing import Any
 from pvi_cosim.cosim.validate import Checked
 from pvi_cosim.fmi.fmu import FmuInstance
 from pvi_cosim.fmi.platforms import host_folder, win64_folder
+from pvi_cosim.fmi import remote
 from pvi_cosim.fmi.remote import RemoteInstance
 from pvi_cosim.toolchain import server
 
@@ -43,7 +44,7 @@ def open_unit(checked: Checked, name: str, logging_on: Any) -> FmuInstance | Rem
                           timeout=checked.spec.step_timeout)
 
 
-def waiting_on_server(inst: dict[str, Any]) -> bool:
-    """True while a remote unit waits for its server: its own timeout ends that call (the step
-    watchdog, which ends the whole process, leaves it to it)."""
-    return any(getattr(i, "busy", False) for i in list(inst.values()))
+def waiting_on_server() -> bool:
+    """True while a remote unit waits for its server (also while it is being instantiated): its own
+    timeout ends that call, so the step watchdog, which ends the whole process, leaves it to it."""
+    return remote.waiting()

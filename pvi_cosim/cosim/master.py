@@ -229,6 +229,6 @@ def _watchdog(timeout: float, on_timeout: Callable[[RunResult], None] | None, ph
                              error=SimulationError(message, component=comp, time=t), failed_at=t,
                              steps=wd.beat + 1, log={c: list(i.log) for c, i in inst.items()}))
 
-    wd = StepWatchdog(timeout, describe, hook, defer=lambda: waiting_on_server(inst))
+    wd = StepWatchdog(timeout, describe, hook, defer=waiting_on_server)
     phase.watchdog = wd
     return wd

@@ -254,6 +254,9 @@ def _refuse_what_libcosim_cannot_carry(system: System, checked: Checked) -> None
         if info.version != "2.0":
             raise BadInput(f"components.{name}: {info.path.name} is FMI {info.version}; --engine libcosim runs "
                            "FMI 2.0 FMUs here, our master (--engine ours) runs both")
+        if checked.isolation.get(name, "in-process") != "in-process":
+            raise BadInput(f"components.{name}: isolation {checked.isolation[name]}: --engine libcosim loads "
+                           "FMUs in its own process; our master (--engine ours) runs them out of process")
     for i, conn in enumerate(system.connections):
         types = {infos[r.component].variable(r.variable).type for r in (conn.source, conn.target)}
         if types != {"Real"} or conn.convert is not None or conn.scale is not None:

@@ -58,6 +58,8 @@ _VARIABLE_SIZE = {3, 21, 22}  # strings and binaries: a u32 length before each v
 #: Windows exception codes a crashing win64 FMU may end with
 _EXCEPTIONS = {0xC0000005: "access violation", 0xC0000094: "integer division by zero", 0xC00000FD: "stack overflow",
                0xC000001D: "illegal instruction", 0xC0000409: "stack buffer overrun", 0x80000003: "breakpoint"}
+#: calls waiting for a server in this process (read by the step watchdog, which leaves them to their timeout)
+_WAITING = [0]
 _U32 = struct.Struct("<I")
 _HEAD = struct.Struct("<II")
 _REPLY = struct.Struct("<ii")
@@ -66,6 +68,11 @@ _REPLY = struct.Struct("<ii")
 def sub(op: int, payload: bytes = b"") -> bytes:
     """One sub-request of a batch."""
     return _HEAD.pack(op, len(payload)) + payload
+
+
+def waiting() -> bool:
+    """True while a call of this process waits for a server (its own timeout will end it)."""
+    return _WAITING[0] > 0
 
 
 class ServerGone(Exception):
@@ -104,6 +111,7 @@ class Channel:
         if self.gone is not None:
             raise self.gone
         self.busy = True
+        _WAITING[0] += 1
         try:
             data = _HEAD.pack(OP_BATCH, len(payload)) + payload
             try:
@@ -126,6 +134,7 @@ class Channel:
                     self.died = struct.unpack_from("<IIi", body)
         finally:
             self.busy = False
+            _WAITING[0] -= 1
 
     def _frame(self, deadline: float | None, timeout: float | None) -> tuple[int, memoryview]:
         buf = self._buf

@@ -8,7 +8,7 @@
   <ModelVariables>
     <ScalarVariable name="u" valueReference="0" causality="input" variability="continuous"><Real start="0"/></ScalarVariable>
     <ScalarVariable name="y" valueReference="1" causality="output" variability="continuous" initial="exact"><Real start="0"/></ScalarVariable>
-    <ScalarVariable name="at_time" valueReference="2" causality="parameter" variability="fixed" description="the first step starting at or after this time misbehaves"><Real start="0.5" unit="s"/></ScalarVariable>
+    <ScalarVariable name="at_time" valueReference="2" causality="parameter" variability="fixed" description="the first step starting at or after this time misbehaves"><Real start="0.5"/></ScalarVariable>
     <ScalarVariable name="mode" valueReference="3" causality="parameter" variability="fixed" description="0 behave, 1 segfault, 2 abort, 3 exit(3), 4 hang"><Integer start="0"/></ScalarVariable>
     <ScalarVariable name="phase" valueReference="4" causality="parameter" variability="fixed" description="0 in doStep, 1 in fmi2ExitInitializationMode"><Integer start="0"/></ScalarVariable>
   </ModelVariables>

@@ -8,7 +8,7 @@
   <DefaultExperiment startTime="0" stopTime="1" stepSize="0.1"/>
   <ModelVariables>
     <ScalarVariable name="u" valueReference="0" causality="input" variability="continuous"><Real start="0"/></ScalarVariable>
-    <ScalarVariable name="y" valueReference="1" causality="output" variability="continuous" initial="calculated"/>
+    <ScalarVariable name="y" valueReference="1" causality="output" variability="continuous" initial="calculated"><Real/></ScalarVariable>
     <ScalarVariable name="gain" valueReference="2" causality="parameter" variability="fixed"><Real start="2"/></ScalarVariable>
   </ModelVariables>
   <ModelStructure>
