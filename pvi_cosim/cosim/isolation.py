@@ -12,9 +12,9 @@ import sys
 from typing import Any
 
 from pvi_cosim.cosim.validate import Checked
+from pvi_cosim.fmi import remote
 from pvi_cosim.fmi.fmu import FmuInstance
 from pvi_cosim.fmi.platforms import host_folder, win64_folder
-from pvi_cosim.fmi import remote
 from pvi_cosim.fmi.remote import RemoteInstance
 from pvi_cosim.toolchain import server
 

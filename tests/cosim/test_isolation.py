@@ -135,15 +135,19 @@ def test_remote_unit_values_and_fmu_state(c_fmus):
             ip.values[0] = 0.01 * k
             r.set_real(ip)
             r.do_step(k * 1e-3, 1e-3)
+            r.get_real(op)  # read back with the step (no round trip of its own)
         state = r.get_state()
-        before = r.get_reals(["u_valve_V", "H_hat_V"])
+        before = list(op.values)
+        assert before == r.get_reals(["u_valve_V", "H_hat_V"])
         for k in range(20, 40):
             ip.values[0] = -0.3
             r.set_real(ip)
             r.do_step(k * 1e-3, 1e-3)
-        assert r.get_reals(["u_valve_V", "H_hat_V"]) != before  # the steps changed the state
+            r.get_real(op)
+        assert list(op.values) != before  # the steps changed the state
         r.set_state(state)
-        assert r.get_reals(["u_valve_V", "H_hat_V"]) == before
+        r.get_real(op)  # after set_state: read from the FMU, not the copy taken with the last step
+        assert list(op.values) == before
         r.free_state(state)
     assert not _servers_of_this_process()
 
@@ -235,9 +239,9 @@ def test_win64_only_native_controller_gives_the_linux64_bytes_under_wine(tmp_pat
         pytest.skip("the native FMUs have no win64 DLL without x86_64-w64-mingw32-gcc")
     win_only = _without_linux64(native.native_path("NativeTdc"), tmp_path / "NativeTdcWin64.fmu")
     outs = {}
-    for name, overrides in (("linux64", []), ("win64", [f"components.controller.fmu={win_only}"])):
+    for name, overrides in (("linux64", []), ("win64", ["--set", f"components.controller.fmu={win_only}"])):
         rc = main(["run", str(SCENARIOS / "hammer_native_controller.yaml"), "--out", str(tmp_path / name),
-                   "--quiet", "--no-plots", "--set", "experiment.stop=2", *[a for o in overrides for a in ("--set", o)]])
+                   "--quiet", "--no-plots", "--set", "experiment.stop=2", *overrides])
         assert rc == 0
         outs[name] = {c: (tmp_path / name / f"{c}.csv").read_bytes() for c in ("passive", "tdc")}
     assert outs["win64"] == outs["linux64"]

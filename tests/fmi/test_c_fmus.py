@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 from fmpy.validation import validate_fmu
 
-SHIPPED = ["Feedthrough2", "Counter2", "Event2", "Misbehave2", "Once2", "Feedthrough3", "Counter3", "Event3", "Clocked3"]
+SHIPPED = ["Feedthrough2", "Counter2", "Event2", "Misbehave2", "Once2", "Feedthrough3", "Counter3", "Event3",
+           "Clocked3"]
 
 
 @pytest.mark.parametrize("name", SHIPPED)
