@@ -12,7 +12,10 @@ Rows (hammer scenario, TDC case, L = 1 ms):
   c) fmpy.ssp.simulate_ssp on the exported SSP (if `pvi_cosim.io.ssp_export.export_ssp` exists);
   d) the same physics and control law in one plain Python loop, no FMI (the floor for a Python master);
   e) our master with native C FMUs (if `pvi_cosim.toolchain.native.build_native` and
-   scenarios/hammer_native.yaml exist).
+   scenarios/hammer_native.yaml exist);
+  f) (a) with the pythonfmu plant in a server process of ours (`isolation: process`);
+  g) (e) with the native plant in a server process; h) (e) with the native controller's win64 DLL
+   in our win64 server under wine (`isolation: wine`; skipped without wine or mingw-w64).
 """
 
 from __future__ import annotations
@@ -245,12 +248,40 @@ def _ssp_run(scenario: Path, stop: float) -> dict:
             "total_s": total, "timed_by_marks": timed}
 
 
-def _native_run(stop: float) -> tuple[dict, Any]:
+def _native_run(stop: float, overrides: list[str] | None = None) -> tuple[dict, Any]:
     build_native = _optional("pvi_cosim.toolchain.native", "build_native")
     if build_native is None or not NATIVE_SCENARIO.is_file():
         raise RuntimeError("native FMUs not available")
     build_native()
-    return _run_master(NATIVE_SCENARIO, stop, [], "ours")
+    return _run_master(NATIVE_SCENARIO, stop, list(overrides or []), "ours")
+
+
+def _round_trips(n: int = 5000) -> dict[str, Any]:
+    """Wall time of one request and its reply to an FMU server (an empty batch: the channel alone),
+    median of 5 repeats of n; for the linux64 server and, with wine, the win64 one."""
+    from pvi_cosim.fmi.remote import OP_QUIT, Channel, sub
+    from pvi_cosim.toolchain import server
+
+    out: dict[str, Any] = {}
+    for platform in ("linux64", "win64"):
+        try:
+            argv, env = server.command(platform)
+        except Exception as exc:  # noqa: BLE001 - no wine or no cross compiler: say why
+            out[platform] = str(exc)
+            continue
+        channel = Channel(argv, env, lambda *_: None)
+        try:
+            channel.call(b"", 120.0)
+            reps = []
+            for _ in range(5):
+                t0 = time.perf_counter()
+                for _ in range(n):
+                    channel.call(b"", None)
+                reps.append((time.perf_counter() - t0) / n * 1e6)
+            out[platform] = float(np.median(reps))
+        finally:
+            channel.close(sub(OP_QUIT), 10.0)
+    return out
 
 
 def _call_costs(n: int = 20000) -> list[dict[str, Any]]:
@@ -333,7 +364,9 @@ def _worker(args: argparse.Namespace) -> int:
     elif args.worker == "calls":
         out = {"calls": _call_costs()}
     elif args.worker == "native":
-        out, result = _native_run(args.stop)
+        out, result = _native_run(args.stop, args.set)
+    elif args.worker == "roundtrip":
+        out = {"round_trip_us": _round_trips()}
     else:
         raise SystemExit(f"unknown worker {args.worker}")
     out["self_maxrss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
@@ -499,6 +532,7 @@ def measure_rows(stop: float, *, repeat: int = 1, log: Any = print
         except Skipped as exc:
             notes["skipped"]["e"] = str(exc)
             log("  e) ours, native FMUs: skipped: native FMUs not available")
+        _isolated_rows(add, notes, log)
     by = {r.name[:2]: r for r in rows}
     a_row = rows[0]
     ratios: dict[str, float | None] = {
@@ -507,6 +541,24 @@ def measure_rows(stop: float, *, repeat: int = 1, log: Any = print
         "native_vs_ours": a_row.us_per_step / by["e)"].us_per_step if "e)" in by else None,
     }
     return rows, ratios, notes
+
+
+def _isolated_rows(add: Any, notes: dict[str, Any], log: Any) -> None:
+    """Rows f, g, h: a unit in a server process of ours (docs/fmu-hosts.md, Isolation)."""
+    from pvi_cosim.toolchain import native, server
+
+    add("f) ours, pythonfmu, the plant in a server process", "ours", sets=["components.plant.isolation=process"])
+    try:
+        add("g) ours, native C FMUs, the plant in a server process", "native",
+            sets=["components.plant.isolation=process"])
+    except Skipped as exc:
+        notes["skipped"]["g"] = str(exc)
+    if server.wine() is None or native.cross_compiler() is None or server.compiler("win64") is None:
+        notes["skipped"]["h"] = "needs wine and x86_64-w64-mingw32-gcc"
+        log("  h) wine row: skipped: needs wine and x86_64-w64-mingw32-gcc")
+        return
+    add("h) ours, native C FMUs, the controller's win64 DLL under wine", "native",
+        sets=["components.controller.isolation=wine"])
 
 
 def _fmt(r: Row) -> str:
@@ -664,10 +716,19 @@ def run_bench(*, quick: bool = False, stop: float | None = None, json_path: Path
         log(f"  {c['fmu']:<10} {c['call']:<18} via FMI {c['via_fmi_us']:6.2f}   inside {c['python_inside_us']:6.2f}"
             f"   FMI layer {c['fmi_layer_us']:6.2f}")
     log(f"  FMI layer per step (6 calls): {sum(c['fmi_layer_us'] for c in calls['calls']):.2f} us")
+    trips, _rss = _spawn("roundtrip", 1.0)
+    for host, us in trips["round_trip_us"].items():
+        log(f"  FMU server round trip ({host}, empty request and reply): "
+            + (f"{us:.1f} us" if isinstance(us, float) else f"not measured: {us}"))
+    for key, fast, slow in (("pythonfmu_plant", a, by.get("f)")), ("native_plant", by.get("e)"), by.get("g)")),
+                            ("native_controller_wine", by.get("e)"), by.get("h)"))):
+        if fast is not None and slow is not None:
+            notes[f"isolation_cost_us_per_step_{key}"] = slow.us_per_step - fast.us_per_step
+            log(f"  out of process, {key}: +{slow.us_per_step - fast.us_per_step:.1f} us per step")
     doc: dict[str, Any] = {"rows": [r.as_json() for r in rows], "ratios": ratios,
                            "details": [{"name": r.name, **r.extra, "peak_rss_mb": r.peak_rss_mb} for r in rows],
                            "notes": notes, "profile": [{"group": g, "share": s} for g, s, _ in prof],
-                           "fmi_calls": calls["calls"],
+                           "fmi_calls": calls["calls"], "server_round_trip_us": trips["round_trip_us"],
                            "simulated_s": stop, "cpus": os.cpu_count(), "cpu_model": cpu,
                            "load_average_start": load0, "export_layer": lean.layer()}
     if not quick:

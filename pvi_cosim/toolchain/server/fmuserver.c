@@ -411,6 +411,24 @@ static int do_get(Reader *r) {
     }
 }
 
+/* An FMU that embeds CPython (pythonfmu) takes the GIL with PyGILState_Ensure in every FMI call. In
+ * a thread that has no Python thread state of its own, each such call creates one and destroys it
+ * again, which made a pythonfmu plant's step cost ~350 us here instead of ~10 us. This server calls
+ * the FMU from its main thread only: it takes a thread state (and the GIL) once and keeps it, and the
+ * FMU's own Ensure/Release then only count. */
+static void keep_python_thread_state(void) {
+#ifndef _WIN32
+    static int kept = 0;
+    void *ensure;
+    if (kept) return;
+    ensure = dlsym(RTLD_DEFAULT, "PyGILState_Ensure");
+    if (ensure && dlsym(RTLD_DEFAULT, "Py_IsInitialized") && ((int (*)(void))dlsym(RTLD_DEFAULT, "Py_IsInitialized"))()) {
+        ((int (*)(void))ensure)();
+        kept = 1;
+    }
+#endif
+}
+
 static int do_instantiate(Reader *r) {
     static Callbacks2 cb;
     uint32_t logging_on = take_u32(r);
@@ -433,6 +451,7 @@ static int do_instantiate(Reader *r) {
         server_log("fmi%dInstantiate%s returned NULL", fmu.version, fmu.version == 3 ? "CoSimulation" : "");
         return ST_ERROR;
     }
+    keep_python_thread_state();
     return ST_OK;
 }
 
