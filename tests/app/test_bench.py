@@ -41,6 +41,16 @@ def test_bench_quick_writes_json(tmp_path: Path, capsys: pytest.CaptureFixture[s
     # the plain loop computes what the master computes
     assert doc["notes"]["a_vs_d_max_rel_diff_a_p"] <= 1e-12
     assert doc["notes"]["a_max_abs_a_p"] > 1.0  # the blow (peak 2.2 m/s2) is in the compared record
+    # units out of process (#23): rows f and g, h with wine, and the bare round trip of the channel
+    from pvi_cosim.toolchain import native, server
+
+    wine = server.wine() is not None and native.cross_compiler() is not None
+    for prefix in ("f) ours, pythonfmu, the plant in a server process",
+                   "g) ours, native C FMUs, the plant in a server process", *(["h) "] if wine else [])):
+        assert any(n.startswith(prefix) for n in names), (prefix, names)
+    trips = doc["server_round_trip_us"]
+    assert isinstance(trips["linux64"], float) and trips["linux64"] > 0
+    assert isinstance(trips["win64"], float) if wine else isinstance(trips["win64"], str)
     text = capsys.readouterr().out
     assert "ratios" in text and "where a step of (a) goes" in text
 
