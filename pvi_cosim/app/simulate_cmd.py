@@ -139,7 +139,7 @@ def run(args: argparse.Namespace) -> int:
                                               if info.variables[n].fmi.recordable and not info.variables[n].array]
     for name in record:
         info.variable(name)
-    system = System([Component(comp, path, params, args.isolation)], [], inputs)
+    system = System([Component(comp, path, params, isolation=args.isolation)], [], inputs)
     if args.step_timeout is not None and not (0 < args.step_timeout <= 86400):
         raise BadInput(f"--step-timeout: {args.step_timeout:g} is not a number of seconds in (0, 86400]")
     formats = parse_formats(args.format) if args.format is not None else None  # refused before the run

@@ -40,8 +40,22 @@ def _deleted_libraries() -> set[str]:
     return out
 
 
+def _children() -> list[str]:
+    """Live processes whose parent is this one (FMU servers of isolated runs must all be gone)."""
+    out = []
+    for pid in filter(str.isdigit, os.listdir("/proc")):
+        try:
+            fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if fields[1] == str(os.getpid()) and fields[0] != "Z":
+            out.append(pid)
+    return out
+
+
 def _broken_copy(src: Path, dst: Path) -> Path:
-    """The FMU without its binary: the model description reads fine, instantiation fails."""
+    """The FMU without its binary: the model description reads fine; the run is refused before anything
+    is instantiated, naming the platforms it has (fmi.platforms)."""
     with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dst, "w") as zout:
         for item in zin.infolist():
             if not item.filename.startswith("binaries/"):
@@ -49,9 +63,10 @@ def _broken_copy(src: Path, dst: Path) -> Path:
     return dst
 
 
-def _scenario(tmp: Path, name: str, bad: Path, plant: Path, **params: object) -> Path:
+def _scenario(tmp: Path, name: str, bad: Path, plant: Path, isolation: str | None = None, **params: object) -> Path:
+    where = {"isolation": isolation} if isolation else {}
     doc = {"name": name,
-           "components": {"bad": {"fmu": str(bad), "parameters": {"fault_at": 0.02, **params}},
+           "components": {"bad": {"fmu": str(bad), "parameters": {"fault_at": 0.02, **params}, **where},
                           "plant": {"fmu": str(plant), "parameters": {"x0": 1.0}}},
            "connections": [{"from": "plant.x", "to": "bad.u"}],
            "experiment": {"stop": 0.05, "step": 0.01, "order": ["bad", "plant"]},
@@ -75,8 +90,10 @@ def test_200_runs_leak_no_descriptors_folders_threads_or_libraries(tmp_path, tes
         (["run", str(_scenario(tmp_path, "nan", fmus["Faulty"], fmus["Accumulator"], mode=3))], 1),
         (["run", str(_scenario(tmp_path, "initfatal", fmus["Faulty"], fmus["Accumulator"], mode=7))], 1),
         (["run", str(ROOT / "scenarios" / "hammer.yaml"), "--case", "tdc", "--set", "experiment.stop=0.05"], 0),
-        (["run", str(_scenario(tmp_path, "broken", fmus["Faulty"], broken))], 1),
+        (["run", str(_scenario(tmp_path, "broken", fmus["Faulty"], broken))], 2),
         (["run", str(_scenario(tmp_path, "badinput", fmus["Faulty"], fmus["Accumulator"], nope=1))], 2),
+        # the failing FMU in a server process of ours: pipes, its stderr file and the process must go too
+        (["run", str(_scenario(tmp_path, "isofatal", fmus["Faulty"], fmus["Accumulator"], "process", mode=2))], 1),
         ("interrupt", 130),
     ]
     system = System([Component("bad", fmus["Faulty"], {"mode": 0}), Component("plant", fmus["Accumulator"], {})],
@@ -113,10 +130,11 @@ def test_200_runs_leak_no_descriptors_folders_threads_or_libraries(tmp_path, tes
     assert fds1 <= fds0
     assert not list(private.iterdir()), "extracted FMU folders left behind"
     assert threads1 <= threads0, "watchdog threads left running"
+    assert not _children(), "FMU server processes left running"
     # Every instance's library is unloaded except those of FMUs that reported fmi2Fatal, which the
     # standard forbids freeing: a Python FMU's linux64 binary is two files, the shim and the export
     # layer it loads (docs/fmu-hosts.md), so two mapped copies each.
-    fatal = sum(1 for i in range(200) if any(x in str(runs[i % len(runs)][0]) for x in ("fatal.yaml", "initfatal")))
+    fatal = sum(1 for i in range(200) if any(x in str(runs[i % len(runs)][0]) for x in ("/fatal.yaml", "initfatal")))
     assert abandoned1 - abandoned0 == fatal
     new = libs1 - libs0
     assert len(new) <= 2 * (abandoned1 - abandoned0)
