@@ -21,16 +21,10 @@ by address, is never used for a remote unit (`FastPath.is_native()` is False: th
 
 from __future__ import annotations
 
-import contextlib
 import ctypes
-import os
-import select
 import shutil
-import signal
 import struct
-import subprocess
 import tempfile
-import time
 from collections import deque
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -39,185 +33,36 @@ from typing import Any
 from pvi_cosim.core import archive
 from pvi_cosim.core.errors import SimulationError
 from pvi_cosim.fmi.fmu import _STATUS, FastPath, FmuInfo, RealPort, coerce
+from pvi_cosim.fmi.remote_channel import (
+    HEAD,
+    OP_DEBUG_LOGGING,
+    OP_DO_STEP,
+    OP_ENTER_INIT,
+    OP_EXIT_INIT,
+    OP_FREE,
+    OP_FREE_STATE,
+    OP_GET,
+    OP_GET_STATE,
+    OP_INSTANTIATE,
+    OP_LOAD,
+    OP_QUIT,
+    OP_SET,
+    OP_SET_STATE,
+    OP_SETUP_EXPERIMENT,
+    OP_TERMINATE,
+    TYPE_CODES,
+    U32,
+    VARIABLE_SIZE,
+    Channel,
+    ServerGone,
+    sub,
+    waiting,
+)
 from pvi_cosim.fmi.typed_port import TypedPort
 
-OP_BATCH, OP_LOAD, OP_INSTANTIATE, OP_DEBUG_LOGGING, OP_SETUP_EXPERIMENT, OP_ENTER_INIT = 100, 1, 2, 3, 4, 5
-OP_EXIT_INIT, OP_SET, OP_GET, OP_DO_STEP, OP_GET_STATE, OP_SET_STATE, OP_FREE_STATE = 6, 7, 8, 9, 10, 11, 12
-OP_TERMINATE, OP_FREE, OP_QUIT = 13, 14, 15
-FRAME_REPLY, FRAME_LOG, FRAME_DIED = 1, 2, 3
-DIED_SIGNAL, DIED_EXIT, DIED_EXCEPTION = 1, 2, 3
 _WARNING, _FATAL = 1, 4
 
-#: wire code of each (FMI version, accessor)
-TYPE_CODES = {("2.0", "Real"): 0, ("2.0", "Integer"): 1, ("2.0", "Boolean"): 2, ("2.0", "String"): 3,
-              **{("3.0", a): 10 + i for i, a in enumerate(
-                  ["Float64", "Float32", "Int8", "UInt8", "Int16", "UInt16", "Int32", "UInt32", "Int64", "UInt64",
-                   "Boolean", "String", "Binary"])}}
-_VARIABLE_SIZE = {3, 21, 22}  # strings and binaries: a u32 length before each value
-
-#: Windows exception codes a crashing win64 FMU may end with
-_EXCEPTIONS = {0xC0000005: "access violation", 0xC0000094: "integer division by zero", 0xC00000FD: "stack overflow",
-               0xC000001D: "illegal instruction", 0xC0000409: "stack buffer overrun", 0x80000003: "breakpoint"}
-#: calls waiting for a server in this process (read by the step watchdog, which leaves them to their timeout)
-_WAITING = [0]
-_U32 = struct.Struct("<I")
-_HEAD = struct.Struct("<II")
-_REPLY = struct.Struct("<ii")
-
-
-def sub(op: int, payload: bytes = b"") -> bytes:
-    """One sub-request of a batch."""
-    return _HEAD.pack(op, len(payload)) + payload
-
-
-def waiting() -> bool:
-    """True while a call of this process waits for a server (its own timeout will end it)."""
-    return _WAITING[0] > 0
-
-
-class ServerGone(Exception):
-    """The server process ended (or was killed for not answering); `reason` says how, `index` is the
-    sub-request it was running when it said so (None: it did not say)."""
-
-    def __init__(self, reason: str, index: int | None = None) -> None:
-        super().__init__(reason)
-        self.reason = reason
-        self.index = index
-
-
-class Channel:
-    """The pipes to one server process, and the process."""
-
-    def __init__(self, argv: list[str], env: dict[str, str] | None,
-                 on_log: Callable[[int, str, str], None]) -> None:
-        self.stderr = tempfile.TemporaryFile(prefix="pvi-server-")
-        # its own session: a Ctrl-C at the terminal reaches the master, which ends the run itself
-        self.proc = subprocess.Popen([*argv, str(os.getpid())], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                                     stderr=self.stderr, env=env, close_fds=True, start_new_session=True)
-        assert self.proc.stdin is not None and self.proc.stdout is not None
-        self._out = self.proc.stdin.fileno()
-        self._in = self.proc.stdout.fileno()
-        self._poll = select.poll()
-        self._poll.register(self._in, select.POLLIN)
-        self._buf = bytearray()
-        self._on_log = on_log
-        self.died: tuple[int, int, int] | None = None
-        self.gone: ServerGone | None = None
-        #: True while a request waits for its reply (the master's step watchdog leaves it to our timeout)
-        self.busy = False
-
-    def call(self, payload: bytes, timeout: float | None) -> tuple[int, int, memoryview]:
-        """Send one batch; (sub-requests run, worst status, their outputs). ServerGone if the process ends."""
-        if self.gone is not None:
-            raise self.gone
-        self.busy = True
-        _WAITING[0] += 1
-        try:
-            data = _HEAD.pack(OP_BATCH, len(payload)) + payload
-            try:
-                while data:
-                    data = data[os.write(self._out, data):]
-            except (BrokenPipeError, OSError):
-                self._ended(None)
-            deadline = None if timeout is None else time.monotonic() + timeout
-            while True:
-                kind, body = self._frame(deadline, timeout)
-                if kind == FRAME_REPLY:
-                    n, status = _REPLY.unpack_from(body)
-                    return n, status, body[8:]
-                if kind == FRAME_LOG:
-                    (status,) = struct.unpack_from("<i", body)
-                    category, _, rest = bytes(body[4:]).partition(b"\0")
-                    self._on_log(status, category.decode("utf-8", "replace"),
-                                 rest.rstrip(b"\0").decode("utf-8", "replace"))
-                elif kind == FRAME_DIED:
-                    self.died = struct.unpack_from("<IIi", body)
-        finally:
-            self.busy = False
-            _WAITING[0] -= 1
-
-    def _frame(self, deadline: float | None, timeout: float | None) -> tuple[int, memoryview]:
-        buf = self._buf
-        while True:
-            if len(buf) >= 8:
-                kind, length = _HEAD.unpack_from(buf)
-                if len(buf) >= 8 + length:
-                    body = memoryview(bytes(buf[8:8 + length]))
-                    del buf[:8 + length]
-                    return kind, body
-            if deadline is not None:
-                left = deadline - time.monotonic()
-                if left <= 0 or not self._poll.poll(max(1, int(left * 1000) + 1)):
-                    if time.monotonic() >= deadline:
-                        self.kill()
-                        self._ended(f"did not answer within the step timeout of {timeout:g} s")
-                    continue
-            chunk = os.read(self._in, 1 << 16)
-            if not chunk:
-                self._ended(None)
-            buf += chunk
-
-    def _ended(self, reason: str | None) -> None:
-        """Reap the process and raise ServerGone saying how it ended."""
-        try:
-            rc = self.proc.wait(timeout=5)
-        except subprocess.TimeoutExpired:  # it closed the pipe but lives on
-            self.kill()
-            rc = self.proc.returncode
-        index = None
-        if self.died is not None:
-            how, code, at = self.died
-            index = at if at >= 0 else None
-            if how == DIED_EXCEPTION and reason is None:
-                reason = f"crashed with exception 0x{code:08x} ({_EXCEPTIONS.get(code, 'unhandled')})"
-            elif how == DIED_SIGNAL and reason is None and (rc is None or rc >= 0):  # Windows: abort()
-                reason = "was ended by abort() (SIGABRT)" if code == 22 else f"was ended by signal {code}"
-        if reason is None:
-            if rc is not None and rc < 0:
-                try:
-                    name = signal.Signals(-rc).name
-                except ValueError:
-                    name = f"signal {-rc}"
-                reason = f"was killed by {name}"
-            else:
-                reason = f"exited with code {rc}"
-        self.gone = ServerGone(reason, index)
-        raise self.gone
-
-    def stderr_tail(self, lines: int = 3, limit: int = 400) -> str:
-        """The last lines the server (and the FMU in it) wrote on standard error, on one line."""
-        try:
-            self.stderr.seek(0, os.SEEK_END)
-            size = self.stderr.tell()
-            self.stderr.seek(max(0, size - 4096))
-            text = self.stderr.read().decode("utf-8", "replace")
-        except (OSError, ValueError):
-            return ""
-        kept = [" ".join(x.split()) for x in text.splitlines() if x.strip()][-lines:]
-        out = " | ".join(kept)
-        return out if len(out) <= limit else "..." + out[-limit:]
-
-    def kill(self) -> None:
-        if self.proc.poll() is None:
-            with contextlib.suppress(OSError):
-                self.proc.kill()
-            with contextlib.suppress(subprocess.TimeoutExpired):
-                self.proc.wait(timeout=5)
-
-    def close(self, payload: bytes | None, timeout: float) -> None:
-        """Send the last batch (if the process lives), wait for it to exit, kill it if it does not."""
-        if self.gone is None and payload is not None:
-            with contextlib.suppress(ServerGone, OSError):
-                self.call(payload, timeout)
-        for f in (self.proc.stdin, self.proc.stdout):
-            with contextlib.suppress(OSError):
-                f.close()  # type: ignore[union-attr]
-        try:
-            self.proc.wait(timeout=timeout)
-        except subprocess.TimeoutExpired:
-            self.kill()
-        self.stderr.close()
-
+__all__ = ["Channel", "RemoteInstance", "RemoteState", "ServerGone", "sub", "waiting"]
 
 class _Port:
     """One (type, value references, buffer) batch the master set or reads, with its prepared requests."""
@@ -227,8 +72,8 @@ class _Port:
         self.values = values
         self.nbytes = ctypes.sizeof(values) // len(values) * size
         vr_bytes = bytes(vrs)[: 4 * size]
-        body = _HEAD.pack(code, size) + vr_bytes
-        self.set_head = _HEAD.pack(OP_SET, len(body) + self.nbytes) + body
+        body = HEAD.pack(code, size) + vr_bytes
+        self.set_head = HEAD.pack(OP_SET, len(body) + self.nbytes) + body
         self.get_op = sub(OP_GET, body)
         v = version[0]
         self.setter, self.getter = f"fmi{v}Set{access}", f"fmi{v}Get{access}"
@@ -293,13 +138,13 @@ class RemoteInstance:
                 location = "file:///" + where.replace("\\", "/").lstrip("/")
             else:
                 location = where + ("\\" if "win" in platform else "/")
-            ops = [sub(OP_LOAD, _U32.pack(int(v)) + host_path(lib).encode() + b"\0"),
-                   sub(OP_INSTANTIATE, _U32.pack(int(self.logging_on)) + b"\0".join(
+            ops = [sub(OP_LOAD, U32.pack(int(v)) + host_path(lib).encode() + b"\0"),
+                   sub(OP_INSTANTIATE, U32.pack(int(self.logging_on)) + b"\0".join(
                        s.encode() for s in (instance_name, md.guid or "", location)) + b"\0")]
             whats = [f"loading {platform}/{lib.name}", f"fmi{v}Instantiate"]
             if not isinstance(logging_on, bool) and list(logging_on):
                 cats = list(logging_on)
-                ops.append(sub(OP_DEBUG_LOGGING, _HEAD.pack(1, len(cats)) + b"".join(c.encode() + b"\0" for c in cats)))
+                ops.append(sub(OP_DEBUG_LOGGING, HEAD.pack(1, len(cats)) + b"".join(c.encode() + b"\0" for c in cats)))
                 whats.append(f"fmi{v}SetDebugLogging")
             self._run(ops, whats, f"fmi{v}Instantiate", timeout)
             self._instantiated = True
@@ -388,10 +233,10 @@ class RemoteInstance:
         var = self.info.variable(name)
         value = coerce(var, value)
         code = TYPE_CODES[(self.version, var.fmi.access)]
-        head = _HEAD.pack(code, 1) + _U32.pack(var.vr)
-        if code in _VARIABLE_SIZE:
+        head = HEAD.pack(code, 1) + U32.pack(var.vr)
+        if code in VARIABLE_SIZE:
             data = value if isinstance(value, bytes | bytearray) else str(value).encode() + b"\0"
-            return sub(OP_SET, head + _U32.pack(len(data)) + bytes(data))
+            return sub(OP_SET, head + U32.pack(len(data)) + bytes(data))
         return sub(OP_SET, head + bytes((var.fmi.ctype * 1)(value)))
 
     def set_values(self, values: dict[str, Any]) -> None:
@@ -406,13 +251,13 @@ class RemoteInstance:
         for name in names:
             var = self.info.variable(name)
             code = TYPE_CODES[(self.version, var.fmi.access)]
-            ops.append(sub(OP_GET, _HEAD.pack(code, 1) + _U32.pack(var.vr)))
+            ops.append(sub(OP_GET, HEAD.pack(code, 1) + U32.pack(var.vr)))
             kinds.append((code, var))
         out = self._call(ops, [f"getting {n}" for n in names], "getting values")
         values, at = [], 0
         for code, var in kinds:
-            if code in _VARIABLE_SIZE:
-                (length,) = _U32.unpack_from(out, at)
+            if code in VARIABLE_SIZE:
+                (length,) = U32.unpack_from(out, at)
                 data = bytes(out[at + 4:at + 4 + length])
                 at += 4 + length
                 values.append(data if code == 22 else data.decode("utf-8", "replace"))
@@ -505,7 +350,7 @@ class RemoteInstance:
             return status, 0
         at, flags = 0, 0
         if self.version == "3.0":
-            (flags,) = _U32.unpack_from(out, 0)
+            (flags,) = U32.unpack_from(out, 0)
             at = 12
         epoch = self._epoch
         for i, p in enumerate(self._prefetch, start=1):
