@@ -25,6 +25,7 @@ import ctypes
 import shutil
 import struct
 import tempfile
+import urllib.parse
 from collections import deque
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -63,6 +64,7 @@ from pvi_cosim.fmi.typed_port import TypedPort
 _WARNING, _FATAL = 1, 4
 
 __all__ = ["Channel", "RemoteInstance", "RemoteState", "ServerGone", "sub", "waiting"]
+
 
 class _Port:
     """One (type, value references, buffer) batch the master set or reads, with its prepared requests."""
@@ -120,34 +122,8 @@ class RemoteInstance:
         self._prefetch: list[_Port] = []
         self._epoch = 0
         self._c_obj = ctypes.c_void_p(id(self))
-        v = self.version[0]
         try:
-            archive.extract(info.path, Path(self._unzipdir), "FMU")
-            md = info.model_description
-            ident = md.coSimulation.modelIdentifier
-            folder = Path(self._unzipdir)
-            lib = folder / "binaries" / platform / f"{ident}{'.dll' if 'win' in platform else '.so'}"
-            if not lib.is_file():
-                raise SimulationError(f"{instance_name}: {info.path.name} has no {platform} binary "
-                                      f"(binaries/{platform}/{lib.name})", component=instance_name, time=None)
-            self._channel = Channel(argv, env, self._on_log)
-            self._run([], [], "starting the FMU server", startup_timeout)
-            resources = folder / "resources"
-            where = host_path(resources)
-            if self.version == "2.0":
-                location = "file:///" + where.replace("\\", "/").lstrip("/")
-            else:
-                location = where + ("\\" if "win" in platform else "/")
-            ops = [sub(OP_LOAD, U32.pack(int(v)) + host_path(lib).encode() + b"\0"),
-                   sub(OP_INSTANTIATE, U32.pack(int(self.logging_on)) + b"\0".join(
-                       s.encode() for s in (instance_name, md.guid or "", location)) + b"\0")]
-            whats = [f"loading {platform}/{lib.name}", f"fmi{v}Instantiate"]
-            if not isinstance(logging_on, bool) and list(logging_on):
-                cats = list(logging_on)
-                ops.append(sub(OP_DEBUG_LOGGING, HEAD.pack(1, len(cats)) + b"".join(c.encode() + b"\0" for c in cats)))
-                whats.append(f"fmi{v}SetDebugLogging")
-            self._run(ops, whats, f"fmi{v}Instantiate", timeout)
-            self._instantiated = True
+            self._instantiate(argv, env, host_path, logging_on, startup_timeout)
         except SimulationError:
             self.close()
             raise
@@ -157,6 +133,37 @@ class RemoteInstance:
                                   f"{exc}", component=instance_name, time=None, log=list(self.log)) from None
         if self.version == "2.0":
             self.fast = FastPath(self._c_obj, self._setter("Real"), self._getter("Real"), self._fast_step, 0, 0, 0)
+
+    def _instantiate(self, argv: list[str], env: dict[str, str] | None, host_path: Callable[[Path], str],
+                     logging_on: bool | Sequence[str], startup_timeout: float) -> None:
+        """Extract the FMU, start the server, load the binary and instantiate, in two round trips."""
+        assert self._unzipdir is not None
+        info, name, platform, v = self.info, self.name, self.platform, self.version[0]
+        archive.extract(info.path, Path(self._unzipdir), "FMU")
+        md = info.model_description
+        folder = Path(self._unzipdir)
+        suffix = ".dll" if "win" in platform else ".so"
+        lib = folder / "binaries" / platform / f"{md.coSimulation.modelIdentifier}{suffix}"
+        if not lib.is_file():
+            raise SimulationError(f"{name}: {info.path.name} has no {platform} binary (binaries/{platform}/{lib.name})",
+                                  component=name, time=None)
+        self._channel = Channel(argv, env, self._on_log)
+        self._run([], [], "starting the FMU server", startup_timeout)
+        where = host_path(folder / "resources")
+        if self.version == "2.0":  # a file URI; FMI 3.0 takes the folder's path with a trailing separator
+            location = "file:///" + urllib.parse.quote(where.replace("\\", "/").lstrip("/"), safe="/:")
+        else:
+            location = where + ("\\" if "win" in platform else "/")
+        ops = [sub(OP_LOAD, U32.pack(int(v)) + host_path(lib).encode() + b"\0"),
+               sub(OP_INSTANTIATE, U32.pack(int(self.logging_on)) + b"\0".join(
+                   s.encode() for s in (name, md.guid or "", location)) + b"\0")]
+        whats = [f"loading {platform}/{lib.name}", f"fmi{v}Instantiate"]
+        if not isinstance(logging_on, bool) and list(logging_on):
+            cats = list(logging_on)
+            ops.append(sub(OP_DEBUG_LOGGING, HEAD.pack(1, len(cats)) + b"".join(c.encode() + b"\0" for c in cats)))
+            whats.append(f"fmi{v}SetDebugLogging")
+        self._run(ops, whats, f"fmi{v}Instantiate", self.timeout)
+        self._instantiated = True
 
     # -- the channel -------------------------------------------------------------------------------
 
