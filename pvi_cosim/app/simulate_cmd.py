@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from pvi_cosim.core import interrupts
 from pvi_cosim.core.errors import EXIT_INTERRUPTED, EXIT_OK, EXIT_SIMULATION_FAILED, BadInput
 from pvi_cosim.core.results import RunResult
 from pvi_cosim.core.system import Component, System, VarRef
@@ -148,14 +149,23 @@ def run(args: argparse.Namespace) -> int:
         logging = True if args.fmu_log == "on" else [c.strip() for c in args.fmu_log.split(",") if c.strip()]
     out = Path(args.output) if args.output else Path(f"{path.stem}_out.csv")
     check_target(out)  # a folder, FIFO or device there: refused before the run
-    result = simulate(system, start=start, stop=stop, step=step, signals=signals,
-                      record=[f"{comp}.{n}" for n in record], output_interval=interval,
-                      tolerance=args.tolerance, fmu_logging={comp: logging}, progress=not args.quiet,
-                      step_timeout=args.step_timeout, on_timeout=lambda partial: _write(out, formats, system, comp,
-                                                                                       record, partial))
-    out = _write(out, formats, system, comp, record, result)
-    if result.status == "interrupted":
-        print(f"pvi-cosim: interrupted: {result.message} (partial results in {out})", file=sys.stderr)
+    result: RunResult | None = None
+    interrupted = False
+    try:
+        # a signal during the run only sets the flag (core.interrupts): the rows so far are written first
+        with interrupts.region("defer"):
+            result = simulate(system, start=start, stop=stop, step=step, signals=signals,
+                              record=[f"{comp}.{n}" for n in record], output_interval=interval,
+                              tolerance=args.tolerance, fmu_logging={comp: logging}, progress=not args.quiet,
+                              step_timeout=args.step_timeout,
+                              on_timeout=lambda partial: _write(out, formats, system, comp, record, partial))
+            out = _write(out, formats, system, comp, record, result)
+    except KeyboardInterrupt:
+        if result is None:
+            raise
+        interrupted = True  # held back until the files were written
+    if result.status == "interrupted" or interrupted:
+        print(f"pvi-cosim: interrupted: {result.message or 'after the run'} (partial results in {out})", file=sys.stderr)
         return EXIT_INTERRUPTED
     if not result.ok:
         print(f"pvi-cosim: error: {path}: {result.message} (partial results in {out})", file=sys.stderr)

@@ -32,7 +32,7 @@ from pathlib import Path
 from typing import Any
 
 from pvi_cosim.core import archive
-from pvi_cosim.core.errors import SimulationError
+from pvi_cosim.core.errors import BadInput, SimulationError
 from pvi_cosim.fmi.fmu import _STATUS, FastPath, FmuInfo, RealPort, coerce
 from pvi_cosim.fmi.remote_channel import (
     HEAD,
@@ -97,8 +97,6 @@ class RemoteInstance:
     folder to load; `host_path`: a path as the server sees it). `timeout` [s] bounds every call
     (instantiation and initialization too); `startup_timeout` the server's start (wine's first start
     creates its prefix). Otherwise as `FmuInstance`; use it as a context manager."""
-
-    remote = True
 
     def __init__(self, info: FmuInfo, instance_name: str, *, argv: list[str], env: dict[str, str] | None,
                  platform: str, host_path: Callable[[Path], str], logging_on: bool | Sequence[str] = False,
@@ -311,8 +309,6 @@ class RemoteInstance:
 
     def port(self, names: Sequence[str]) -> RealPort:
         """A reusable batch of FMI 2.0 Real variables (the Python loop's port)."""
-        from pvi_cosim.core.errors import BadInput
-
         for n in names:
             if self.info.variable(n).type != "Real":
                 raise BadInput(f"{self.name}.{n}: only Real variables can be connected or recorded")
@@ -330,13 +326,13 @@ class RemoteInstance:
 
     def set_real(self, port: RealPort) -> None:
         if port.size:
-            self._check(port.names, "fmi2SetReal", self.fast.set_real(*port.call_args))  # type: ignore[union-attr]
+            self._check("fmi2SetReal", self.fast.set_real(*port.call_args))  # type: ignore[union-attr]
 
     def get_real(self, port: RealPort) -> None:
         if port.size:
-            self._check(port.names, "fmi2GetReal", self.fast.get_real(*port.call_args))  # type: ignore[union-attr]
+            self._check("fmi2GetReal", self.fast.get_real(*port.call_args))  # type: ignore[union-attr]
 
-    def _check(self, _names: Any, what: str, status: int) -> None:
+    def _check(self, what: str, status: int) -> None:
         if status > _WARNING:
             raise self.fail(what, status)
 

@@ -82,11 +82,15 @@ class Channel:
         self.gone: ServerGone | None = None
         #: True while a request waits for its reply (the master's step watchdog leaves it to our timeout)
         self.busy = False
+        #: a call was abandoned before its reply: the next reply would answer it, so the process is only killed
+        self.lost = False
 
     def call(self, payload: bytes, timeout: float | None) -> tuple[int, int, memoryview]:
         """Send one batch; (sub-requests run, worst status, their outputs). ServerGone if the process ends."""
         if self.gone is not None:
             raise self.gone
+        if self.lost:
+            raise ServerGone("lost its place in the conversation (a call was interrupted) and was killed")
         self.busy = True
         _WAITING[0] += 1
         try:
@@ -109,6 +113,10 @@ class Channel:
                                  rest.rstrip(b"\0").decode("utf-8", "replace"))
                 elif kind == FRAME_DIED:
                     self.died = struct.unpack_from("<IIi", body)
+        except BaseException as exc:
+            if not isinstance(exc, ServerGone):  # e.g. a second Ctrl-C: the reply may still come, unread
+                self.lost = True
+            raise
         finally:
             self.busy = False
             _WAITING[0] -= 1
@@ -183,7 +191,9 @@ class Channel:
 
     def close(self, payload: bytes | None, timeout: float) -> None:
         """Send the last batch (if the process lives), wait for it to exit, kill it if it does not."""
-        if self.gone is None and payload is not None:
+        if self.lost:
+            self.kill()
+        elif self.gone is None and payload is not None:
             with contextlib.suppress(ServerGone, OSError):
                 self.call(payload, timeout)
         for f in (self.proc.stdin, self.proc.stdout):

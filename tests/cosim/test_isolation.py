@@ -276,3 +276,46 @@ def test_win64_only_fmu_without_wine_is_refused_with_advice(c_fmus, tmp_path, ca
     rc = main(["simulate", str(nothing), "-o", str(tmp_path / "o.csv"), "--quiet"])
     err = capsys.readouterr().err
     assert rc == 2 and "none.fmu has no binary for this platform (linux64; it has darwin64)" in err, err
+
+
+def test_ctrl_c_twice_ends_a_run_stuck_in_an_isolated_fmu(c_fmus, tmp_path):
+    """No step timeout: the first Ctrl-C asks the run to stop after the step, the second breaks the wait
+    for the server, which is then killed at once (its reply could never be matched to a request again)."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "out.csv"
+    proc = subprocess.Popen([sys.executable, "-m", "pvi_cosim", "simulate", str(c_fmus["Misbehave2"]), "--isolation",
+                             "process", "--set", "mode=4", "--step", "0.1", "--stop", "1", "-o", str(out), "--quiet"],
+                            stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 60
+    while not any(f" {proc.pid}" in line for line in _server_lines()) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    time.sleep(1.0)  # the server is inside the doStep at 0.5 that never returns
+    proc.send_signal(signal.SIGINT)
+    time.sleep(0.5)
+    t0 = time.monotonic()
+    proc.send_signal(signal.SIGINT)
+    err = proc.communicate(timeout=30)[1]
+    assert proc.returncode == 130, err
+    assert time.monotonic() - t0 < 5  # killed, not waited for
+    assert "interrupted" in err and len(err.strip().splitlines()) == 1, err
+    assert out.is_file(), err
+    assert len(out.read_text().splitlines()) == 7  # rows 0 .. 0.5
+    assert not any(f" {proc.pid}" in line for line in _server_lines())
+
+
+def _server_lines() -> list[str]:
+    """`pid cmdline` of every live FMU server (the last argument is the master's pid)."""
+    lines = []
+    for pid in filter(str.isdigit, os.listdir("/proc")):
+        try:
+            argv = Path(f"/proc/{pid}/cmdline").read_bytes().decode(errors="replace").split("\0")
+            state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+        except OSError:
+            continue
+        if any("fmuserver" in a for a in argv) and state != "Z":
+            lines.append(f"{pid} {' '.join(argv)}")
+    return lines
