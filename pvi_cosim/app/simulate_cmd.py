@@ -165,7 +165,8 @@ def run(args: argparse.Namespace) -> int:
             raise
         interrupted = True  # held back until the files were written
     if result.status == "interrupted" or interrupted:
-        print(f"pvi-cosim: interrupted: {result.message or 'after the run'} (partial results in {out})", file=sys.stderr)
+        why = result.message or "after the run"
+        print(f"pvi-cosim: interrupted: {why} (partial results in {out})", file=sys.stderr)
         return EXIT_INTERRUPTED
     if not result.ok:
         print(f"pvi-cosim: error: {path}: {result.message} (partial results in {out})", file=sys.stderr)
