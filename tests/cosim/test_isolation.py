@@ -75,6 +75,21 @@ def test_isolated_simulate_gives_the_in_process_bytes(c_fmus, tmp_path, name):
     assert not _servers_of_this_process()
 
 
+@pytest.mark.parametrize("name", ["Feedthrough2", "Feedthrough3"])
+def test_win64_builds_under_wine_give_the_linux64_bytes(c_fmus, tmp_path, name):
+    """The test FMUs' win64 DLLs (mingw-w64) in our win64 server under wine, every type, FMI 2.0 and 3.0."""
+    _wine_or_skip()
+    table = tmp_path / "in.csv"
+    table.write_text(TABLES[name])
+    outs = {}
+    for mode in ("in-process", "wine"):
+        outs[mode] = tmp_path / f"{mode}.csv"
+        assert main(["simulate", str(c_fmus[name]), "--input-file", str(table), "-o", str(outs[mode]), "--quiet",
+                     "--set", "p_string=hello", "--isolation", mode]) == 0
+    assert outs["wine"].read_bytes() == outs["in-process"].read_bytes()
+    assert len(outs["wine"].read_text().splitlines()) == 12
+
+
 def test_isolated_mixed_system_with_conversions_gives_the_in_process_bytes(c_fmus, tmp_path):
     """Three FMUs (FMI 2.0 and 3.0) with typed connections, conversions and scaling, each in its own server."""
     connections = [{"from": "c2.count", "to": "f3.i32_in"}, {"from": "f3.i32_out", "to": "f2.int_in"},
