@@ -69,12 +69,13 @@ __all__ = ["Channel", "RemoteInstance", "RemoteState", "ServerGone", "sub", "wai
 class _Port:
     """One (type, value references, buffer) batch the master set or reads, with its prepared requests."""
 
-    def __init__(self, version: str, access: str, vrs: ctypes.Array, size: int, values: ctypes.Array) -> None:
+    def __init__(self, version: str, access: str, vrs: ctypes.Array, size: int, values: ctypes.Array,
+                 n_values: int) -> None:
         code = TYPE_CODES[(version, access)]
         self.values = values
-        self.nbytes = ctypes.sizeof(values) // len(values) * size
+        self.nbytes = ctypes.sizeof(values) // len(values) * n_values
         vr_bytes = bytes(vrs)[: 4 * size]
-        body = HEAD.pack(code, size) + vr_bytes
+        body = struct.pack("<III", code, size, n_values) + vr_bytes
         self.set_head = HEAD.pack(OP_SET, len(body) + self.nbytes) + body
         self.get_op = sub(OP_GET, body)
         v = version[0]
@@ -238,7 +239,7 @@ class RemoteInstance:
         var = self.info.variable(name)
         value = coerce(var, value)
         code = TYPE_CODES[(self.version, var.fmi.access)]
-        head = HEAD.pack(code, 1) + U32.pack(var.vr)
+        head = struct.pack("<IIII", code, 1, 1, var.vr)
         if code in VARIABLE_SIZE:
             data = value if isinstance(value, bytes | bytearray) else str(value).encode() + b"\0"
             return sub(OP_SET, head + U32.pack(len(data)) + bytes(data))
@@ -256,7 +257,7 @@ class RemoteInstance:
         for name in names:
             var = self.info.variable(name)
             code = TYPE_CODES[(self.version, var.fmi.access)]
-            ops.append(sub(OP_GET, HEAD.pack(code, 1) + U32.pack(var.vr)))
+            ops.append(sub(OP_GET, struct.pack("<IIII", code, 1, 1, var.vr)))
             kinds.append((code, var))
         out = self._call(ops, [f"getting {n}" for n in names], "getting values")
         values, at = [], 0
@@ -273,15 +274,16 @@ class RemoteInstance:
                 values.append(bool(item) if var.fmi.kind == "bool" else item)
         return values
 
-    def _port(self, access: str, vrs: ctypes.Array, size: int, values: ctypes.Array) -> _Port:
+    def _port(self, access: str, vrs: ctypes.Array, size: int, values: ctypes.Array, n_values: tuple) -> _Port:
         rec = self._ports.get(id(values))
         if rec is None or rec.values is not values:
-            rec = self._ports[id(values)] = _Port(self.version, access, vrs, size, values)
+            count = _int(n_values[0]) if n_values else size  # FMI 3.0 passes nValues (arrays: > nvr)
+            rec = self._ports[id(values)] = _Port(self.version, access, vrs, size, values, count)
         return rec
 
     def _setter(self, access: str) -> Callable[..., int]:
-        def set_values(_c: Any, vrs: ctypes.Array, size: Any, values: ctypes.Array, *_n: Any) -> int:
-            rec = self._port(access, vrs, _int(size), values)
+        def set_values(_c: Any, vrs: ctypes.Array, size: Any, values: ctypes.Array, *n_values: Any) -> int:
+            rec = self._port(access, vrs, _int(size), values, n_values)
             self._pending.append(rec.set_head + bytes(values)[: rec.nbytes])
             self._pending_what.append(rec.setter)
             self._epoch += 1
@@ -290,8 +292,8 @@ class RemoteInstance:
         return set_values
 
     def _getter(self, access: str) -> Callable[..., int]:
-        def get_values(_c: Any, vrs: ctypes.Array, size: Any, values: ctypes.Array, *_n: Any) -> int:
-            rec = self._port(access, vrs, _int(size), values)
+        def get_values(_c: Any, vrs: ctypes.Array, size: Any, values: ctypes.Array, *n_values: Any) -> int:
+            rec = self._port(access, vrs, _int(size), values, n_values)
             if rec.pre_epoch == self._epoch:
                 rec.pre_epoch = -1
                 if rec.pre_status <= _WARNING:

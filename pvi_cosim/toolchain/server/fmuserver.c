@@ -338,8 +338,9 @@ static int missing(const char *what) {
     return ST_ERROR;
 }
 
+/* SET and GET: {u32 type, u32 nvr, u32 nvalues, u32 vr[nvr], values}; nvalues > nvr for FMI 3.0 arrays. */
 static int do_set(Reader *r) {
-    uint32_t type = take_u32(r), n = take_u32(r), i;
+    uint32_t type = take_u32(r), n = take_u32(r), nv = take_u32(r), i;
     const uint32_t *vr;
     void *fn;
     if (type >= T_COUNT || !TYPE_NAME[type]) return missing("this value type");
@@ -348,34 +349,34 @@ static int do_set(Reader *r) {
     if (r->bad) return ST_ERROR;
     if (!fn) return missing(TYPE_NAME[type]);
     if (type == T2_STRING || type == T3_STRING || type == T3_BINARY) {
-        const char **values = calloc(n ? n : 1, sizeof *values);
-        size_t *sizes = calloc(n ? n : 1, sizeof *sizes);
+        const char **values = calloc(nv ? nv : 1, sizeof *values);
+        size_t *sizes = calloc(nv ? nv : 1, sizeof *sizes);
         int st;
-        for (i = 0; i < n; i++) {
+        for (i = 0; i < nv; i++) {
             sizes[i] = take_u32(r);
             values[i] = take(r, sizes[i]);
         }
         if (r->bad) st = ST_ERROR;
-        else if (type == T3_BINARY) st = ((Binary3)fn)(fmu.c, vr, n, sizes, (void *)values, n);
+        else if (type == T3_BINARY) st = ((Binary3)fn)(fmu.c, vr, n, sizes, (void *)values, nv);
         else {
             /* strings arrive with their NUL */
             st = fmu.version == 2 ? ((Values)fn)(fmu.c, vr, n, (void *)values)
-                                  : ((Values3)fn)(fmu.c, vr, n, (void *)values, n);
+                                  : ((Values3)fn)(fmu.c, vr, n, (void *)values, nv);
         }
         free(values);
         free(sizes);
         return st;
     }
     {
-        const void *values = take(r, TYPE_SIZE[type] * n);
+        const void *values = take(r, TYPE_SIZE[type] * nv);
         if (r->bad) return ST_ERROR;
         return fmu.version == 2 ? ((Values)fn)(fmu.c, vr, n, (void *)values)
-                                : ((Values3)fn)(fmu.c, vr, n, (void *)values, n);
+                                : ((Values3)fn)(fmu.c, vr, n, (void *)values, nv);
     }
 }
 
 static int do_get(Reader *r) {
-    uint32_t type = take_u32(r), n = take_u32(r), i;
+    uint32_t type = take_u32(r), n = take_u32(r), nv = take_u32(r), i;
     const uint32_t *vr;
     void *fn;
     int st;
@@ -385,13 +386,13 @@ static int do_get(Reader *r) {
     if (r->bad) return ST_ERROR;
     if (!fn) return missing(TYPE_NAME[type]);
     if (type == T2_STRING || type == T3_STRING || type == T3_BINARY) {
-        const char **values = calloc(n ? n : 1, sizeof *values);
-        size_t *sizes = calloc(n ? n : 1, sizeof *sizes);
-        if (type == T3_BINARY) st = ((Binary3)fn)(fmu.c, vr, n, sizes, (void *)values, n);
+        const char **values = calloc(nv ? nv : 1, sizeof *values);
+        size_t *sizes = calloc(nv ? nv : 1, sizeof *sizes);
+        if (type == T3_BINARY) st = ((Binary3)fn)(fmu.c, vr, n, sizes, (void *)values, nv);
         else st = fmu.version == 2 ? ((Values)fn)(fmu.c, vr, n, (void *)values)
-                                   : ((Values3)fn)(fmu.c, vr, n, (void *)values, n);
+                                   : ((Values3)fn)(fmu.c, vr, n, (void *)values, nv);
         if (st <= ST_WARNING) {
-            for (i = 0; i < n; i++) {
+            for (i = 0; i < nv; i++) {
                 uint32_t len = type == T3_BINARY ? (uint32_t)sizes[i] : (values[i] ? (uint32_t)strlen(values[i]) : 0);
                 emit(&len, 4);
                 if (len) emit(values[i], len);
@@ -402,10 +403,10 @@ static int do_get(Reader *r) {
         return st;
     }
     {
-        size_t bytes = TYPE_SIZE[type] * n;
+        size_t bytes = TYPE_SIZE[type] * nv;
         reserve(bytes);
         st = fmu.version == 2 ? ((Values)fn)(fmu.c, vr, n, out_buf + out_len)
-                              : ((Values3)fn)(fmu.c, vr, n, out_buf + out_len, n);
+                              : ((Values3)fn)(fmu.c, vr, n, out_buf + out_len, nv);
         if (st <= ST_WARNING) out_len += bytes;
         return st;
     }
