@@ -485,11 +485,13 @@ static int do_step(Reader *r) {
 }
 
 static int do_state(uint32_t op, Reader *r) {
-    uint64_t handle = 0;
-    const void *p = op == OP_GET_STATE ? take(r, 0) : take(r, 8);
+    uint64_t handle = 0; /* GET_STATE answers one; SET_STATE and FREE_STATE name one */
     int st;
-    if (r->bad) return ST_ERROR;
-    if (p && op != OP_GET_STATE) memcpy(&handle, p, 8);
+    if (op != OP_GET_STATE) {
+        const void *p = take(r, 8);
+        if (r->bad) return ST_ERROR;
+        memcpy(&handle, p, 8);
+    }
     if (op == OP_GET_STATE) {
         size_t i;
         if (!fmu.get_state) return missing("get FMU state");
