@@ -36,6 +36,7 @@ from pvi_cosim.core.errors import BadInput, SimulationError
 from pvi_cosim.fmi.fmu import _STATUS, FastPath, FmuInfo, RealPort, coerce
 from pvi_cosim.fmi.remote_channel import (
     HEAD,
+    OP_BOOLEAN_STATUS,
     OP_DEBUG_LOGGING,
     OP_DO_STEP,
     OP_ENTER_INIT,
@@ -62,6 +63,7 @@ from pvi_cosim.fmi.remote_channel import (
 from pvi_cosim.fmi.typed_port import TypedPort
 
 _WARNING, _FATAL = 1, 4
+_FMI2_TERMINATED = 3  # fmi2StatusKind
 
 __all__ = ["Channel", "RemoteInstance", "RemoteState", "ServerGone", "sub", "waiting"]
 
@@ -384,6 +386,17 @@ class RemoteInstance:
         if flags & 2:
             raise self.fail(f"{call} asked to terminate the simulation")
         self.time = t + h
+
+    def terminated(self) -> bool:
+        """fmi2GetBooleanStatus(fmi2Terminated): after a discarded doStep, whether the FMU ended the
+        simulation (False when it cannot say)."""
+        try:
+            out = self._call([sub(OP_BOOLEAN_STATUS, U32.pack(_FMI2_TERMINATED))], ["fmi2GetBooleanStatus"],
+                             "fmi2GetBooleanStatus")
+        except SimulationError:
+            self._failed = False  # the question failed, not the FMU's step
+            return False
+        return bool(U32.unpack_from(out)[0])
 
     def initialize(self, start: float, stop: float | None, parameters: dict[str, Any],
                    inputs: dict[str, Any] | None = None, tolerance: float | None = None) -> None:

@@ -42,7 +42,7 @@
 
 enum { OP_BATCH = 100, OP_LOAD = 1, OP_INSTANTIATE, OP_DEBUG_LOGGING, OP_SETUP_EXPERIMENT, OP_ENTER_INIT,
        OP_EXIT_INIT, OP_SET, OP_GET, OP_DO_STEP, OP_GET_STATE, OP_SET_STATE, OP_FREE_STATE, OP_TERMINATE,
-       OP_FREE, OP_QUIT };
+       OP_FREE, OP_QUIT, OP_BOOLEAN_STATUS };
 enum { FRAME_REPLY = 1, FRAME_LOG = 2, FRAME_DIED = 3 };
 enum { ST_OK = 0, ST_WARNING = 1, ST_ERROR = 3 };
 /* How the process is ending, in a DIED frame {u32 how, u32 code, i32 sub-request running or -1}. */
@@ -97,6 +97,7 @@ typedef struct {
     int (*get_state)(void *, void **);
     int (*set_state)(void *, void *);
     int (*free_state)(void *, void **);
+    int (*boolean_status2)(void *, int, int *);
     void *set[T_COUNT];
     void *get[T_COUNT];
 } Fmu;
@@ -234,6 +235,7 @@ static int load(int version, const char *path) {
         *(void **)&fmu.get_state = symbol("fmi2GetFMUstate");
         *(void **)&fmu.set_state = symbol("fmi2SetFMUstate");
         *(void **)&fmu.free_state = symbol("fmi2FreeFMUstate");
+        *(void **)&fmu.boolean_status2 = symbol("fmi2GetBooleanStatus");
         for (t = 0; t < 4; t++) {
             snprintf(name, sizeof name, "fmi2Set%s", access2[t]);
             fmu.set[t] = symbol(name);
@@ -550,6 +552,18 @@ static int run_one(uint32_t op, Reader *r, int *quit) {
         fmu.c = NULL;
         return ST_OK;
     case OP_QUIT: *quit = 1; return ST_OK;
+    case OP_BOOLEAN_STATUS: { /* fmi2GetBooleanStatus(kind): e.g. fmi2Terminated after a discarded step */
+        uint32_t kind = take_u32(r);
+        int value = 0, st;
+        if (r->bad) return ST_ERROR;
+        if (fmu.version != 2 || !fmu.boolean_status2) return missing("fmi2GetBooleanStatus");
+        st = fmu.boolean_status2(fmu.c, (int)kind, &value);
+        {
+            uint32_t v = value ? 1u : 0u;
+            emit(&v, 4);
+        }
+        return st;
+    }
     default: server_log("unknown request %u", op); return ST_ERROR;
     }
 }
