@@ -382,10 +382,15 @@ class RemoteInstance:
             self.in_step = False
         call = f"fmi{self.version[0]}DoStep({t:.6g}, {h:.6g})"
         if status > _WARNING:
-            raise self.fail(call, status)
+            raise self.step_error(t, h, status)
         if flags & 2:
             raise self.fail(f"{call} asked to terminate the simulation")
         self.time = t + h
+
+    def step_error(self, t: float, h: float, status: int) -> SimulationError:
+        """The error of a doStep from `t` over `h` that returned `status` (as FmuInstance's)."""
+        self.time = t
+        return self.fail(f"fmi{self.version[0]}DoStep({t:.6g}, {h:.6g})", status)
 
     def terminated(self) -> bool:
         """fmi2GetBooleanStatus(fmi2Terminated): after a discarded doStep, whether the FMU ended the
