@@ -118,6 +118,7 @@ def test_200_runs_leak_no_descriptors_folders_threads_or_libraries(tmp_path, tes
     capsys.readouterr()
     fds0, libs0, threads0 = len(os.listdir("/proc/self/fd")), _deleted_libraries(), threading.active_count()
     abandoned0, rss0 = len(fmu_module._ABANDONED), _rss_kb()
+    children0 = set(_children())  # earlier tests' processes (a dask cluster, say) are not ours to count
 
     for i in range(200):
         one(i)
@@ -130,7 +131,7 @@ def test_200_runs_leak_no_descriptors_folders_threads_or_libraries(tmp_path, tes
     assert fds1 <= fds0
     assert not list(private.iterdir()), "extracted FMU folders left behind"
     assert threads1 <= threads0, "watchdog threads left running"
-    assert not _children(), "FMU server processes left running"
+    assert set(_children()) <= children0, "FMU server processes left running"
     # Every instance's library is unloaded except those of FMUs that reported fmi2Fatal, which the
     # standard forbids freeing: a Python FMU's linux64 binary is two files, the shim and the export
     # layer it loads (docs/fmu-hosts.md), so two mapped copies each.
