@@ -112,6 +112,8 @@ class RemoteInstance:
         self.logging_on = bool(logging_on)
         self.time = 0.0
         self.in_step = False
+        #: the call in progress outside stepping (the step watchdog reads it; a remote unit's own timeout ends it)
+        self.in_call: str | None = None
         self.timeout = timeout
         self.fast: FastPath | None = None
         self._unzipdir: str | None = tempfile.mkdtemp(prefix="pvi-fmu-")

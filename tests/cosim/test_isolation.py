@@ -2,7 +2,7 @@
 
 The same runs in our process and out of it must give the same CSV bytes (every FMI 2.0 and 3.0 type,
 conversions, a pythonfmu plant, the C kernel's Real-only path against the Python loop it falls back
-to); an FMU that crashes, aborts, exits or hangs (tests/fmus/c/fmi2/Misbehave2) must end the run with
+to); an FMU that crashes, aborts, exits or hangs (tests/fmus/c/fmi2/Crash2) must end the run with
 exit 1 and one line naming the component, the FMU, what happened, the call and the time, with the rows
 up to the last completed step written and no server process left; a once-per-process FMU
 (tests/fmus/c/fmi2/Once2) runs twice when isolated and is refused, naming the flag, when not.
@@ -173,12 +173,12 @@ CRASHES = [(1, "was killed by SIGSEGV"), (2, "was killed by SIGABRT"), (3, "exit
 @pytest.mark.parametrize(("mode", "what"), CRASHES, ids=["segfault", "abort", "exit"])
 def test_crash_in_do_step_ends_the_run_in_one_line(c_fmus, tmp_path, capsys, mode, what):
     out = tmp_path / "out.csv"
-    rc = main(["simulate", str(c_fmus["Misbehave2"]), "--isolation", "process", "--set", f"mode={mode}",
+    rc = main(["simulate", str(c_fmus["Crash2"]), "--isolation", "process", "--set", f"mode={mode}",
                "--step", "0.1", "--stop", "1", "-o", str(out), "--quiet", "--fmu-log"])
     err = capsys.readouterr().err
     assert rc == 1
     assert len(err.strip().splitlines()) == 1, err
-    assert f"Misbehave2: Misbehave2.fmu: its server process {what} in fmi2DoStep at t = 0.5 s" in err
+    assert f"Crash2: Crash2.fmu: its server process {what} in fmi2DoStep at t = 0.5 s" in err
     assert f"misbehaving now: mode {mode} in fmi2DoStep at t=0.5" in err  # the FMU's last log line
     times = np.loadtxt(out, delimiter=",", skiprows=1)[:, 0]
     assert times[-1] == 0.5 and len(times) == 6  # every step that completed: 0 .. 0.5
@@ -193,15 +193,15 @@ def test_crash_in_do_step_ends_the_run_in_one_line(c_fmus, tmp_path, capsys, mod
 def test_hang_ends_the_run_after_the_step_timeout(c_fmus, tmp_path, capsys, monkeypatch, where, extra, call):
     """The step watchdog (which would end this very process) leaves a waiting server call to its own timeout."""
     if where == "instantiate":
-        monkeypatch.setenv("PVI_TEST_MISBEHAVE_INSTANTIATE", "4")
+        monkeypatch.setenv("PVI_TEST_CRASH_INSTANTIATE", "4")
     out = tmp_path / "out.csv"
-    rc = main(["simulate", str(c_fmus["Misbehave2"]), "--isolation", "process", *extra, "--step", "0.1",
+    rc = main(["simulate", str(c_fmus["Crash2"]), "--isolation", "process", *extra, "--step", "0.1",
                "--stop", "1", "-o", str(out), "--quiet", "--step-timeout", "1"])
     err = capsys.readouterr().err
     assert rc == 1
     assert len(err.strip().splitlines()) == 1, err
     assert "its server process did not answer within the step timeout of 1 s" in err and call in err, err
-    assert "Misbehave2: mode 4" in err  # what the FMU printed on stderr before it hung
+    assert "Crash2: mode 4" in err  # what the FMU printed on stderr before it hung
     rows = out.read_text().splitlines()
     assert len(rows) == {"step": 7, "initialization": 1, "instantiate": 1}[where]
     assert not _servers_of_this_process()
@@ -268,7 +268,7 @@ def test_win64_only_native_controller_gives_the_linux64_bytes_under_wine(tmp_pat
 def test_win64_crash_under_wine_is_reported(c_fmus, tmp_path, capsys):
     _wine_or_skip()
     out = tmp_path / "out.csv"
-    rc = main(["simulate", str(c_fmus["Misbehave2"]), "--isolation", "wine", "--set", "mode=1", "--step", "0.1",
+    rc = main(["simulate", str(c_fmus["Crash2"]), "--isolation", "wine", "--set", "mode=1", "--step", "0.1",
                "--stop", "1", "-o", str(out), "--quiet"])
     err = capsys.readouterr().err
     assert rc == 1 and len(err.strip().splitlines()) == 1, err
@@ -302,7 +302,7 @@ def test_ctrl_c_twice_ends_a_run_stuck_in_an_isolated_fmu(c_fmus, tmp_path):
     import time
 
     out = tmp_path / "out.csv"
-    proc = subprocess.Popen([sys.executable, "-m", "pvi_cosim", "simulate", str(c_fmus["Misbehave2"]), "--isolation",
+    proc = subprocess.Popen([sys.executable, "-m", "pvi_cosim", "simulate", str(c_fmus["Crash2"]), "--isolation",
                              "process", "--set", "mode=4", "--step", "0.1", "--stop", "1", "-o", str(out), "--quiet"],
                             stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 60

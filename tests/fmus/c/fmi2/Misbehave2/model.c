@@ -1,51 +1,42 @@
-/* Misbehaves on purpose, for the crash-isolation tests: in the first step that starts at or after
- * `at_time` (or, with phase = 1, in fmi2ExitInitializationMode) it does what `mode` says:
- * 1 writes through a null pointer (SIGSEGV; an access violation on Windows), 2 calls abort(),
- * 3 calls exit(3), 4 hangs (sleeps forever). PVI_TEST_MISBEHAVE_INSTANTIATE=<mode> in the environment
- * makes it misbehave inside fmi2Instantiate instead, where no parameter can reach it yet.
- * Until then y = u + t. It logs (when logging is on) and prints to stderr what it is about to do. */
-#define NVR 6
+/* An FMU that misbehaves on request, for pvi-cosim's crash-safety tests (#25).
+ * `mode` picks the misbehaviour, `at` the step (0-based) at which a doStep one strikes:
+ *   1 exit(0) in doStep          2 segfault in fmi2Terminate   3 hang in fmi2Terminate
+ *   4 chdir("/") in doStep       5 ANSI escapes in its log     6 abort() in fmi2FreeInstance
+ *   7 SIGKILL itself in doStep */
+#define NVR 4
 #define GUID "{pvi-cosim-test-misbehave2-1}"
-#ifdef _WIN32
-__declspec(dllimport) void __stdcall Sleep(unsigned long ms); /* kernel32; windows.h would take GUID */
-#define SLEEP_A_WHILE() Sleep(1000)
-#else
+#define MODEL_END_HOOKS
+#include <signal.h>
 #include <unistd.h>
-#define SLEEP_A_WHILE() sleep(1)
-#endif
 #include "frame.h"
 
-enum { U, Y, AT_TIME, MODE, PHASE, DONE_INIT };
-static int *volatile nowhere = NULL;
+enum { Y = 0, MODE = 1, AT = 2, STEPS = 3 };
 
-static void misbehave(Inst *m, int mode, const char *where) {
-    if (mode <= 0) return;
-    flog(m, fmi2OK, "logEvents", "misbehaving now: mode %d in %s at t=%g", mode, where, m->time);
-    fprintf(stderr, "Misbehave2: mode %d in %s at t=%g\n", mode, where, m->time);
-    fflush(stderr);
-    if (mode == 1) *nowhere = 1;
-    if (mode == 2) abort();
-    if (mode == 3) exit(3);
-    if (mode == 4) for (;;) SLEEP_A_WHILE();
-}
-
-static void model_start(Inst *m) {
-    const char *env = getenv("PVI_TEST_MISBEHAVE_INSTANTIATE");
-    m->r[U] = 0.0; m->r[Y] = 0.0; m->r[AT_TIME] = 0.5;
-    m->i[MODE] = 0; m->i[PHASE] = 0; m->i[DONE_INIT] = 0;
-    if (env && *env) misbehave(m, atoi(env), "fmi2Instantiate");
-}
-
-static void model_calc(Inst *m) {
-    if (!m->i[DONE_INIT]) {
-        m->i[DONE_INIT] = 1;
-        if (m->i[PHASE] == 1) misbehave(m, m->i[MODE], "fmi2ExitInitializationMode");
-    }
-    m->r[Y] = m->r[U] + m->time;
-}
+static void model_start(Inst *m) { m->r[Y] = 0; m->i[MODE] = 0; m->i[AT] = 0; m->i[STEPS] = 0; }
+static void model_calc(Inst *m) { (void)m; }
 
 static int model_step(Inst *m, double t, double h) {
-    (void)h;
-    if (m->i[PHASE] == 0 && t >= m->r[AT_TIME] - 1e-9) misbehave(m, m->i[MODE], "fmi2DoStep");
+    int k = m->i[STEPS]++;
+    m->r[Y] = t + h;
+    if (k != m->i[AT]) return 0;
+    switch (m->i[MODE]) {
+    case 1: exit(0);
+    case 4: if (chdir("/") != 0) return 1; break;
+    case 5:
+        if (m->cb.logger) m->cb.logger(m->cb.componentEnvironment, m->name, fmi2Warning, "logEvents",
+                                       "\x1b[2J\x1b]0;owned\x07\x1b[31mred alert\x1b[0m");
+        return 1;
+    case 7: raise(SIGKILL); break;
+    default: break;
+    }
     return 0;
+}
+
+static void model_terminate(Inst *m) {
+    if (m->i[MODE] == 2) raise(SIGSEGV);
+    if (m->i[MODE] == 3) for (;;) sleep(1);
+}
+
+static void model_free(Inst *m) {
+    if (m->i[MODE] == 6) abort();
 }
