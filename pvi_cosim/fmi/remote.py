@@ -204,7 +204,9 @@ class RemoteInstance:
             msg += f"; FMU logging is off (--fmu-log or `fmu_logging: {{{self.name}: on}}` shows its messages)"
         if err:
             msg += f"; its stderr: {err}"
-        return SimulationError(msg, component=self.name, time=self.time, log=list(self.log))
+        err = SimulationError(msg, component=self.name, time=self.time, log=list(self.log))
+        err.server_gone = True  # type: ignore[attr-defined] # a failed run (exit 1) even before its first row
+        return err
 
     def _call(self, ops: list[bytes], whats: list[str], main: str) -> memoryview:
         """Run `ops`; raise the instance's error for the first that fails."""

@@ -22,6 +22,8 @@ HERE = Path(__file__).parent
 HEADERS = Path(fmpy.__file__).parent / "c-code"
 PLATFORM = {"2.0": "linux64", "3.0": "x86_64-linux"}
 WIN64 = {"2.0": "win64", "3.0": "x86_64-windows"}
+#: models that call POSIX (chdir, raise(SIGKILL), sleep): no win64 DLL
+POSIX_ONLY = {"Misbehave2"}
 
 
 def compiler() -> str | None:
@@ -52,7 +54,7 @@ def build(model_dir: Path, out_dir: Path, *, linux: bool = True) -> Path:
     ident = cs.attrib["modelIdentifier"]
     frame = model_dir.parent
     sources = [model_dir / "model.c", HERE / "stubs.c"]
-    win_cc = cross_compiler()
+    win_cc = cross_compiler() if model_dir.name not in POSIX_ONLY else None
     digest = hashlib.sha256(f"win64={win_cc is not None}:linux={linux}".encode())
     for f in [*sources, frame / "frame.h", model_dir / "modelDescription.xml"]:
         digest.update(f.read_bytes())
