@@ -113,11 +113,7 @@ def _cmd_export_fmu(args: argparse.Namespace) -> int:
     from pvi_cosim.scenario.schema import Scenario
 
     scenario = Scenario.load(Path(args.scenario), args.set)
-    print(export_container_fmu(scenario, _export_case(scenario, args.case), Path(args.output)))
-    if scenario.model.experiment.algorithm != "jacobi":
-        print("pvi-cosim: note: the container couples its FMUs Jacobi-style (one step of delay around the loop); "
-              "it reproduces experiment.algorithm: jacobi, not " + scenario.model.experiment.algorithm,
-              file=sys.stderr)
+    print(export_container_fmu(scenario, _export_case(scenario, args.case), Path(args.output), native=args.native))
     return EXIT_OK
 
 
@@ -146,19 +142,27 @@ PASSTHROUGH = {
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
     from pvi_cosim.app.sweep import FINAL_STATUSES, run_sweep
+    from pvi_cosim.app.sweep_cluster import TlsFiles
     from pvi_cosim.app.sweepfile import Sweep
 
     sweep = Sweep.load(Path(args.sweep))
     out_dir = Path(args.out) if args.out else Path("results") / "sweeps" / sweep.name
+    tls = TlsFiles(args.tls_ca_file, args.tls_cert, args.tls_key)
     run = run_sweep(sweep, out_dir, scheduler=args.scheduler, workers=args.workers, progress=not args.quiet,
                     keep_series=args.keep_series, plots=not args.no_plots, connect_timeout=args.connect_timeout,
-                    dashboard=args.dashboard)
+                    dashboard=args.dashboard, tls=tls)
     counts = ", ".join(f"{k} {v}" for k, v in sorted(run.counts().items()))
-    print(f"sweep {run.sweep}: {len(run.rows)} points ({run.ran} run now, {run.skipped} already done): {counts}")
+    retried = f"; {run.retried} re-run after their worker died" if run.retried else ""
+    print(f"sweep {run.sweep}: {len(run.rows)} points ({run.ran} run now, {run.skipped} already done{retried}): "
+          f"{counts}")
+    print(f"  {run.wall_time_s:.1f} s wall; this process's peak memory {run.peak_rss_mb:.0f} MB")
     for path in run.files:
         print(f"  {path}")
     for row in [r for r in run.rows if r["status"] not in ("ok", "pending")][:5]:
         print(f"  point {row['index']} {row['status']}: {row['reason']}")
+    if run.lost is not None:
+        print(f"pvi-cosim: error: {run.lost}", file=sys.stderr)
+        return EXIT_SIMULATION_FAILED
     if run.interrupted:
         print("pvi-cosim: interrupted; the same command continues with the points not yet run", file=sys.stderr)
         return EXIT_INTERRUPTED
@@ -197,7 +201,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a scenario value, e.g. experiment.stop=2 (repeatable)")
     p.add_argument("--case", action="append", default=[], metavar="NAME", help="run only this case (repeatable)")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--quiet", action="store_true", help="no progress bar, no line per case (the table stays)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     p.add_argument("--scenario", dest="scenario_file", metavar="FILE",
                    help="for an .ssp: take disturbances, experiment, record, limits, analysis from this YAML")
@@ -231,6 +235,9 @@ def build_parser() -> argparse.ArgumentParser:
             p.add_argument("--self-contained", action="store_true",
                            help="put the disturbance signals into the archive as a signal-source FMU: "
                                 "no system inputs, any SSP tool runs the experiment (docs/ssp.md)")
+        else:
+            p.add_argument("--native", action="store_true",
+                           help="refuse FMUs that need Python: the closed loop is one Python-free FMU (docs/ssp.md)")
         p.set_defaults(func=func)
 
     for name, (module, text) in PASSTHROUGH.items():
@@ -244,6 +251,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scheduler", metavar="ADDRESS", help="use a running dask cluster (default: a local one)")
     p.add_argument("--connect-timeout", type=float, default=30.0, metavar="SECONDS",
                    help="give up connecting to --scheduler after this long (default: 30)")
+    for flag, what in (("--tls-ca-file", "the cluster's CA certificate (PEM)"),
+                       ("--tls-cert", "this client's certificate (PEM; may hold the key too)"),
+                       ("--tls-key", "this client's private key (PEM)")):
+        p.add_argument(flag, metavar="FILE", help=f"with --scheduler tls://...: {what}")
     p.add_argument("--dashboard", action="store_true",
                    help="start the local cluster's dask dashboard on 127.0.0.1 (off by default)")
     p.add_argument("--workers", type=int, metavar="N", help="local worker processes (default: one per core)")
@@ -264,6 +275,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
+    from pvi_cosim.io.run_record import set_command_line
+
+    set_command_line(["pvi-cosim", *argv])  # what run.json records
     parser = build_parser()
     if argv[:1] and argv[0] in PASSTHROUGH:
         # These have their own argparse; hand them every option unchanged (argparse.REMAINDER would not).

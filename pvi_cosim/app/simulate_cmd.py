@@ -1,4 +1,5 @@
-"""`pvi-cosim simulate FMU`: one FMU through our master, as `fmpy simulate` does.
+"""`pvi-cosim simulate FMU`: one FMU through our master, as `fmpy simulate` does (co-simulation, or
+model exchange under our solver: `--interface`, `--solver`, `--relative-tolerance`).
 
 A user can try a vendor FMU before wiring it into a scenario: the grid defaults to the FMU's
 DefaultExperiment, inputs come from a table file (the `table` disturbance's semantics, columns
@@ -19,7 +20,7 @@ import numpy as np
 
 from pvi_cosim.core.errors import EXIT_INTERRUPTED, EXIT_OK, EXIT_SIMULATION_FAILED, BadInput
 from pvi_cosim.core.results import RunResult
-from pvi_cosim.core.system import Component, System, VarRef
+from pvi_cosim.core.system import INTERFACES, SOLVER_METHODS, Component, SolverOptions, System, VarRef
 from pvi_cosim.core.timegrid import TimeGrid
 from pvi_cosim.cosim.case_files import case_files, remove_rows
 from pvi_cosim.cosim.master import simulate
@@ -58,9 +59,20 @@ class _Values(argparse.Action):
         setattr(namespace, self.dest, [*(getattr(namespace, self.dest) or []), *items])
 
 
+_FMPY_TYPES = {"cosimulation": "co-simulation", "modelexchange": "model-exchange"}
+
+
+def _interface(text: str) -> str:
+    value = _FMPY_TYPES.get(text.lower(), text.lower())
+    if value not in INTERFACES:
+        raise argparse.ArgumentTypeError(f"{text!r} is not one of {', '.join(INTERFACES)}")
+    return value
+
+
 def add_parser(sub: Any, epilog: str) -> None:
     """`simulate`'s options; each of fmpy simulate's names is an alias where it means the same (docs/cli.md)."""
-    p = sub.add_parser("simulate", help="run one FMU (FMI 2.0 or 3.0 co-simulation) as fmpy simulate does",
+    p = sub.add_parser("simulate", help="run one FMU (FMI 2.0 or 3.0, co-simulation or model exchange) as fmpy "
+                       "simulate does",
                        epilog=epilog)
     p.add_argument("fmu", metavar="FMU", nargs="?", help="the .fmu file")
     p.add_argument("--start", "--start-time", type=float, dest="start",
@@ -79,8 +91,17 @@ def add_parser(sub: Any, epilog: str) -> None:
                    help="set a parameter or start value (repeatable)")
     p.add_argument("--start-values", nargs="+", action=_Values, pairs=True, dest="set", metavar="NAME VALUE",
                    help="as fmpy: name-value pairs, the same as --set NAME=VALUE for each")
-    p.add_argument("--tolerance", "--relative-tolerance", type=float, dest="tolerance",
-                   help="relative tolerance for the FMU's solver (default: DefaultExperiment tolerance)")
+    p.add_argument("--tolerance", "--relative-tolerance", type=float, dest="tolerance", metavar="RTOL",
+                   help="relative tolerance for the FMU's solver, or for ours with model exchange "
+                   "(default: DefaultExperiment tolerance, else 1e-6 for model exchange)")
+    p.add_argument("--interface", "--fmi-type", type=_interface, default="auto", dest="interface",
+                   metavar="{auto,co-simulation,model-exchange}",
+                   help="which interface runs (default auto: co-simulation when the FMU has it); fmpy's "
+                   "CoSimulation / ModelExchange are accepted")
+    p.add_argument("--solver", type=str.lower, choices=SOLVER_METHODS, default="cvode",
+                   help="model exchange: CVode (default) or the fixed-step euler / rk4 (docs/model-exchange.md)")
+    p.add_argument("--max-step", type=float, metavar="S",
+                   help="model exchange: CVode's largest step, or the euler / rk4 step (default: the step)")
     p.add_argument("--fmu-log", "--fmi-logging", nargs="?", const="on", action=_Values, dest="fmu_log",
                    metavar="CATEGORIES",
                    help="switch the FMU's logging on (optionally only these comma-separated categories)")
@@ -164,12 +185,20 @@ def run(args: argparse.Namespace) -> int:
               for name, refs in inputs.items()}
     units = {key: info.units for targets in routes.values() for key, _ in targets}
     signals = table_signals(sources, routes, grid.points(), "--input-file", units) if inputs else {}
-    # default: every output a CSV column can hold (String and Binary outputs are left out)
-    record = args.record if args.record else [n for n in info.names("output")
-                                              if info.variables[n].fmi.recordable and not info.variables[n].array]
-    for name in record:
-        info.variable(name)
-    system = System([Component(comp, path, params, isolation=args.isolation)], [], inputs)
+    # default: every output a CSV column can hold (String and Binary outputs are left out; an array
+    # output is one column per element, y[1], y[2], ...)
+    record = args.record if args.record else [n for n in info.names("output") if info.variables[n].fmi.recordable]
+    columns = [e for name in record for e in info.variable(name).element_names()]
+    try:
+        info.interface(args.interface)
+    except BadInput as exc:
+        raise BadInput(f"--interface: {str(exc).partition(': ')[2]}: use --interface auto") from None
+    if args.max_step is not None and not args.max_step > 0:
+        raise BadInput(f"--max-step: {args.max_step!r} must be > 0")
+    solver = SolverOptions(method=args.solver, rtol=args.tolerance, max_step=args.max_step)
+    system = System([Component(comp, path, params, interface=args.interface, solver=solver,
+                               isolation=args.isolation)],
+                    [], inputs)
     if args.step_timeout is not None and not (0 < args.step_timeout <= 86400):
         raise BadInput(f"--step-timeout: {args.step_timeout:g} is not a number of seconds in (0, 86400]")
     formats = parse_formats(args.format) if args.format is not None else None  # refused before the run
@@ -185,19 +214,25 @@ def run(args: argparse.Namespace) -> int:
         check_target(out)  # a folder, FIFO, link there: refused before the run
         refuse_inputs([out], [path, args.input_file])
     written: list[Path] = []
+    from pvi_cosim.app.records import simulate_record
+
+    # OUT.run.json beside the result (none for -o -): written once the result is
+    run_record = None if to_stdout else simulate_record(out, path, {
+        "start": start, "stop": stop, "step": step, "output_interval": interval, "tolerance": args.tolerance,
+        "set": list(args.set), "input_file": args.input_file, "record": record, "formats": formats})
 
     def save(result: RunResult) -> None:
         # called by the master before it terminates and frees the FMU (cosim.case_files)
-        columns = {n: result.columns.get(f"{comp}.{n}", np.zeros(0)) for n in record}
-        own = RunResult(time=result.time, columns=columns)
+        own = RunResult(time=result.time,
+                        columns={n: result.columns.get(f"{comp}.{n}", np.zeros(0)) for n in columns})
         if to_stdout:
             csv_writer(own)(sys.stdout)
             sys.stdout.flush()
         elif formats is None:
             written.append(write_csv(out, own))
         else:
-            described = describe_columns(system, [f"{comp}.{n}" for n in record])
-            named = [dataclasses.replace(c, name=n) for n, c in zip(record, described, strict=True)]
+            described = describe_columns(system, [f"{comp}.{n}" for n in columns])
+            named = [dataclasses.replace(c, name=n) for n, c in zip(columns, described, strict=True)]
             written.extend(write_files(out, formats, comp, own.time, own.columns, named))
 
     rows = None if to_stdout else out.with_name(f"{out.stem}.partial.npy")  # every row on disk as it comes
@@ -216,6 +251,11 @@ def run(args: argparse.Namespace) -> int:
         raise BadInput(f"{path}: {result.message}")  # nothing ran: the FMU cannot be instantiated here
     if not written and not to_stdout:
         save(result)
+    if run_record is not None:
+        run_record.add_files(written)
+        run_record.case(comp, status=result.status, message=result.message, rows=int(len(result.time)),
+                        wall_time_s=round(result.wall_time_s, 3), files=[p.name for p in written])
+        run_record.finish(result.status)
     shown = "standard output" if to_stdout else (written[0] if len(written) == 1 else out.with_suffix(".*"))
     out = shown  # type: ignore[assignment]
     if result.status == "interrupted":
@@ -224,6 +264,8 @@ def run(args: argparse.Namespace) -> int:
     if not result.ok:
         print(f"pvi-cosim: error: {path}: {result.message} (partial results in {out})", file=sys.stderr)
         return EXIT_SIMULATION_FAILED
+    if result.status == "finished_early":
+        print(f"pvi-cosim: note: {path}: finished early: {result.message}", file=sys.stderr)
     if not args.quiet:
         print(f"{path.name}: {len(result.time)} rows, {result.wall_time_s:.3g} s -> {out}",
               file=sys.stderr if to_stdout else sys.stdout)

@@ -15,6 +15,7 @@ import numpy as np
 
 from pvi_cosim.core.system import VarRef
 from pvi_cosim.core.timegrid import TimeGrid
+from pvi_cosim.cosim.algorithms import Action
 from pvi_cosim.cosim.observers.typed_recorder import TypedRecorder
 from pvi_cosim.cosim.plan import port_names
 from pvi_cosim.cosim.validate import Checked
@@ -30,7 +31,8 @@ TypedFeed = tuple[memoryview, memoryview, int]
 
 @dataclass
 class TypedPlan:
-    algorithm: str
+    #: one base step: the algorithm's actions (op, index into `order`), `pvi_cosim.cosim.algorithms`
+    schedule: list[Action]
     order: list[str]
     grid: TimeGrid
     inst: dict[str, FmuInstance]
@@ -43,12 +45,16 @@ class TypedPlan:
     finite: list[tuple[str, memoryview, int]]
     #: limited outputs: (name, view, index, low, high)
     ranges: list[tuple[str, memoryview, int, float, float]]
+    #: per component: base steps per communication step (multi-rate)
+    every: dict[str, int]
 
 
 def needs_typed(checked: Checked) -> bool:
-    """True unless every FMU is FMI 2.0 and every variable the run touches is a Real copied as is."""
+    """True unless every FMU is FMI 2.0 co-simulation and every variable the run touches is a Real copied as is."""
     if any(info.version != "2.0" for info in checked.infos.values()):
         return True
+    if any(checked.infos[c.name].interface(c.interface) == "model-exchange" for c in checked.system.components):
+        return True  # a model-exchange unit steps through its solver, not a C doStep
     if any(c.convert is not None or c.scale is not None for c in checked.connections):
         return True
     refs = [*[c.source for c in checked.connections], *[c.target for c in checked.connections],
@@ -88,14 +94,20 @@ def build_typed_plan(checked: Checked, inst: dict[str, FmuInstance]) -> TypedPla
             dv, di, dt = slot(in_port, ref)
             feeds[ref.component].append((memoryview(signal_array(checked.signals[name], dt)), dv, di))
     grid = checked.grid
-    recorder = TypedRecorder([(str(r), *slot(out_port, r)) for r in checked.record],
-                             list(checked.signals.items()), grid.n_steps, checked.stride, grid.start, grid.step)
+    sources = []
+    for r in checked.record:  # an array: one column per element, y[1], y[2], ...
+        v, i, t = slot(out_port, r)
+        elements = checked.infos[r.component].variable(r.variable).element_names()
+        sources += [(f"{r.component}.{e}", v, i + j, t) for j, e in enumerate(elements)]
+    recorder = TypedRecorder(sources, list(checked.signals.items()), grid.n_steps, checked.stride, grid.start,
+                             grid.step)
     finite = []
     for c in checked.order:
         for name in out_names[c]:
             v, i, t = out_port[c].slot(name)
             if t.kind == "float":
-                finite.append((f"{c}.{name}", v, i))
+                elements = checked.infos[c].variable(name).element_names()
+                finite += [(f"{c}.{e}", v, i + j) for j, e in enumerate(elements)]
     ranges = [(str(r), *slot(out_port, r)[:2], lo, hi) for r, (lo, hi) in checked.limits.items()]
-    return TypedPlan(checked.spec.algorithm, checked.order, grid, inst, in_port, out_port, copies, feeds,
-                     recorder, finite, ranges)
+    return TypedPlan(checked.algorithm.schedule(len(checked.order)), checked.order, grid, inst, in_port, out_port,
+                     copies, feeds, recorder, finite, ranges, checked.every)

@@ -40,7 +40,8 @@ def binary_platforms(info: FmuInfo) -> list[str]:
     stat = info.path.stat()
     key = (str(info.path.resolve()), stat.st_mtime_ns, stat.st_size)
     if key not in _PLATFORMS:
-        ident = info.model_description.coSimulation.modelIdentifier
+        md = info.model_description
+        ident = (md.coSimulation or md.modelExchange).modelIdentifier
         found: list[str] = []
         with archive.open_archive(info.path, "FMU") as zf:
             for name in zf.namelist():
@@ -86,11 +87,15 @@ def isolation_modes(system: System, infos: dict[str, FmuInfo], wine_available: b
         key = f"{prefix}components.{comp.name}"
         if requested is not None and requested not in MODES:
             raise BadInput(f"{key}.isolation: {requested!r} is not one of {', '.join(MODES)}")
+        me = info.interface(comp.interface) != "co-simulation"
+        if requested not in (None, "in-process") and me:
+            raise BadInput(f"{key}.isolation: {requested}: a Model Exchange unit runs in our process only (its "
+                           "solver calls the FMU many times a step); use its co-simulation interface or no isolation")
         modes[comp.name] = isolation_mode(requested, info, wine_available, key)
-        if modes[comp.name] != "in-process" or not info.model_description.coSimulation \
-                .canBeInstantiatedOnlyOncePerProcess:
+        part = info.model_description.coSimulation or info.model_description.modelExchange
+        if modes[comp.name] != "in-process" or not part.canBeInstantiatedOnlyOncePerProcess:
             continue
-        identity = (info.model_description.guid or "", info.model_description.coSimulation.modelIdentifier)
+        identity = (info.model_description.guid or "", part.modelIdentifier)
         if identity in in_process:
             raise BadInput(f"{key}: {info.path.name} declares canBeInstantiatedOnlyOncePerProcess=\"true\" and "
                            f"components.{in_process[identity]} already instantiates it in this process; give "

@@ -32,7 +32,7 @@ from pathlib import Path
 from typing import Any
 
 from pvi_cosim.core import archive
-from pvi_cosim.core.errors import BadInput, SimulationError
+from pvi_cosim.core.errors import BadInput, FinishedEarly, SimulationError
 from pvi_cosim.fmi.fmu import _STATUS, FastPath, FmuInfo, RealPort, coerce
 from pvi_cosim.fmi.remote_channel import (
     HEAD,
@@ -62,7 +62,7 @@ from pvi_cosim.fmi.remote_channel import (
 )
 from pvi_cosim.fmi.typed_port import TypedPort
 
-_WARNING, _FATAL = 1, 4
+_WARNING, _DISCARD, _FATAL = 1, 2, 4
 _FMI2_TERMINATED = 3  # fmi2StatusKind
 
 __all__ = ["Channel", "RemoteInstance", "RemoteState", "ServerGone", "sub", "waiting"]
@@ -324,10 +324,10 @@ class RemoteInstance:
 
     def typed_port(self, names: Sequence[str]) -> TypedPort:
         """A reusable batch of variables of any scalar type (the typed loop's port)."""
-        variables = [(n, (v := self.info.variable(n)).vr, v.fmi) for n in names]
+        variables = [(n, (v := self.info.variable(n)).vr, v.fmi, v.size) for n in names]
         prefix = f"fmi{self.version[0]}"
         functions: dict[str, Any] = {}
-        for _, _, t in variables:
+        for _, _, t, _ in variables:
             functions[f"{prefix}Set{t.access}"] = self._setter(t.access)
             functions[f"{prefix}Get{t.access}"] = self._getter(t.access)
         return TypedPort(self.version, self._c_obj, functions, variables, lambda f: f)
@@ -384,17 +384,28 @@ class RemoteInstance:
             status, flags = self._step(t, h)
         finally:
             self.in_step = False
-        call = f"fmi{self.version[0]}DoStep({t:.6g}, {h:.6g})"
         if status > _WARNING:
             raise self.step_error(t, h, status)
-        if flags & 2:
-            raise self.fail(f"{call} asked to terminate the simulation")
         self.time = t + h
+        if flags & 2:
+            raise self.ended(t, h)
 
     def step_error(self, t: float, h: float, status: int) -> SimulationError:
-        """The error of a doStep from `t` over `h` that returned `status` (as FmuInstance's)."""
+        """The error of a doStep from `t` over `h` that returned `status`, as FmuInstance's: `FinishedEarly`
+        for an FMI 2.0 fmi2Discard whose fmi2GetBooleanStatus(fmi2Terminated) is true, else the failure."""
         self.time = t
-        return self.fail(f"fmi{self.version[0]}DoStep({t:.6g}, {h:.6g})", status)
+        call = f"fmi{self.version[0]}DoStep({t:.6g}, {h:.6g})"
+        if status == _DISCARD and self.version == "2.0" and self.terminated():
+            return FinishedEarly(f"{self.name}: {call} returned discard with fmi2Terminated: the FMU ended the "
+                                 f"simulation at t = {t:.6g} s", component=self.name, time=t, log=list(self.log))
+        return self.fail(call, status)
+
+    def ended(self, t: float, h: float) -> FinishedEarly:
+        """What an FMI 3.0 doStep from `t` over `h` that set terminateSimulation raises."""
+        self.time = t + h
+        return FinishedEarly(f"{self.name}: fmi3DoStep({t:.6g}, {h:.6g}) set terminateSimulation: the FMU ended "
+                             f"the simulation at t = {t + h:.6g} s", component=self.name, time=t + h,
+                             log=list(self.log))
 
     def terminated(self) -> bool:
         """fmi2GetBooleanStatus(fmi2Terminated): after a discarded doStep, whether the FMU ended the

@@ -30,7 +30,8 @@ from pydantic import (
 
 from pvi_cosim.core.errors import BadInput
 from pvi_cosim.core.limits import MAX_DEPTH, name_problem, number_problem, whole_steps
-from pvi_cosim.core.system import Component, Connection, System, VarRef
+from pvi_cosim.core.system import Component, Connection, SolverOptions, System, VarRef
+from pvi_cosim.core.timegrid import TimeGrid, rate
 from pvi_cosim.fmi.fmu import FmuInfo
 from pvi_cosim.fmi.roles import check_role
 from pvi_cosim.scenario import extends, metric_inputs
@@ -78,12 +79,25 @@ def _check_ref(value: str) -> str:
     return value
 
 
+class SolverModel(_Strict):
+    method: Literal["cvode", "euler", "rk4"] = Field(default="cvode", description="the integrator of a "
+                                                     "model-exchange component (docs/model-exchange.md)")
+    rtol: Annotated[Finite, Field(gt=0)] | None = None
+    atol: Annotated[Finite, Field(gt=0)] | None = None
+    max_step: Annotated[Finite, Field(gt=0)] | None = None
+
+
 class ComponentModel(_Strict):
     fmu: str = Field(min_length=1, description="built-in FMU name or path to a .fmu (relative to the file)")
+    interface: Literal["auto", "co-simulation", "model-exchange"] = Field(
+        default="auto", description="auto: co-simulation when the FMU has it, else model exchange")
+    solver: SolverModel = Field(default_factory=SolverModel, description="model exchange only")
     role: Literal["plant", "controller", "levelling"] | None = Field(
         default=None, description="checked by roles.check_role")
     map: dict[str, str] = Field(default_factory=dict, description="role variable name -> the FMU's name")
     parameters: dict[str, Scalar] = Field(default_factory=dict)
+    step: float | None = Field(default=None, gt=0, allow_inf_nan=False,
+                               description="its communication step [s]: a whole multiple of experiment.step")
     isolation: Literal["in-process", "process", "wine"] | None = Field(
         default=None, description="where the FMU runs: our process, a server process of ours, or the win64 "
         "binary under wine (default: our process, or wine for an FMU with win64 binaries only)")
@@ -581,6 +595,7 @@ class Scenario:
         self.model = model
         self.path = path
         self.where = str(path)
+        self.overrides: list[str] = []
 
     @classmethod
     def load(cls, path: Path | str, overrides: list[str] | None = None) -> Scenario:
@@ -600,6 +615,7 @@ class Scenario:
         except ValidationError as exc:
             raise format_validation(str(path), exc, model=ScenarioModel) from None
         scenario = cls(model, path)
+        scenario.overrides = list(overrides or [])  # as given: run.json records them
         scenario._check_structure()
         return scenario
 
@@ -632,6 +648,12 @@ class Scenario:
                 raise BadInput(f"{self.where}: saturation.{key}.window: {sat.window:g} s is shorter than one "
                                "recorded sample; give at least the record interval")
         interval, step = m.record.interval, m.experiment.step
+        for name, comp in m.components.items():
+            if comp.step is not None:
+                try:
+                    rate(comp.step, TimeGrid.of(m.experiment.start, m.experiment.stop, step), f"components.{name}.step")
+                except BadInput as exc:
+                    raise BadInput(f"{self.where}: {exc}") from None
         if interval is not None:
             stride = round(interval / step)
             if stride < 1 or abs(stride * step - interval) > 1e-9 * interval:
@@ -748,7 +770,10 @@ class Scenario:
                     fmu_value, key = overlay[name].fmu, f"cases.{case}.components.{name}.fmu"
                     params = {}  # a replaced FMU does not inherit parameters meant for another
                 params.update(overlay[name].parameters)
-            components.append(Component(name, self.resolve_fmu(fmu_value, key), params, isolation=comp.isolation))
+            components.append(Component(name, self.resolve_fmu(fmu_value, key), params, comp.step,
+                                        interface=comp.interface,
+                                        solver=SolverOptions(**comp.solver.model_dump()),
+                                        isolation=comp.isolation))
         connections = [Connection(VarRef.parse(c.source), VarRef.parse(c.to), c.convert, c.scale)
                        for c in m.connections]
         inputs = {s: [VarRef.parse(r) for r in refs] for s, refs in m.inputs.routes().items()}

@@ -18,8 +18,13 @@ class Var:
     causality: str  # parameter, input, output
     start: float | int | bool | None = None  # None for a calculated output
     unit: str | None = None
-    variability: str = "continuous"  # parameter: fixed or tunable; Real input/output: continuous
+    variability: str = "continuous"  # parameter: fixed or tunable; Real input/output/local: continuous
     description: str = ""
+    #: a local that is the time derivative of the continuous state of this name (model exchange)
+    derivative: str | None = None
+    #: output: the inputs it reads directly, without a doStep (FMI `dependencies`). The C models
+    #: compute their outputs in doStep, so none does.
+    reads: tuple[str, ...] = ()
 
 
 def _p(name: str, start: float, unit: str, description: str, *, tunable: bool = False) -> Var:
@@ -34,12 +39,27 @@ def _out(name: str, unit: str, description: str) -> Var:
     return Var(name, "Real", "output", None, unit, "continuous", description)
 
 
+def _state(name: str, unit: str, description: str) -> Var:
+    return Var(name, "Real", "local", None, unit, "continuous", description)
+
+
+def _der(state: str, unit: str) -> Var:
+    return Var(f"der({state})", "Real", "local", None, unit, "continuous", f"time derivative of {state}",
+               derivative=state)
+
+
 @dataclass(frozen=True)
 class NativeModel:
     name: str
     source: str  # C file under fmus/native/
     description: str
     variables: tuple[Var, ...]
+
+    @property
+    def states(self) -> list[str]:
+        """The continuous states, in the order of their derivatives (fmi2GetContinuousStates' order);
+        a model with states has a model-exchange interface beside its co-simulation one."""
+        return [v.derivative for v in self.variables if v.derivative is not None]
 
 
 PLANT = NativeModel(
@@ -50,11 +70,11 @@ PLANT = NativeModel(
         _p("mass", 87.0, "kg", "payload mass"),
         _p("A_eff", 2.518e-3, "m2", "effective piston area"),
         _p("V_0", 2.978e-4, "m3", "chamber volume at static equilibrium"),
-        _p("p_0", 3.51e5, "Pa", "static absolute chamber pressure"),
+        _p("p_0", 4.52325e5, "Pa", "static absolute chamber pressure (3.51 bar gauge)"),
         _p("R_air", 286.9, "J/(kg.K)", "gas constant of air"),
         _p("T_air", 288.1, "K", "gas temperature"),
         _p("kappa", 1.4, "1", "polytropic exponent of the linearized chamber"),
-        _p("k_membrane", 26100.0, "N/m", "diaphragm stiffness (calibrated default)", tunable=True),
+        _p("k_membrane", 23080.0, "N/m", "diaphragm stiffness (calibrated default)", tunable=True),
         _p("c_membrane", 89.0, "N.s/m", "diaphragm viscous damping (calibrated default)", tunable=True),
         _p("tau_valve", 0.005, "s", "servo-valve time constant", tunable=True),
         _p("K_valve", 1e-4, "kg/(s.V)", "servo-valve flow gain", tunable=True),
@@ -100,6 +120,17 @@ PLANT = NativeModel(
         _out("F_membrane", "N", "force of the diaphragm on the payload"),
         _out("m_air", "kg", "air mass in the chamber"),
         _out("z_rel", "m", "payload height above the base, z_payload - z_base (the levelling sensor's quantity)"),
+        # Model exchange only (docs/model-exchange.md): the sensor chain's sample period (co-simulation samples
+        # at every doStep) and the six continuous states with their derivatives.
+        _p("T_sample", 1e-3, "s", "model exchange: sample period of the sensor chain and ADC (time events)"),
+        _state("x_s", "m", "state: payload displacement"),
+        _state("v_s", "m/s", "state: payload velocity"),
+        _state("p_s", "Pa", "state: chamber pressure minus p_0"),
+        _state("q_s", "kg/s", "state: valve mass flow"),
+        _state("dm_s", "kg", "state: air mass minus the equilibrium mass"),
+        _state("Fh_s", "N", "state: Dahl hysteresis force"),
+        _der("x_s", "m/s"), _der("v_s", "m/s2"), _der("p_s", "Pa/s"), _der("q_s", "kg/s2"), _der("dm_s", "kg/s"),
+        _der("Fh_s", "N/s"),
     ),
 )
 
@@ -146,7 +177,8 @@ SIGNAL_SOURCE = NativeModel(
 
 
 def _c_name(v: Var) -> str:
-    return {"Real": "R_", "Integer": "I_", "Boolean": "B_"}[v.type] + v.name
+    name = f"der_{v.derivative}" if v.derivative is not None else v.name
+    return {"Real": "R_", "Integer": "I_", "Boolean": "B_"}[v.type] + name
 
 
 def _by_type(model: NativeModel, kind: str) -> list[Var]:
@@ -165,7 +197,8 @@ def value_references(model: NativeModel) -> dict[str, int]:
 def header(model: NativeModel, fmi: int = 2, guid: str | None = None) -> str:
     """The generated C header: names, GUID, the FMI API header, enums of value references, start values and
     kinds per variable; for FMI 3.0 also the map from the (type-unique) value references to them."""
-    kinds = {"parameter": {"fixed": "K_FIXED", "tunable": "K_TUNABLE"}, "input": "K_INPUT", "output": "K_OUTPUT"}
+    kinds = {"parameter": {"fixed": "K_FIXED", "tunable": "K_TUNABLE"}, "input": "K_INPUT", "output": "K_OUTPUT",
+             "local": "K_LOCAL"}
 
     def kind(v: Var) -> str:
         k = kinds[v.causality]
@@ -178,7 +211,11 @@ def header(model: NativeModel, fmi: int = 2, guid: str | None = None) -> str:
     if guid is not None:
         lines.append(f'#define MODEL_GUID "{guid}"')
     lines.append(f'#define FMI_COMMON "fmi{fmi}_common.h"')
-    lines.append("enum { K_FIXED, K_TUNABLE, K_INPUT, K_OUTPUT };")
+    lines.append("enum { K_FIXED, K_TUNABLE, K_INPUT, K_OUTPUT, K_LOCAL };")
+    if model.states:
+        # the model-exchange interface: ME_NX states, in the order of the ModelStructure's derivatives
+        lines.append("#define MODEL_HAS_ME 1")
+        lines.append(f"#define ME_NX {len(model.states)}")
     for kind_name, ctype, suffix in (("Real", "double", "REAL"), ("Integer", "int", "INT"),
                                      ("Boolean", "int", "BOOL")):
         vs = _by_type(model, kind_name)

@@ -19,7 +19,7 @@ def test_bench_quick_writes_json(tmp_path: Path, capsys: pytest.CaptureFixture[s
     assert set(doc) >= {"rows", "ratios"}
     names = [r["name"] for r in doc["rows"]]
     for prefix in ("a) ours, pythonfmu, [controller, plant]", "a) ours, pythonfmu, [plant, controller]",
-                   "b) libcosim", "d) plain Python loop"):
+                   "b) libcosim", "d) plain Python loop", "t) as a), typed path"):
         assert any(n.startswith(prefix) for n in names), (prefix, names)
     for row in doc["rows"]:
         assert set(row) == {"name", "us_per_step", "realtime_factor", "peak_rss_mb"}
@@ -27,10 +27,16 @@ def test_bench_quick_writes_json(tmp_path: Path, capsys: pytest.CaptureFixture[s
             assert math.isfinite(row[key]) and row[key] > 0, (row["name"], key, row[key])
         # the realtime factor is the step (1 ms) over the time per step
         assert row["realtime_factor"] == pytest.approx(1e3 / row["us_per_step"], rel=1e-9)
-    assert set(doc["ratios"]) == {"ours_vs_libcosim", "ours_vs_plain_loop", "native_vs_ours"}
+    # native_vs_ecos_native only with the optional peers installed (pip install .[peers])
+    assert set(doc["ratios"]) - {"native_vs_ecos_native"} == {"ours_vs_libcosim", "ours_vs_plain_loop",
+                                                              "native_vs_ours", "typed_vs_kernel_pythonfmu",
+                                                              "typed_vs_kernel_native"}
     has_native = any(n.startswith("e)") for n in names)
+    if has_native:  # the native plant through both of its interfaces, side by side
+        assert any(n.startswith("f) ") for n in names) and any(n.startswith("f') ") for n in names), names
+        assert doc["notes"]["native_me_cost_vs_cs"] > 0
     for key, value in doc["ratios"].items():
-        if key == "native_vs_ours" and not has_native:
+        if key in ("native_vs_ours", "typed_vs_kernel_native") and not has_native:
             assert value is None
         else:
             assert math.isfinite(value) and value > 0, (key, value)
@@ -40,19 +46,22 @@ def test_bench_quick_writes_json(tmp_path: Path, capsys: pytest.CaptureFixture[s
     assert doc["formats"]["mf4_read_one_channel"]["peak_mb"] > 0
     # the plain loop computes what the master computes
     assert doc["notes"]["a_vs_d_max_rel_diff_a_p"] <= 1e-12
+    # every row but ours was checked against our master in its coupling before it was timed
+    checked = doc["notes"]["agreement"]
+    assert {n[:2] for n in checked} >= {"b)", "d)"} and all(v <= 1e-9 for v in checked.values()), checked
     assert doc["notes"]["a_max_abs_a_p"] > 1.0  # the blow (peak 2.2 m/s2) is in the compared record
-    # units out of process (#23): rows f and g, h with wine, and the bare round trip of the channel
+    # units out of process (#23): rows x and y, z with wine, and the bare round trip of the channel
     from pvi_cosim.toolchain import native, server
 
     wine = server.wine() is not None and native.cross_compiler() is not None
-    for prefix in ("f) ours, pythonfmu, the plant in a server process",
-                   "g) ours, native C FMUs, the plant in a server process", *(["h) "] if wine else [])):
+    for prefix in ("x) ours, pythonfmu, the plant in a server process",
+                   "y) ours, native C FMUs, the plant in a server process", *(["z) "] if wine else [])):
         assert any(n.startswith(prefix) for n in names), (prefix, names)
     trips = doc["server_round_trip_us"]
     assert isinstance(trips["linux64"], float) and trips["linux64"] > 0
     assert isinstance(trips["win64"], float) if wine else isinstance(trips["win64"], str)
     text = capsys.readouterr().out
-    assert "ratios" in text and "where a step of (a) goes" in text
+    assert "ratios" in text and "where a step of (a) goes" in text and "coupling of each row" in text
 
 
 def test_bench_rejects_bad_stop(capsys: pytest.CaptureFixture[str]) -> None:

@@ -334,3 +334,18 @@ def _server_lines() -> list[str]:
         if any("fmuserver" in a for a in argv) and state != "Z":
             lines.append(f"{pid} {' '.join(argv)}")
     return lines
+
+
+@pytest.mark.parametrize(("name", "extra"), [("Terminate2", []), ("Terminate3", []),
+                                             ("Array3", ["--record", "y", "n", "--stop", "0.3"])])
+def test_termination_and_arrays_out_of_process_as_in_process(c_fmus, tmp_path, capsys, name, extra):
+    """fmi2Discard + fmi2Terminated and FMI 3.0 terminateSimulation end the run early (exit 0, a note), and
+    FMI 3.0 array outputs are one column per element, through the server as in our process."""
+    outs = {}
+    for mode in ("in-process", "process"):
+        outs[mode] = tmp_path / f"{mode}.csv"
+        assert main(["simulate", str(c_fmus[name]), "--stop", "1", "--step", "0.1", *extra, "-o", str(outs[mode]),
+                     "--quiet", "--isolation", mode]) == 0
+        err = capsys.readouterr().err
+        assert ("finished early" in err) == name.startswith("Terminate"), err
+    assert outs["process"].read_bytes() == outs["in-process"].read_bytes()

@@ -12,7 +12,7 @@ from pvi_cosim.design import calibrate as cal
 pm = cal.plant_module()
 KD, CD = float(pm.DEFAULTS["k_d"]), float(pm.DEFAULTS["c_d"])
 
-#: What passive_figures gives for the calibrated defaults (k_d = 26100 N/m, c_d = 89 N s/m),
+#: What passive_figures gives for the calibrated defaults (k_d = 23080 N/m, c_d = 89 N s/m),
 #: seed 1, measured when the defaults were set (docs/calibration.md, results table).
 FIT = {
     "transmissibility_peak": 9.8114,
@@ -37,7 +37,7 @@ def figures() -> dict[str, float]:
 
 
 def test_defaults_are_the_calibrated_values():
-    assert (KD, CD) == (26100.0, 89.0)
+    assert (KD, CD) == (23080.0, 89.0)
     assert pm.DEFAULTS["hyst_force"] == 0.0  # hysteresis stays off: the fit does not use it
 
 
@@ -115,4 +115,24 @@ def test_calibrate_api_short_run():
     assert res.cost <= cal.objective(26000.0, 90.0)
     assert set(res.figures) >= set(cal.PAPER)
     assert "transmissibility_peak" in res.table()
-    assert res.natural_frequency == pytest.approx(math.sqrt((10462.17 + res.k_d) / 87) / (2 * math.pi), rel=1e-4)
+    assert res.natural_frequency == pytest.approx(math.sqrt((13482.34 + res.k_d) / 87) / (2 * math.pi), rel=1e-4)
+
+
+def test_calibrate_returns_a_point_it_evaluated(monkeypatch):
+    """The fit's result is a point the objective saw, with the cost it gave there, and the start is
+    evaluated exactly. The objective here is 0 at the start (26000, 80) and 1 everywhere else: the old
+    code evaluated exp(log(start)), which for these two values misses the start by 2-8 ulps whichever
+    way a faithful log rounds (checked with 60-digit decimals), so it never found the 0, on any CPU."""
+    start = (26000.0, 80.0)
+    seen: list[tuple[float, float]] = []
+
+    def fake(kd: float, cd: float, **_: object) -> float:
+        seen.append((kd, cd))
+        return 0.0 if (kd, cd) == start else 1.0 + abs(kd - start[0]) / start[0] + abs(cd - start[1]) / start[1]
+
+    monkeypatch.setattr(cal, "objective", fake)
+    monkeypatch.setattr(cal, "passive_figures", lambda kd, cd, **_: dict.fromkeys(cal.PAPER, 1.0))
+    res = cal.calibrate(start, maxiter=6)
+    assert seen[0] == start
+    assert (res.k_d, res.c_d) == start and res.cost == 0.0
+    assert (res.k_d, res.c_d, res.cost) in res.history

@@ -50,7 +50,7 @@
 
 - id: libcosim-drops-disturbance
   file: pvi_cosim/engines/libcosim.py
-  old: "buf[:] = table[i]"
+  old: "buf[:] = table[k]"
   new: "buf[:] = table[0]"
   why: the libcosim engine feeds the disturbance inputs' first value forever (the blow never arrives)
   tests:
@@ -128,9 +128,9 @@
     - tests/analysis/test_stability.py::test_stable_range_at_1ms_is_the_hand_loops
 
 - id: master-sampled-as-jacobi
-  file: pvi_cosim/cosim/kernel/__init__.py
-  old: "int(algorithm == \"jacobi\")"
-  new: "int(algorithm in (\"jacobi\", \"sampled\"))"
+  file: pvi_cosim/cosim/algorithms.py
+  old: "return [(op, i) for i in range(n_units) for op in (INPUTS, STEP, OUTPUTS)]"
+  new: "return [(op, i) for op in (INPUTS, STEP, OUTPUTS) for i in range(n_units)]"
   why: a one-step extra delay in the master (the sampled loop steps on last step's commands)
   fast: true
   tests:
@@ -147,8 +147,8 @@
 
 - id: kernel-skips-last-chunk
   file: pvi_cosim/cosim/kernel/__init__.py
-  old: "        while k < n_steps:"
-  new: "        while k + CHUNK <= n_steps:"
+  old: "        while struct.k < k_end:"
+  new: "        while struct.k + CHUNK <= k_end:"
   why: the C kernel's driver stops before the last, partial chunk
   fast: true
   tests:
@@ -200,8 +200,24 @@
 
 - id: container-input-not-held
   file: pvi_cosim/io/container.py
-  old: "times = np.concatenate([[t[0] - (t[1] - t[0])], np.repeat(t, 2)[:-1]])"
-  new: "times = np.concatenate([[t[0] - (t[1] - t[0])], np.repeat(t, 2)[1:]])"
-  why: the container FMU's input table shifted by half a sample pair (the value after each grid time comes a step late)
+  old: "times = np.repeat(t, 2)[1:]"
+  new: "times = np.repeat(t, 2)[:-1] + (t[1] - t[0])"
+  why: the container FMU's input table a step late (signal[k-1] held over [t_k, t_k+1))
   tests:
     - tests/io/test_ssp.py::test_passive_container_fmu_is_the_exact_passive_response
+
+- id: container-initial-outputs-not-passed
+  file: pvi_cosim/toolchain/container/pvicontainer.c
+  old: "fmi2Status s = get_outputs(c, &c->inner[c->order[k]]);"
+  new: "fmi2Status s = fmi2OK;"
+  why: the container's first step sees the inner outputs' start values, not the initial outputs (what fmpy's runtime did)
+  tests:
+    - "tests/io/test_container.py::test_container_equals_our_master_bit_for_bit[hammer-sampled-2]"
+
+- id: shim-reads-host-python-variables
+  file: pvi_cosim/toolchain/shim/pvishim.c
+  old: "py.PyConfig_InitIsolatedConfig(&config);"
+  new: "py.PyConfig_InitIsolatedConfig(&config); config.isolated = 0; config.use_environment = 1;"
+  why: the embedded Python reads the host's PYTHONPATH again (a broken encodings there aborts the host)
+  tests:
+    - "tests/toolchain/test_c_host.py::test_host_python_variables_are_ignored[PYTHONPATH]"

@@ -1,5 +1,6 @@
-"""Build the C test FMUs of this folder (FMI 2.0 in fmi2/, FMI 3.0 in fmi3/) with gcc, and their win64
-binaries with the mingw-w64 cross compiler when it is installed.
+"""Build the C test FMUs of this folder (FMI 2.0 in fmi2/, FMI 3.0 in fmi3/; model
+exchange in fmi2me/ and fmi3me/, whose model bodies in me/ both versions share) with gcc, and the
+co-simulation ones' win64 binaries with the mingw-w64 cross compiler when it is installed.
 
 Each model folder holds `model.c` and `modelDescription.xml`; the frame of its FMI version
 (`frame.h`) and `stubs.c` supply the rest of the API. The headers are fmpy's (`fmpy/c-code`).
@@ -50,20 +51,22 @@ def build(model_dir: Path, out_dir: Path, *, linux: bool = True) -> Path:
     md = ET.parse(model_dir / "modelDescription.xml").getroot()
     version = md.attrib["fmiVersion"]
     cs = md.find("CoSimulation")
-    assert cs is not None, model_dir
-    ident = cs.attrib["modelIdentifier"]
+    me = md.find("ModelExchange")
+    assert cs is not None or me is not None, model_dir
+    ident = (cs if cs is not None else me).attrib["modelIdentifier"]
     frame = model_dir.parent
-    sources = [model_dir / "model.c", HERE / "stubs.c"]
-    win_cc = cross_compiler() if model_dir.name not in POSIX_ONLY else None
+    # the FMI 2.0 model-exchange frame (fmi2me/) defines every function fmpy resolves: no stubs
+    sources = [model_dir / "model.c"] if cs is None and version == "2.0" else [model_dir / "model.c", HERE / "stubs.c"]
+    win_cc = cross_compiler() if model_dir.name not in POSIX_ONLY and cs is not None else None
     digest = hashlib.sha256(f"win64={win_cc is not None}:linux={linux}".encode())
-    for f in [*sources, frame / "frame.h", model_dir / "modelDescription.xml"]:
+    for f in [*sources, frame / "frame.h", model_dir / "modelDescription.xml", *sorted((HERE / "me").glob("*.h"))]:
         digest.update(f.read_bytes())
     fmu = out_dir / ident / f"{digest.hexdigest()[:12]}" / f"{ident}.fmu"
     if fmu.is_file():
         return fmu
     with tempfile.TemporaryDirectory() as tmp:
         flags = ["-O1", "-std=gnu99", "-Wall", "-Werror", *(["-DFMI3"] if version == "3.0" else []),
-                 f"-I{frame}", f"-I{HEADERS}", *map(str, sources)]
+                 *(["-DME_FRAME"] if cs is None else []), f"-I{frame}", f"-I{HEADERS}", *map(str, sources)]
         libs = []
         if linux:
             libs.append((Path(tmp) / f"{ident}.so", f"binaries/{PLATFORM[version]}/{ident}.so"))
