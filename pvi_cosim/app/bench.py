@@ -20,6 +20,9 @@ Rows (hammer scenario, TDC case, L = 1 ms; the two-FMU system of `two_fmu_doc`, 
   p) peers when installed (`pvi_cosim.app.bench_peers`: Ecos).
 Each row's plant acceleration is checked against ours in the same coupling before its time counts
 (`agreement`), and the output states each row's coupling (`COUPLING`).
+  x) (a) with the pythonfmu plant in a server process of ours (`isolation: process`);
+  y) (e) with the native plant in a server process; z) (e) with the native controller's win64 DLL
+   in our win64 server under wine (`isolation: wine`; skipped without wine or mingw-w64).
 """
 
 from __future__ import annotations
@@ -216,6 +219,34 @@ def _native3_run(stop: float) -> tuple[dict, Any]:
                                                f"components.controller.fmu={built['NativeTdc']}"], "ours")
 
 
+def _round_trips(n: int = 5000) -> dict[str, Any]:
+    """Wall time of one request and its reply to an FMU server (an empty batch: the channel alone),
+    median of 5 repeats of n; for the linux64 server and, with wine, the win64 one."""
+    from pvi_cosim.fmi.remote import OP_QUIT, Channel, sub
+    from pvi_cosim.toolchain import server
+
+    out: dict[str, Any] = {}
+    for platform in ("linux64", "win64"):
+        try:
+            argv, env = server.command(platform)
+        except Exception as exc:  # noqa: BLE001 - no wine or no cross compiler: say why
+            out[platform] = str(exc)
+            continue
+        channel = Channel(argv, env, lambda *_: None)
+        try:
+            channel.call(b"", 120.0)
+            reps = []
+            for _ in range(5):
+                t0 = time.perf_counter()
+                for _ in range(n):
+                    channel.call(b"", None)
+                reps.append((time.perf_counter() - t0) / n * 1e6)
+            out[platform] = float(np.median(reps))
+        finally:
+            channel.close(sub(OP_QUIT), 10.0)
+    return out
+
+
 def _call_costs(n: int = 20000) -> list[dict[str, Any]]:
     """Cost of each FMI call of a step against the Python it runs inside the FMU.
 
@@ -307,6 +338,8 @@ def _worker(args: argparse.Namespace) -> int:
             np.save(args.save, next(v for k, v in result.columns.items() if k in ("plant.a_p", "plant.acc_payload")))
     elif args.worker == "native3":
         out, result = _native3_run(args.stop)
+    elif args.worker == "roundtrip":
+        out = {"round_trip_us": _round_trips()}
     else:
         raise SystemExit(f"unknown worker {args.worker}")
     out["self_maxrss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
@@ -448,6 +481,9 @@ COUPLING = {
     "f)": "sampled, as a)",
     "f'": "sampled, as a); the plant integrated by CVode between the communication points",
     "p)": "Jacobi, as j) (Ecos's fixed-step algorithm)",
+    "x)": "sampled, as a); the plant in a server process of ours",
+    "y)": "sampled, as a); the plant in a server process of ours",
+    "z)": "sampled, as a); the controller's win64 DLL in our win64 server under wine",
 }
 
 #: Largest relative difference of plant.a_p from the reference run of its coupling that a row may show.
@@ -534,6 +570,7 @@ def measure_rows(stop: float, *, repeat: int = 1, log: Any = print
             except Skipped as exc:
                 notes["skipped"][worker] = str(exc)
                 log(f"  {name}: skipped: {exc}")
+        _isolated_rows(add, notes, log)
     log("coupling of each row:")
     for key, text in COUPLING.items():
         log(f"  {key} {text}")
@@ -551,6 +588,24 @@ def measure_rows(stop: float, *, repeat: int = 1, log: Any = print
         if r.name.startswith("p") and "native" in r.name and "e)" in by:
             ratios["native_vs_ecos_native"] = r.us_per_step / by["e)"].us_per_step
     return rows, ratios, notes
+
+
+def _isolated_rows(add: Any, notes: dict[str, Any], log: Any) -> None:
+    """Rows x, y, z: a unit in a server process of ours (docs/fmu-hosts.md, Isolation)."""
+    from pvi_cosim.toolchain import native, server
+
+    add("x) ours, pythonfmu, the plant in a server process", "ours", sets=["components.plant.isolation=process"])
+    try:
+        add("y) ours, native C FMUs, the plant in a server process", "native",
+            sets=["components.plant.isolation=process"])
+    except Skipped as exc:
+        notes["skipped"]["y"] = str(exc)
+    if server.wine() is None or native.cross_compiler() is None or server.compiler("win64") is None:
+        notes["skipped"]["z"] = "needs wine and x86_64-w64-mingw32-gcc"
+        log("  z) wine row: skipped: needs wine and x86_64-w64-mingw32-gcc")
+        return
+    add("z) ours, native C FMUs, the controller's win64 DLL under wine", "native",
+        sets=["components.controller.isolation=wine"])
 
 
 def _fmt(r: Row) -> str:
@@ -711,10 +766,19 @@ def run_bench(*, quick: bool = False, stop: float | None = None, json_path: Path
         log(f"  {c['fmu']:<10} {c['call']:<18} via FMI {c['via_fmi_us']:6.2f}   inside {c['python_inside_us']:6.2f}"
             f"   FMI layer {c['fmi_layer_us']:6.2f}")
     log(f"  FMI layer per step (6 calls): {sum(c['fmi_layer_us'] for c in calls['calls']):.2f} us")
+    trips, _rss = _spawn("roundtrip", 1.0)
+    for host, us in trips["round_trip_us"].items():
+        log(f"  FMU server round trip ({host}, empty request and reply): "
+            + (f"{us:.1f} us" if isinstance(us, float) else f"not measured: {us}"))
+    for key, fast, slow in (("pythonfmu_plant", a, by.get("x)")), ("native_plant", by.get("e)"), by.get("y)")),
+                            ("native_controller_wine", by.get("e)"), by.get("z)"))):
+        if fast is not None and slow is not None:
+            notes[f"isolation_cost_us_per_step_{key}"] = slow.us_per_step - fast.us_per_step
+            log(f"  out of process, {key}: +{slow.us_per_step - fast.us_per_step:.1f} us per step")
     doc: dict[str, Any] = {"rows": [r.as_json() for r in rows], "ratios": ratios,
                            "details": [{"name": r.name, **r.extra, "peak_rss_mb": r.peak_rss_mb} for r in rows],
                            "notes": notes, "profile": [{"group": g, "share": s} for g, s, _ in prof],
-                           "fmi_calls": calls["calls"],
+                           "fmi_calls": calls["calls"], "server_round_trip_us": trips["round_trip_us"],
                            "simulated_s": stop, "cpus": os.cpu_count(), "cpu_model": cpu,
                            "load_average_start": load0, "export_layer": lean.layer()}
     if not quick:

@@ -109,6 +109,11 @@ def add_parser(sub: Any, epilog: str) -> None:
                    help="result file (default: <FMU name>_out.csv)")
     p.add_argument("--format", metavar="LIST", help="result files, any of csv,mat,mf4,parquet (default csv): "
                    "OUT with each format's suffix (docs/scenarios.md, Result files)")
+    p.add_argument("--isolation", choices=["in-process", "process", "wine"],
+                   help="run the FMU in our process, in a server process of ours, or its win64 binary under "
+                   "wine (default: our process; wine when the FMU has win64 binaries only)")
+    p.add_argument("--step-timeout", type=float, metavar="SECONDS", help="end the run (exit 1) when one call "
+                   "into the FMU (also instantiation and initialization) takes longer")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run, fmu_given_back=[])
 
@@ -191,7 +196,11 @@ def run(args: argparse.Namespace) -> int:
     if args.max_step is not None and not args.max_step > 0:
         raise BadInput(f"--max-step: {args.max_step!r} must be > 0")
     solver = SolverOptions(method=args.solver, rtol=args.tolerance, max_step=args.max_step)
-    system = System([Component(comp, path, params, interface=args.interface, solver=solver)], [], inputs)
+    system = System([Component(comp, path, params, interface=args.interface, solver=solver,
+                               isolation=args.isolation)],
+                    [], inputs)
+    if args.step_timeout is not None and not (0 < args.step_timeout <= 86400):
+        raise BadInput(f"--step-timeout: {args.step_timeout:g} is not a number of seconds in (0, 86400]")
     formats = parse_formats(args.format) if args.format is not None else None  # refused before the run
     logging: Any = False
     if args.fmu_log:
@@ -231,11 +240,14 @@ def run(args: argparse.Namespace) -> int:
         with case_files(rows, save):
             result = simulate(system, start=start, stop=stop, step=step, signals=signals,
                               record=[f"{comp}.{n}" for n in record], output_interval=interval,
-                              tolerance=args.tolerance, fmu_logging={comp: logging}, progress=not args.quiet)
+                              tolerance=args.tolerance, fmu_logging={comp: logging}, progress=not args.quiet,
+                              step_timeout=args.step_timeout, on_timeout=save)
     finally:
         if rows is not None:
             remove_rows(rows)
-    if len(result.time) == 0 and not result.ok and result.status != "interrupted":
+    # an FMU whose server process died or hung (isolation) is a failed run, not bad input
+    gone = getattr(result.error, "server_gone", False)
+    if len(result.time) == 0 and not result.ok and result.status != "interrupted" and not gone:
         raise BadInput(f"{path}: {result.message}")  # nothing ran: the FMU cannot be instantiated here
     if not written and not to_stdout:
         save(result)

@@ -54,7 +54,11 @@ class SolverOptions:
 @dataclass
 class Component:
     """One FMU in the system: its instance name, file, parameter values (by variable name) and rate;
-    the interface it runs through and, for model exchange, its solver."""
+    the interface it runs through and, for model exchange, its solver.
+
+    `isolation`: where it runs, "in-process", "process" (a server process of ours) or "wine" (the
+    win64 binary in our win64 server under wine); None decides from the FMU's binaries (docs/fmu-hosts.md).
+    """
 
     name: str
     fmu: Path
@@ -63,6 +67,7 @@ class Component:
     step: float | None = None
     interface: str = "auto"
     solver: SolverOptions = field(default_factory=SolverOptions)
+    isolation: str | None = None
 
 
 @dataclass(frozen=True)

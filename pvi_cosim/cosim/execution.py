@@ -28,7 +28,7 @@ from pvi_cosim.core import interrupts
 from pvi_cosim.core.errors import BadInput, FinishedEarly, SimulationError
 from pvi_cosim.core.results import RunResult
 from pvi_cosim.core.system import Component, Connection, System, VarRef
-from pvi_cosim.cosim import case_files, exit_guard
+from pvi_cosim.cosim import case_files, exit_guard, isolation
 from pvi_cosim.cosim import kernel as _kernel
 from pvi_cosim.cosim.kernel.typed import TypedKernelLoop, TypedKernelPlan, Unsupported
 from pvi_cosim.cosim.loop import RealLoop
@@ -126,7 +126,7 @@ class Execution:
         sigint = self._sigint = stack.enter_context(interrupts.region("defer"))
         self.status = "initialized"
         try:
-            with interrupts.region("breakable"):
+            with interrupts.region("breakable"), isolation.call_timeout(checked.spec.step_timeout):
                 for comp in checked.system.components:
                     phase.what, phase.component = f"fmi{checked.infos[comp.name].version[0]}Instantiate", comp.name
                     unit = make_unit(checked.infos[comp.name], comp, checked.logging(comp.name))
@@ -410,6 +410,6 @@ def _watchdog(timeout: float, on_timeout: Callable[[RunResult], None] | None, ph
                              error=SimulationError(message, component=comp, time=t), failed_at=t,
                              steps=wd.beat + 1, log={c: list(i.log) for c, i in inst.items()}))
 
-    wd = StepWatchdog(timeout, describe, hook)
+    wd = StepWatchdog(timeout, describe, hook, defer=isolation.waiting_on_server)
     phase.watchdog = wd
     return wd

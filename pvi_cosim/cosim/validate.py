@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -23,6 +23,8 @@ from pvi_cosim.cosim.algorithms import Algorithm
 from pvi_cosim.cosim.options import RunOptions
 from pvi_cosim.fmi.checks import check_system, load_infos
 from pvi_cosim.fmi.fmu import FmuInfo
+from pvi_cosim.fmi.platforms import isolation_modes
+from pvi_cosim.toolchain import server
 
 ALGORITHMS = tuple(_ALGORITHMS)
 
@@ -46,6 +48,8 @@ class Checked:
     system: System
     #: per component: base steps per communication step (1 unless `Component.step` says otherwise)
     every: dict[str, int]
+    #: where each component runs: "in-process", "process" or "wine" (`fmi.platforms.isolation_modes`)
+    isolation: dict[str, str] = field(default_factory=dict)
 
     @property
     def algorithm(self) -> Algorithm:
@@ -151,5 +155,5 @@ def validate(system: System, spec: RunOptions, signals: dict[str, Any] | None = 
                 raise BadInput(f"fmu_logging.{comp}: no component named {comp!r} (components: {', '.join(infos)})")
     order = system.order or [c.name for c in system.components]
     every = {c.name: rate(c.step, grid, f"components.{c.name}.step") for c in system.components}
-    return Checked(spec, grid, rows_stride, infos, order, signals, record_refs, limit_refs, system, every)
-
+    modes = isolation_modes(system, infos, server.wine() is not None)
+    return Checked(spec, grid, rows_stride, infos, order, signals, record_refs, limit_refs, system, every, modes)

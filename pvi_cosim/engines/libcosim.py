@@ -99,6 +99,9 @@ def check(system: System, options: RunOptions) -> Checked:
         if info.version != "2.0":
             raise BadInput(f"components.{name}: {info.path.name} is FMI {info.version}; --engine libcosim runs "
                            "FMI 2.0 FMUs here, our master (--engine ours) runs both")
+        if checked.isolation.get(name, "in-process") != "in-process":
+            raise BadInput(f"components.{name}: isolation {checked.isolation[name]}: --engine libcosim loads "
+                           "FMUs in its own process; our master (--engine ours) runs them out of process")
         if checked.every[name] != 1:
             raise BadInput(f"components.{name}.step: --engine libcosim steps every component at experiment.step; "
                            "our master (--engine ours) runs components at their own rates")

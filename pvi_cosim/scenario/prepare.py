@@ -13,10 +13,12 @@ from pvi_cosim.core.system import System, VarRef
 from pvi_cosim.core.timegrid import TimeGrid, stride
 from pvi_cosim.fmi.checks import check_system, fmu_info, load_infos
 from pvi_cosim.fmi.fmu import FmuInfo, Variable
+from pvi_cosim.fmi.platforms import isolation_modes
 from pvi_cosim.scenario import metric_inputs
 from pvi_cosim.scenario.schema import SIGNALS, Scenario
 from pvi_cosim.signals import disturbances
 from pvi_cosim.signals.table_kind import table_signals
+from pvi_cosim.toolchain import server
 
 
 def prepare(scenario: Scenario, cases: list[str] | None = None) -> dict[str, System]:
@@ -28,6 +30,7 @@ def prepare(scenario: Scenario, cases: list[str] | None = None) -> dict[str, Sys
         infos = load_infos(system)
         check_system(system, infos, where=scenario.where, param_keys=scenario.parameter_keys(case))
         scenario.check_roles(case, infos)
+        isolation_modes(system, infos, server.wine() is not None, where=scenario.where)
         metric_inputs.check(scenario.where, scenario.model.analysis, scenario.metric_inputs(case), infos)
         _check_watched(scenario, case, infos)
         _check_memory(scenario, case)

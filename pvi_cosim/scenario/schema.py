@@ -98,6 +98,9 @@ class ComponentModel(_Strict):
     parameters: dict[str, Scalar] = Field(default_factory=dict)
     step: float | None = Field(default=None, gt=0, allow_inf_nan=False,
                                description="its communication step [s]: a whole multiple of experiment.step")
+    isolation: Literal["in-process", "process", "wine"] | None = Field(
+        default=None, description="where the FMU runs: our process, a server process of ours, or the win64 "
+        "binary under wine (default: our process, or wine for an FMU with win64 binaries only)")
 
     @field_validator("parameters")
     @classmethod
@@ -769,7 +772,8 @@ class Scenario:
                 params.update(overlay[name].parameters)
             components.append(Component(name, self.resolve_fmu(fmu_value, key), params, comp.step,
                                         interface=comp.interface,
-                                        solver=SolverOptions(**comp.solver.model_dump())))
+                                        solver=SolverOptions(**comp.solver.model_dump()),
+                                        isolation=comp.isolation))
         connections = [Connection(VarRef.parse(c.source), VarRef.parse(c.to), c.convert, c.scale)
                        for c in m.connections]
         inputs = {s: [VarRef.parse(r) for r in refs] for s, refs in m.inputs.routes().items()}
