@@ -356,6 +356,24 @@ class RealPort:
         self.call_args = (instance.fast.c_obj, self._vrs, ctypes.c_size_t(n), self.values)
 
 
+def unit_failure(unit: Any, what: str, status: int | None = None, detail: str | None = None) -> SimulationError:
+    """Mark `unit` (an FmuInstance or a unit with its fields: name, time, log, logging_on, log_tail,
+    _failed, _fatal) failed and make the error to raise: the instance, the call, its status, the time
+    and the FMU's last log lines."""
+    unit._failed = True
+    unit._fatal = unit._fatal or status == _FATAL
+    label = f" returned {_STATUS[status] if status is not None and 0 <= status < 6 else status}"
+    msg = f"{unit.name}: {what}{label if status is not None else ''} at t = {unit.time:.6g} s"
+    if detail:
+        msg += f": {' '.join(detail.split()).rstrip('.')}"
+    if unit.log:
+        msg += f"; FMU log: {unit.log_tail()}"
+    elif not unit.logging_on:
+        msg += (f"; FMU logging is off: switch it on with --fmu-log (or `fmu_logging: {{{unit.name}: on}}` "
+                "in the scenario) to see the FMU's messages")
+    return SimulationError(msg, component=unit.name, time=unit.time, log=list(unit.log))
+
+
 class FmuInstance:
     """An instantiated FMU. Use as a context manager so it is freed and its files removed on every path.
 
@@ -481,18 +499,7 @@ class FmuInstance:
     def fail(self, what: str, status: int | None = None, detail: str | None = None) -> SimulationError:
         """Mark the instance failed (no further calls but free) and make the error to raise: the
         instance, the call, its status, the time and the FMU's last log lines."""
-        self._failed = True
-        self._fatal = self._fatal or status == _FATAL
-        label = f" returned {_STATUS[status] if status is not None and 0 <= status < 6 else status}"
-        msg = f"{self.name}: {what}{label if status is not None else ''} at t = {self.time:.6g} s"
-        if detail:
-            msg += f": {' '.join(detail.split()).rstrip('.')}"
-        if self.log:
-            msg += f"; FMU log: {self.log_tail()}"
-        elif not self.logging_on:
-            msg += (f"; FMU logging is off: switch it on with --fmu-log (or `fmu_logging: {{{self.name}: on}}` "
-                    "in the scenario) to see the FMU's messages")
-        return SimulationError(msg, component=self.name, time=self.time, log=list(self.log))
+        return unit_failure(self, what, status, detail)
 
     def log_tail(self, n: int = 3) -> str:
         """The last `n` logged messages on one line (messages may hold newlines, e.g. tracebacks)."""

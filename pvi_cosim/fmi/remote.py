@@ -33,7 +33,7 @@ from typing import Any
 
 from pvi_cosim.core import archive
 from pvi_cosim.core.errors import BadInput, FinishedEarly, SimulationError
-from pvi_cosim.fmi.fmu import _STATUS, FastPath, FmuInfo, RealPort, coerce
+from pvi_cosim.fmi.fmu import _STATUS, FastPath, FmuInfo, RealPort, coerce, unit_failure
 from pvi_cosim.fmi.remote_channel import (
     HEAD,
     OP_BOOLEAN_STATUS,
@@ -223,18 +223,7 @@ class RemoteInstance:
     # -- errors, as FmuInstance's ------------------------------------------------------------------
 
     def fail(self, what: str, status: int | None = None, detail: str | None = None) -> SimulationError:
-        self._failed = True
-        self._fatal = self._fatal or status == _FATAL
-        label = f" returned {_STATUS[status] if status is not None and 0 <= status < 6 else status}"
-        msg = f"{self.name}: {what}{label if status is not None else ''} at t = {self.time:.6g} s"
-        if detail:
-            msg += f": {' '.join(detail.split()).rstrip('.')}"
-        if self.log:
-            msg += f"; FMU log: {self.log_tail()}"
-        elif not self.logging_on:
-            msg += (f"; FMU logging is off: switch it on with --fmu-log (or `fmu_logging: {{{self.name}: on}}` "
-                    "in the scenario) to see the FMU's messages")
-        return SimulationError(msg, component=self.name, time=self.time, log=list(self.log))
+        return unit_failure(self, what, status, detail)
 
     def log_tail(self, n: int = 3) -> str:
         return " | ".join(" ".join(m.split()) for m in list(self.log)[-n:])
