@@ -287,9 +287,20 @@ def check_exportable(scenario: Scenario, system: System, what: str) -> None:
         if signal not in SIGNAL_CONNECTORS:
             raise BadInput(f"{scenario.where}: inputs.{signal}: {what} carries the four PVI signals only, "
                            "not table columns")
+    base = scenario.model.experiment.step
     for comp in system.components:
-        if fmu_info(comp.fmu).version != "2.0":
+        info = fmu_info(comp.fmu)
+        if info.version != "2.0":
             raise BadInput(f"{scenario.where}: components.{comp.name}: {what} takes FMI 2.0 FMUs here")
+        # what these formats cannot say would otherwise be dropped without a word: every FMU would
+        # step at the base step, as co-simulation, in the importer's process
+        if comp.step is not None and comp.step != base:
+            raise BadInput(f"{scenario.where}: components.{comp.name}.step: {what} runs every FMU at "
+                           f"experiment.step ({base:g} s); a component's own rate is not exported yet: run it "
+                           "with pvi-cosim run, or remove the key")
+        if info.interface(comp.interface) != "co-simulation":
+            raise BadInput(f"{scenario.where}: components.{comp.name}.interface: {what} takes co-simulation FMUs; "
+                           f"{Path(comp.fmu).name} would run as model exchange: run it with pvi-cosim run")
 
 
 def export_ssp(scenario: Scenario, case: str, out: Path, *, self_contained: bool = False) -> Path:

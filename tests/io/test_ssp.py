@@ -317,3 +317,18 @@ def test_passive_container_fmu_is_the_exact_passive_response(tmp_path, passive_h
     res = fmpy.simulate_fmu(str(fmu), start_time=exp.start, stop_time=exp.stop, output_interval=exp.step,
                             input=zoh_input(signal_grid(scenario), sigs), output=["x_p", "v_p"])
     passive_hammer(res["time"], res["x_p"], res["v_p"])
+
+
+@pytest.mark.parametrize("command", ["export-ssp", "export-fmu"])
+@pytest.mark.parametrize(("setting", "expected"), [
+    ("components.controller.step=0.002", "components.controller.step: {cmd} runs every FMU at experiment.step"),
+    ("components.plant.interface=model-exchange", "components.plant.interface: {cmd} takes co-simulation FMUs"),
+])
+def test_exports_refuse_a_rate_or_an_interface_they_cannot_carry(tmp_path, capsys, command, setting, expected):
+    # Before: the archive was written and every FMU ran at the base step as co-simulation in the importer.
+    scenario = Path(__file__).resolve().parents[2] / "scenarios" / "hammer_native.yaml"
+    out = tmp_path / ("s.ssp" if command == "export-ssp" else "c.fmu")
+    assert main([command, str(scenario), "--case", "tdc", "--set", setting, "-o", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert expected.format(cmd=command) in err and err.count("\n") == 1, err
+    assert not out.exists()
