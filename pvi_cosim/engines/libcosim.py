@@ -102,6 +102,9 @@ def check(system: System, options: RunOptions) -> Checked:
         if checked.isolation.get(name, "in-process") != "in-process":
             raise BadInput(f"components.{name}: isolation {checked.isolation[name]}: --engine libcosim loads "
                            "FMUs in its own process; our master (--engine ours) runs them out of process")
+        if info.interface(system.component(name).interface) != "co-simulation":
+            raise BadInput(f"components.{name}.interface: --engine libcosim runs co-simulation FMUs; our master "
+                           "(--engine ours) runs Model Exchange FMUs through its solvers")
         if checked.every[name] != 1:
             raise BadInput(f"components.{name}.step: --engine libcosim steps every component at experiment.step; "
                            "our master (--engine ours) runs components at their own rates")

@@ -130,3 +130,13 @@ def test_cli_engine_libcosim(tmp_path: Path, passive_hammer) -> None:  # noqa: A
     assert len(peer["time"]) == 1101 and np.max(np.abs(peer["plant.a_p"])) > 1.0
     for name, x in ours.items():
         assert np.max(np.abs(x - peer[name])) <= 1e-10 * max(1.0, float(np.max(np.abs(x)))), name
+
+
+def test_model_exchange_component_is_refused() -> None:
+    # Before: libcosim was handed the FMU as it is and failed inside on a missing co-simulation part.
+    from pvi_cosim.toolchain.native import build_native
+
+    plant = build_native()["NativePviPlant"]  # both interfaces in one FMU
+    system = System(components=[Component("plant", plant, {}, interface="model-exchange")], connections=[])
+    with pytest.raises(BadInput, match="components.plant.interface: --engine libcosim runs co-simulation FMUs"):
+        simulate_libcosim(system, RunOptions(stop=0.1, step=0.01, algorithm="jacobi"))
