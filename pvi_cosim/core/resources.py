@@ -37,6 +37,14 @@ def in_checkout() -> bool:
     return (CHECKOUT / "pyproject.toml").is_file() and os.access(CHECKOUT, os.W_OK)
 
 
+def user_cache() -> Path:
+    """The user's cache folder for pvi-cosim (`$XDG_CACHE_HOME/pvi-cosim`), never inside the checkout:
+    what holds links out of its own tree lives here (a wine prefix's `dosdevices/z:` points at `/`,
+    which setuptools' walk of the checkout would follow when a wheel is built)."""
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "pvi-cosim"
+
+
 def cache_root() -> Path:
     """The root of the build cache (FMUs under `fmus/`, the kernel under `fmus/kernel`, ...)."""
     env = os.environ.get("PVI_COSIM_BUILD_DIR")

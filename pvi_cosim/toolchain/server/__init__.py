@@ -84,10 +84,10 @@ def executable(platform: str) -> Path:
 
 def wine_env() -> dict[str, str]:
     """The environment the win64 server runs in: our own prefix, no debug output, no GUI prompts."""
-    from pvi_cosim.toolchain.build import build_dir
+    from pvi_cosim.core.resources import user_cache
 
     env = dict(os.environ)
-    env.update({"WINEPREFIX": str(build_dir() / "wineprefix"), "WINEDEBUG": "-all",
+    env.update({"WINEPREFIX": str(user_cache() / "wineprefix"), "WINEDEBUG": "-all",
                 "WINEDLLOVERRIDES": "mscoree,mshtml=", "WINEARCH": "win64"})
     env.pop("DISPLAY", None)
     return env
