@@ -86,6 +86,7 @@ def wine_env() -> dict[str, str]:
     """The environment the win64 server runs in: our own prefix, no debug output, no GUI prompts."""
     from pvi_cosim.core.resources import user_cache
 
+    user_cache().mkdir(parents=True, exist_ok=True)  # wine creates the prefix, not the folders above it
     env = dict(os.environ)
     env.update({"WINEPREFIX": str(user_cache() / "wineprefix"), "WINEDEBUG": "-all",
                 "WINEDLLOVERRIDES": "mscoree,mshtml=", "WINEARCH": "win64"})
